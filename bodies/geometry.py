@@ -1,0 +1,93 @@
+"""A design's geometry: the rest hulls and joints, scaled segment by segment and grounded.
+
+Per segment i with joint J_i and bone axis u_i (towards its child; for a leaf, continuing its
+parent's bone; for the feet, in the horizontal plane so the soles stay flat):
+  * length b_i stretches the segment along u_i and scales its child offsets (a segment with
+    several children, Pelvis and Spine3, is scaled as a whole);
+  * size s_i scales the segment across u_i, leaving its joints where they are;
+  * the height h scales everything; the lowest point is then put on z = 0.
+All maps are linear, so a scaled hull is still the hull of the scaled points.
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+from bodies.design import Design
+from bodies.hulls import Hull, hull_body
+from bodies.skeleton import JOINTS, PARENTS, children
+
+_AXIS_CHILD = {"Pelvis": "Spine1", "Spine3": "Neck"}
+_FLAT_FEET = ("L_Ankle", "R_Ankle", "L_Toe", "R_Toe")
+
+
+@dataclass(frozen=True)
+class BodyGeometry:
+    """Hulls (world frame, T-pose, sole on z = 0) and joint positions of one design, metres."""
+
+    hulls: tuple[Hull, ...]
+    joints: np.ndarray
+    mesh_height: float  # height of Anny's mesh for this phenotype, before design scaling
+
+    @property
+    def height(self) -> float:
+        """Standing height in the T-pose: top of the highest hull above the sole plane."""
+        return float(max(h.vertices[:, 2].max() for h in self.hulls))
+
+
+@functools.lru_cache(maxsize=1)
+def _topology() -> tuple[tuple[tuple[int, ...], ...], tuple[bool, ...]]:
+    kids = tuple(tuple(JOINTS.index(c) for c in children(j)) for j in JOINTS)
+    return kids, tuple(len(k) > 1 for k in kids)
+
+
+def _bone_axes(joints: np.ndarray) -> np.ndarray:
+    kids, _ = _topology()
+    axes = np.zeros((len(JOINTS), 3))
+    for i, name in enumerate(JOINTS):
+        if name in _AXIS_CHILD:
+            d = joints[JOINTS.index(_AXIS_CHILD[name])] - joints[i]
+        elif kids[i]:
+            d = joints[kids[i][0]] - joints[i]
+        else:
+            d = joints[i] - joints[PARENTS[i]]
+        if name in _FLAT_FEET:
+            d = d * np.array([1.0, 1.0, 0.0])
+        axes[i] = d / np.linalg.norm(d)
+    return axes
+
+
+def segment_maps(design: Design, joints: np.ndarray) -> np.ndarray:
+    """(24, 3, 3) linear map of each segment about its own joint (before the height scale)."""
+    _, multi = _topology()
+    length, size = design.group("length"), design.group("size")
+    axes = _bone_axes(joints)
+    maps = np.empty((len(JOINTS), 3, 3))
+    eye = np.eye(3)
+    for i, name in enumerate(JOINTS):
+        uu = np.outer(axes[i], axes[i])
+        across = uu + size[name] * (eye - uu)
+        along = length[name] * eye if multi[i] else eye + (length[name] - 1.0) * uu
+        maps[i] = along @ across
+    return maps
+
+
+def design_geometry(design: Design) -> BodyGeometry:
+    """Apply the design's height, bone lengths and sizes to the hulls of its phenotype."""
+    rest = hull_body(design.group("beta"))
+    length = design.group("length")
+    joints = np.empty_like(rest.joints)
+    joints[0] = rest.joints[0]
+    for i in range(1, len(JOINTS)):  # SMPL's order lists each parent before its children
+        p = PARENTS[i]
+        joints[i] = joints[p] + length[JOINTS[p]] * (rest.joints[i] - rest.joints[p])
+    maps = segment_maps(design, rest.joints)
+    h = design.height
+    verts = [h * (joints[i] + (hull.vertices - rest.joints[i]) @ maps[i].T)
+             for i, hull in enumerate(rest.hulls)]
+    lift = -min(v[:, 2].min() for v in verts)
+    shift = np.array([0.0, 0.0, lift])
+    hulls = tuple(Hull(vertices=v + shift, faces=hull.faces) for v, hull in zip(verts, rest.hulls))
+    return BodyGeometry(hulls=hulls, joints=h * joints + shift, mesh_height=rest.mesh_height)

@@ -1,0 +1,102 @@
+"""Design D -> a compiled MuJoCo humanoid, and its export (MJCF + STL meshes + design.json)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from bodies.design import Design
+from bodies.geometry import BodyGeometry, design_geometry
+from bodies.mjcf import humanoid_xml, mesh_assets
+from bodies.skeleton import JOINTS
+
+
+class BodyBuildError(RuntimeError):
+    """A design whose humanoid MuJoCo cannot compile (the message says why)."""
+
+
+@dataclass
+class Humanoid:
+    """A design's compiled humanoid. ``model`` stands in the T-pose with its soles on z = 0;
+    ``body_ids[i]`` is the MuJoCo body of SMPL joint ``JOINTS[i]`` (MuJoCo numbers bodies
+    depth-first, not in SMPL's order)."""
+
+    design: Design
+    geometry: BodyGeometry
+    xml: str
+    assets: dict[str, bytes]
+    model: mujoco.MjModel
+    excludes: list[tuple[str, str]]
+    body_ids: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.body_ids = np.array([self.model.body(n).id for n in JOINTS])
+
+    @property
+    def mass_kg(self) -> float:
+        return float(self.model.body_mass.sum())
+
+    @property
+    def height_m(self) -> float:
+        return self.geometry.height
+
+    def summary(self) -> dict:
+        """The numbers a person checks first: mass, height and the model's sizes."""
+        return {
+            "mass_kg": round(self.mass_kg, 4),
+            "height_m": round(self.height_m, 4),
+            "nbody": int(self.model.nbody),
+            "njnt": int(self.model.njnt),
+            "nu": int(self.model.nu),
+            "ngeom": int(self.model.ngeom),
+            "excluded_pairs": [list(p) for p in self.excludes],
+        }
+
+    def export(self, out_dir: str | Path) -> Path:
+        """Write ``humanoid.xml`` with its STL meshes beside it and ``design.json``."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        for name, data in self.assets.items():
+            (out / name).write_bytes(data)
+        path = out / "humanoid.xml"
+        path.write_text(self.xml)
+        self.design.save(out / "design.json")
+        return path
+
+
+def _compile(xml: str, assets: dict[str, bytes]) -> mujoco.MjModel:
+    try:
+        return mujoco.MjModel.from_xml_string(xml, assets)
+    except ValueError as err:
+        raise BodyBuildError(f"MuJoCo cannot compile this design's humanoid: {err}") from None
+
+
+def rest_overlaps(model: mujoco.MjModel) -> list[tuple[str, str]]:
+    """Body pairs whose geoms interpenetrate in the model's rest pose (floor contacts aside)."""
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    pairs = set()
+    for c in data.contact[: data.ncon]:
+        b1, b2 = sorted((int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2])))
+        if b1 == 0 or c.dist >= 0.0:
+            continue
+        pairs.add((model.body(b1).name, model.body(b2).name))
+    return sorted(pairs, key=lambda p: (JOINTS.index(p[0]), JOINTS.index(p[1])))
+
+
+def build_humanoid(design: Design) -> Humanoid:
+    """Compile ``design``'s humanoid: hulls from its phenotype, scaled by its fields, with
+    self-contact between non-adjacent segments except the pairs that overlap at rest."""
+    geometry = design_geometry(design)
+    assets = mesh_assets(geometry)
+    probe = _compile(humanoid_xml(design, geometry), assets)
+    excludes = rest_overlaps(probe)
+    if excludes:
+        xml = humanoid_xml(design, geometry, excludes=excludes)
+        model = _compile(xml, assets)
+    else:
+        xml, model = humanoid_xml(design, geometry), probe
+    return Humanoid(design=design, geometry=geometry, xml=xml, assets=assets, model=model,
+                    excludes=excludes)

@@ -1,0 +1,125 @@
+"""MJCF text for a design's humanoid, and its hull meshes as binary STL.
+
+One free-floating Pelvis; every other SMPL joint is three world-aligned hinges with per-axis
+limits, armature, damping, the design's frictionloss, and a motor each with the design's gear.
+Masses come from hull volume x density (MuJoCo computes both from the meshes). Every geom
+collides with the floor and with every non-adjacent segment; pairs that overlap at rest are
+listed in ``<contact><exclude>``.
+"""
+from __future__ import annotations
+
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from bodies.design import Design
+from bodies.geometry import BodyGeometry
+from bodies.hulls import Hull
+from bodies.skeleton import (ARMATURE, AXES, BASE_GEAR, DAMPING, HINGE_ORDER, JOINTS, PARENTS,
+                             hinge_names, limits_rad)
+
+TIMESTEP_S = 1.0 / 450.0
+"""UHC's physics rate; the controller may run fewer substeps per 30 Hz control step."""
+
+_STL_TRIANGLE = np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+
+
+def stl_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
+    """A binary STL of the triangle mesh (vertices in metres)."""
+    tris = np.zeros(len(faces), dtype=_STL_TRIANGLE)
+    corners = vertices[faces]
+    normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+    tris["normal"] = normal
+    tris["v"] = corners
+    header = b"evo-design hull".ljust(80, b" ")
+    return header + np.uint32(len(faces)).tobytes() + tris.tobytes()
+
+
+def mesh_file(segment: str) -> str:
+    return f"{segment}.stl"
+
+
+def mesh_assets(geometry: BodyGeometry) -> dict[str, bytes]:
+    """STL bytes per mesh file name, each hull in its own body's frame (origin at the joint)."""
+    return {mesh_file(name): stl_bytes(hull.vertices - geometry.joints[i], hull.faces)
+            for i, (name, hull) in enumerate(zip(JOINTS, geometry.hulls))}
+
+
+def _vec(v) -> str:
+    return " ".join(f"{x:.6g}" for x in v)
+
+
+def humanoid_xml(design: Design, geometry: BodyGeometry, *,
+                 excludes: list[tuple[str, str]] = (), meshdir: str | None = None) -> str:
+    """The MJCF document; meshes are referenced by ``mesh_file`` names (compile with
+    ``mesh_assets`` as assets, or write both beside each other)."""
+    density = design.group("density")
+    friction = design.group("friction")
+    gear = design.group("gear")
+    mass_scale = design.weight
+    lines = [
+        '<mujoco model="evo_design_humanoid">',
+        '  <compiler angle="radian" autolimits="true"'
+        + (f' meshdir={quoteattr(meshdir)}' if meshdir else "") + "/>",
+        f'  <option timestep="{TIMESTEP_S:.10g}" integrator="implicitfast"/>',
+        '  <visual><global offwidth="1280" offheight="960"/></visual>',
+        "  <default>",
+        '    <geom type="mesh" contype="1" conaffinity="1" condim="3" friction="1 0.005 0.0001"'
+        ' rgba="0.80 0.62 0.52 1"/>',
+        '    <motor ctrllimited="true" ctrlrange="-1 1"/>',
+        "  </default>",
+        "  <asset>",
+        '    <texture name="grid" type="2d" builtin="checker" width="512" height="512"'
+        ' rgb1="0.20 0.30 0.40" rgb2="0.10 0.20 0.30"/>',
+        '    <material name="grid" texture="grid" texrepeat="8 8" reflectance="0.1"/>',
+    ]
+    lines += [f'    <mesh name="{n}" file="{mesh_file(n)}"/>' for n in JOINTS]
+    lines += [
+        "  </asset>",
+        "  <worldbody>",
+        '    <light name="sun" pos="0 0 6" dir="0 0 -1" directional="true"/>',
+        '    <geom name="floor" type="plane" size="0 0 0.05" material="grid" contype="1"'
+        ' conaffinity="1"/>',
+    ]
+
+    kids = {i: [c for c, p in enumerate(PARENTS) if p == i] for i in range(len(JOINTS))}
+
+    def body(i: int, depth: int) -> None:
+        name = JOINTS[i]
+        pad = "  " * depth
+        pos = geometry.joints[i] - (geometry.joints[PARENTS[i]] if PARENTS[i] >= 0 else 0.0)
+        lines.append(f'{pad}<body name="{name}" pos="{_vec(pos)}">')
+        if PARENTS[i] < 0:
+            lines.append(f'{pad}  <freejoint name="root"/>')
+        else:
+            lim = limits_rad(name)
+            for axis, hinge in zip(HINGE_ORDER[name], hinge_names(name)):
+                lo, hi = lim[axis]
+                lines.append(
+                    f'{pad}  <joint name="{hinge}" type="hinge" axis="{_vec(AXES[axis])}"'
+                    f' range="{lo:.6g} {hi:.6g}" armature="{ARMATURE[name]:g}"'
+                    f' damping="{DAMPING[name]:g}" frictionloss="{friction[name]:.6g}"/>'
+                )
+        lines.append(f'{pad}  <geom name="{name}" mesh="{name}"'
+                     f' density="{density[name] * mass_scale:.8g}"/>')
+        for c in kids[i]:
+            body(c, depth + 1)
+        lines.append(f"{pad}</body>")
+
+    body(0, 2)
+    lines.append("  </worldbody>")
+    if excludes:
+        lines.append("  <contact>")
+        lines += [f'    <exclude body1="{a}" body2="{b}"/>' for a, b in excludes]
+        lines.append("  </contact>")
+    lines.append("  <actuator>")
+    for name in JOINTS[1:]:
+        for hinge in hinge_names(name):
+            lines.append(f'    <motor name="{hinge}" joint="{hinge}"'
+                         f' gear="{BASE_GEAR[name] * gear[name]:.6g}"/>')
+    lines.append("  </actuator>")
+    lines.append("</mujoco>")
+    return "\n".join(lines) + "\n"
+
+
