@@ -10,7 +10,7 @@ import numpy as np
 from bodies.design import Design
 from bodies.geometry import BodyGeometry, design_geometry
 from bodies.mjcf import humanoid_xml, mesh_assets
-from bodies.skeleton import JOINTS
+from bodies.skeleton import ARMS_DOWN_POSE, JOINTS
 
 
 class BodyBuildError(RuntimeError):
@@ -74,21 +74,27 @@ def _compile(xml: str, assets: dict[str, bytes]) -> mujoco.MjModel:
 
 
 def rest_overlaps(model: mujoco.MjModel) -> list[tuple[str, str]]:
-    """Body pairs whose geoms interpenetrate in the model's rest pose (floor contacts aside)."""
+    """Body pairs whose geoms interpenetrate in either rest pose, the T-pose (qpos0) or
+    ``ARMS_DOWN_POSE`` (floor contacts aside)."""
     data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
     pairs = set()
-    for c in data.contact[: data.ncon]:
-        b1, b2 = sorted((int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2])))
-        if b1 == 0 or c.dist >= 0.0:
-            continue
-        pairs.add((model.body(b1).name, model.body(b2).name))
-    return sorted(pairs, key=lambda p: (JOINTS.index(p[0]), JOINTS.index(p[1])))
+    for pose in ({}, ARMS_DOWN_POSE):
+        data.qpos[:] = model.qpos0
+        for hinge, angle in pose.items():
+            data.qpos[model.jnt_qposadr[model.joint(hinge).id]] = angle
+        mujoco.mj_forward(model, data)
+        for c in data.contact[: data.ncon]:
+            b1, b2 = sorted((int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2])))
+            if b1 != 0 and c.dist < 0.0:
+                pairs.add((model.body(b1).name, model.body(b2).name))
+    order = {name: i for i, name in enumerate(JOINTS)}
+    return sorted((tuple(sorted(p, key=order.get)) for p in pairs), key=lambda p: (order[p[0]], order[p[1]]))
 
 
 def build_humanoid(design: Design) -> Humanoid:
     """Compile ``design``'s humanoid: hulls from its phenotype, scaled by its fields, with
-    self-contact between non-adjacent segments except the pairs that overlap at rest."""
+    self-contact between non-adjacent segments except the pairs that overlap at rest
+    (see ``rest_overlaps``)."""
     geometry = design_geometry(design)
     assets = mesh_assets(geometry)
     probe = _compile(humanoid_xml(design, geometry), assets)

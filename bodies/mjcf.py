@@ -47,7 +47,7 @@ def mesh_assets(geometry: BodyGeometry) -> dict[str, bytes]:
 
 
 def _vec(v) -> str:
-    return " ".join(f"{x:.6g}" for x in v)
+    return " ".join(f"{x:.9g}" for x in v)
 
 
 def humanoid_xml(design: Design, geometry: BodyGeometry, *,

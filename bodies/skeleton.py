@@ -179,6 +179,12 @@ DAMPING = _by_group({
 """Passive joint damping per hinge, N*m*s/rad (integrated implicitly)."""
 
 
+ARMS_DOWN_POSE: dict[str, float] = {"L_Shoulder_y": 1.3, "R_Shoulder_y": -1.3}
+"""The second rest pose, arms relaxed at the sides (75 deg below horizontal), hinge -> rad.
+Convex hulls of the armpit overlap the chest there, as soft tissue does; segment pairs that
+interpenetrate in it or in the T-pose are excluded from self-contact."""
+
+
 def limits_rad(joint: str) -> dict[str, tuple[float, float]]:
     """Per-axis (low, high) limits of ``joint`` in radians."""
     return {a: (np.deg2rad(lo), np.deg2rad(hi)) for a, (lo, hi) in JOINT_LIMITS_DEG[joint].items()}

@@ -16,15 +16,19 @@ class HoldResult:
     max_speed: float          # fastest body COM speed seen, m/s
     feet_touch_s: dict[str, float | None]  # first time each foot touches the floor, s
     start_penetrations: list[tuple[str, str, float]]  # body pairs inside each other at t = 0
+    pelvis_start_m: float     # pelvis height at t = 0
+    pelvis_end_m: float       # pelvis height at the end
 
 
 def hold_with_pd(humanoid: Humanoid, *, lift_m: float = 0.02, seconds: float = 2.0) -> HoldResult:
-    """Drop the T-posed body from ``lift_m`` above the floor, hold every hinge at 0 with PD
-    (kp = gear / 0.5 rad, kd = kp / 20, torques clipped to the motor range) for ``seconds``."""
+    """Drop the T-posed body from ``lift_m`` above the floor and hold every hinge at 0 with PD
+    for ``seconds``: kp = gear / 0.1 rad (full torque at 6 deg), kd = kp / 10 but at most
+    0.5 armature / dt (explicit damping stays stable), torques clipped to the motor range."""
     m = humanoid.model
     d = mujoco.MjData(m)
     d.qpos[2] += lift_m
     mujoco.mj_forward(m, d)
+    pelvis_start = float(d.qpos[2])
     floor = m.geom("floor").id
     pens = []
     for c in d.contact[: d.ncon]:
@@ -32,10 +36,10 @@ def hold_with_pd(humanoid: Humanoid, *, lift_m: float = 0.02, seconds: float = 2
             pens.append((m.body(m.geom_bodyid[c.geom1]).name, m.body(m.geom_bodyid[c.geom2]).name,
                          float(c.dist)))
     gear = m.actuator_gear[:, 0]
-    kp = gear / 0.5
-    kd = kp / 20.0
     qadr = m.jnt_qposadr[m.actuator_trnid[:, 0]]
     vadr = m.jnt_dofadr[m.actuator_trnid[:, 0]]
+    kp = gear / 0.1
+    kd = np.minimum(kp / 10.0, 0.5 * m.dof_armature[vadr] / m.opt.timestep)
     feet = {n: m.body(n).id for n in ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe")}
     touch: dict[str, float | None] = {"L": None, "R": None}
     prev = d.xipos.copy()
@@ -58,4 +62,4 @@ def hold_with_pd(humanoid: Humanoid, *, lift_m: float = 0.02, seconds: float = 2
                     touch[name[0]] = float(d.time)
     warnings = {mujoco.mjtWarning(i).name: int(d.warning[i].number)
                 for i in range(len(d.warning)) if d.warning[i].number}
-    return HoldResult(finite, warnings, max_speed, touch, pens)
+    return HoldResult(finite, warnings, max_speed, touch, pens, pelvis_start, float(d.qpos[2]))
