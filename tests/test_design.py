@@ -27,7 +27,7 @@ def test_field_table_covers_every_part_of_D():
 def test_out_of_range_names_field_value_and_bounds():
     with pytest.raises(DesignError, match=r"'gear\.L_Knee' = 5\.0 is outside its bounds \[0\.25, 4\]"):
         Design({"gear.L_Knee": 5.0})
-    with pytest.raises(DesignError, match=r"'density\.Head' = 100\.0 .*\[700, 5000\] kg/m\^3"):
+    with pytest.raises(DesignError, match=r"'density\.Head' = 100\.0 .*\[700, 3000\] kg/m\^3"):
         Design({"density.Head": 100.0})
 
 
