@@ -127,6 +127,14 @@ def _align(v: np.ndarray, target: np.ndarray) -> Rotation:
     return rot
 
 
+def _turn(points: list[np.ndarray], joints: np.ndarray, segments: list[int], pivot: np.ndarray,
+          rot: Rotation) -> None:
+    """Rotate the given segments' points and joints rigidly about ``pivot`` (in place)."""
+    for seg in segments:
+        points[seg] = rot.apply(points[seg] - pivot) + pivot
+        joints[seg] = rot.apply(joints[seg] - pivot) + pivot
+
+
 def _t_pose_arms(points: list[np.ndarray], joints: np.ndarray) -> None:
     """Turn each arm, joint by joint, so upper arm, forearm and hand lie along +-X (in place)."""
     index = {name: i for i, name in enumerate(JOINTS)}
@@ -135,10 +143,28 @@ def _t_pose_arms(points: list[np.ndarray], joints: np.ndarray) -> None:
         ids = [index[n] for n in chain]
         for k in range(len(ids) - 1):
             pivot = joints[ids[k]].copy()
-            rot = _align(joints[ids[k + 1]] - pivot, target)
-            for seg in ids[k:]:
-                points[seg] = rot.apply(points[seg] - pivot) + pivot
-                joints[seg] = rot.apply(joints[seg] - pivot) + pivot
+            _turn(points, joints, ids[k:], pivot, _align(joints[ids[k + 1]] - pivot, target))
+
+
+def _straighten_legs(points: list[np.ndarray], joints: np.ndarray) -> None:
+    """Make each leg straight in the side view (Anny's knee stands ~4 cm forward of the
+    hip-ankle line, a 9 deg bend): thigh and shin are turned onto the hip-to-ankle line with
+    its forward lean removed, keeping the legs' natural splay; the foot is turned back so the
+    sole stays level. Knee angle 0 is then a straight knee."""
+    index = {name: i for i, name in enumerate(JOINTS)}
+    for side in "LR":
+        hip, knee, ankle, toe = (index[f"{side}_{n}"] for n in ("Hip", "Knee", "Ankle", "Toe"))
+        line = joints[ankle] - joints[hip]
+        line[1] = 0.0
+        line /= np.linalg.norm(line)
+        net = Rotation.identity()
+        for seg, below in ((hip, [hip, knee, ankle, toe]), (knee, [knee, ankle, toe])):
+            pivot = joints[seg].copy()
+            child = knee if seg == hip else ankle
+            rot = _align(joints[child] - pivot, line)
+            _turn(points, joints, below, pivot, rot)
+            net = rot * net
+        _turn(points, joints, [ankle, toe], joints[ankle].copy(), net.inv())
 
 
 def _flatten_soles(points: list[np.ndarray]) -> float:
@@ -160,6 +186,7 @@ def _segmented(phenotype_items: tuple[tuple[str, float], ...]) -> SegmentedBody:
     seg = _segment_of_vertex()
     points = [vertices[seg == i].copy() for i in range(len(JOINTS))]
     _t_pose_arms(points, joints)
+    _straighten_legs(points, joints)
     sole = _flatten_soles(points)
     offset = np.array([0.0, 0.0, -sole])
     points = [p + offset for p in points]

@@ -63,7 +63,7 @@ def humanoid_xml(design: Design, geometry: BodyGeometry, *,
         '  <compiler angle="radian" autolimits="true"'
         + (f' meshdir={quoteattr(meshdir)}' if meshdir else "") + "/>",
         f'  <option timestep="{TIMESTEP_S:.10g}" integrator="implicitfast"/>',
-        '  <visual><global offwidth="1280" offheight="960"/></visual>',
+        '  <visual><global offwidth="1280" offheight="960"/><headlight ambient="0.35 0.35 0.35" diffuse="0.6 0.6 0.6" specular="0.1 0.1 0.1"/></visual>',
         "  <default>",
         '    <geom type="mesh" contype="1" conaffinity="1" condim="3" friction="1 0.005 0.0001"'
         ' rgba="0.80 0.62 0.52 1"/>',
@@ -71,7 +71,9 @@ def humanoid_xml(design: Design, geometry: BodyGeometry, *,
         "  </default>",
         "  <asset>",
         '    <texture name="grid" type="2d" builtin="checker" width="512" height="512"'
-        ' rgb1="0.20 0.30 0.40" rgb2="0.10 0.20 0.30"/>',
+        ' rgb1="0.35 0.40 0.45" rgb2="0.25 0.30 0.35"/>',
+        '    <texture name="sky" type="skybox" builtin="gradient" width="256" height="256"'
+        ' rgb1="0.55 0.65 0.75" rgb2="0.15 0.15 0.20"/>',
         '    <material name="grid" texture="grid" texrepeat="8 8" reflectance="0.1"/>',
     ]
     lines += [f'    <mesh name="{n}" file="{mesh_file(n)}"/>' for n in JOINTS]

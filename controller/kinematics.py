@@ -1,0 +1,141 @@
+"""A clip played kinematically on a body: joint positions, hinge angles (qpos), ground contact.
+
+Our skeleton's body frames are world-aligned in the T-pose, so a joint's world position is
+x_i = x_parent + G_parent (J_i - J_parent), with G the global rotations and J the body's rest
+joints; MuJoCo's own kinematics of ``clip_qpos`` gives the same (a test checks it).
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from bodies import Humanoid
+from bodies.skeleton import HINGE_ORDER, JOINTS, PARENTS, hinge_names, limits_rad
+from controller.clip import Clip
+
+FOOT_SEGMENTS = ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe")
+
+
+def leg_length(joints: np.ndarray) -> float:
+    """Hip-to-knee plus knee-to-ankle of the left leg, metres, from (24, 3) joint positions."""
+    j = {n: joints[JOINTS.index(n)] for n in ("L_Hip", "L_Knee", "L_Ankle")}
+    return float(np.linalg.norm(j["L_Knee"] - j["L_Hip"]) + np.linalg.norm(j["L_Ankle"] - j["L_Knee"]))
+
+
+def global_matrices(rot: np.ndarray) -> np.ndarray:
+    """(T, 24, 3, 3) world rotation of every body from local quaternions (T, 24, 4) w-first."""
+    T = rot.shape[0]
+    local = Rotation.from_quat(rot.reshape(-1, 4), scalar_first=True).as_matrix().reshape(T, len(JOINTS), 3, 3)
+    out = np.empty_like(local)
+    out[:, 0] = local[:, 0]
+    for i in range(1, len(JOINTS)):
+        out[:, i] = out[:, PARENTS[i]] @ local[:, i]
+    return out
+
+
+def joint_positions(clip: Clip, humanoid: Humanoid, *, globals_: np.ndarray | None = None) -> np.ndarray:
+    """(T, 24, 3) world positions of the joints, metres, with the clip's root path as stored."""
+    G = global_matrices(clip.rot) if globals_ is None else globals_
+    rest = humanoid.geometry.joints
+    pos = np.empty((clip.n_frames, len(JOINTS), 3))
+    pos[:, 0] = clip.root_pos
+    for i in range(1, len(JOINTS)):
+        p = PARENTS[i]
+        pos[:, i] = pos[:, p] + G[:, p] @ (rest[i] - rest[p])
+    return pos
+
+
+def lowest_points(clip: Clip, humanoid: Humanoid, *, segments: tuple[str, ...] | None = None) -> np.ndarray:
+    """(T,) height of the lowest hull vertex per frame, over ``segments`` (default: all), m."""
+    G = global_matrices(clip.rot)
+    pos = joint_positions(clip, humanoid, globals_=G)
+    names = JOINTS if segments is None else segments
+    low = np.full(clip.n_frames, np.inf)
+    for name in names:
+        i = JOINTS.index(name)
+        local = humanoid.geometry.hulls[i].vertices - humanoid.geometry.joints[i]
+        z = pos[:, i, 2:3] + np.einsum("tk,vk->tv", G[:, i, 2, :], local)
+        low = np.minimum(low, z.min(axis=1))
+    return low
+
+
+def ground(clip: Clip, humanoid: Humanoid) -> Clip:
+    """Lift or lower the clip so that its lowest point over all frames touches z = 0."""
+    shift = float(lowest_points(clip, humanoid).min())
+    return replace(clip, root_pos=clip.root_pos - np.array([0.0, 0.0, shift]), meta=dict(clip.meta))
+
+
+def fit_to_body(clip: Clip, humanoid: Humanoid) -> Clip:
+    """The clip for another body: root path scaled by the ratio of leg lengths (so strides
+    keep their meaning), then grounded on that body's hulls."""
+    body_leg = leg_length(humanoid.geometry.joints)
+    ratio = body_leg / clip.leg_length if clip.leg_length > 0 else 1.0
+    start = clip.root_pos[0] * np.array([1.0, 1.0, 0.0])
+    scaled = replace(clip, root_pos=start + (clip.root_pos - start) * ratio, leg_length=body_leg,
+                     meta=dict(clip.meta))
+    return ground(scaled, humanoid)
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _euler_in_limits(rot: Rotation, joint: str) -> np.ndarray:
+    """(T, 3) hinge angles of ``joint`` in its hinge order: of the two Euler solutions of each
+    rotation, (a, b, c) and (a + pi, pi - b, c + pi), the one that leaves the joint's limits
+    least (then the one nearer the previous frame), then unwrapped over time."""
+    order = HINGE_ORDER[joint]
+    with np.errstate(all="ignore"):
+        first = rot.as_euler(order.upper())
+    second = _wrap(first + np.array([np.pi, 0.0, np.pi]))
+    second[:, 1] = _wrap(np.pi - first[:, 1])
+    lim = limits_rad(joint)
+    lo = np.array([lim[a][0] for a in order])
+    hi = np.array([lim[a][1] for a in order])
+
+    def excess(e):
+        return (np.maximum(lo - e, 0) + np.maximum(e - hi, 0)).sum(axis=1)
+
+    ex1, ex2 = excess(first), excess(second)
+    out = np.where((ex2 < ex1 - 1e-9)[:, None], second, first)
+    tie = np.abs(ex1 - ex2) <= 1e-9
+    for t in np.flatnonzero(tie)[np.flatnonzero(tie) > 0]:
+        prev = out[t - 1]
+        if np.abs(_wrap(second[t] - prev)).sum() < np.abs(_wrap(first[t] - prev)).sum():
+            out[t] = second[t]
+    return np.unwrap(out, axis=0)
+
+
+def hinge_angles(clip: Clip) -> dict[str, np.ndarray]:
+    """Per hinge name (``L_Knee_x``...), its angle over time, radians: each local rotation
+    split into rotations about the joint's hinges in their order (see ``_euler_in_limits``)."""
+    out = {}
+    for i, joint in enumerate(JOINTS[1:], start=1):
+        euler = _euler_in_limits(clip.rotations(i), joint)
+        for k, hinge in enumerate(hinge_names(joint)):
+            out[hinge] = euler[:, k]
+    return out
+
+
+def clip_qpos(clip: Clip, humanoid: Humanoid) -> np.ndarray:
+    """(T, nq) MuJoCo positions that pose ``humanoid`` as the clip does."""
+    m = humanoid.model
+    qpos = np.tile(m.qpos0, (clip.n_frames, 1))
+    root = m.joint("root").qposadr[0]
+    qpos[:, root:root + 3] = clip.root_pos
+    qpos[:, root + 3:root + 7] = clip.rot[:, 0]
+    for hinge, angle in hinge_angles(clip).items():
+        qpos[:, m.joint(hinge).qposadr[0]] = angle
+    return qpos
+
+
+def limit_violations(clip: Clip, humanoid: Humanoid, *, tolerance_rad: float = 0.0) -> dict[str, np.ndarray]:
+    """Per hinge, a (T,) mask of frames where its angle leaves the body's joint range."""
+    m = humanoid.model
+    out = {}
+    for hinge, angle in hinge_angles(clip).items():
+        lo, hi = m.jnt_range[m.joint(hinge).id]
+        out[hinge] = (angle < lo - tolerance_rad) | (angle > hi + tolerance_rad)
+    return out
