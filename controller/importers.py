@@ -16,10 +16,11 @@ import numpy as np
 from bodies import Humanoid
 from controller.categories import category_for, cmu_fps
 from controller.clip import CONTROL_FPS, Clip, resample
-from controller.retarget import retarget
+from controller.kinematics import ground
+from controller.retarget import default_body, retarget
 from controller.source import MotionFormatError, NotMotionFile, SourceMotion
 
-IMPORTER_VERSION = 1
+IMPORTER_VERSION = 2
 """Bumped whenever an importer changes, so cached clips are re-imported."""
 
 MOTION_SUFFIXES = (".txt", ".json", ".bvh", ".amc", ".npz")
@@ -101,6 +102,7 @@ def import_clip(path: str | Path, *, options: ImportOptions = ImportOptions(),
     if not np.isfinite(fps) or fps <= 0:
         raise MotionFormatError(path, f"frame rate {fps!r} is not positive")
     motion.fps = float(fps)
+    body = default_body() if body is None else body
     clip = retarget(motion, category=category_for(motion.name, hint=motion.category_hint), body=body)
-    clip = resample(clip, CONTROL_FPS)
+    clip = ground(resample(clip, CONTROL_FPS), body)  # resampling can move the lowest point
     return replace(clip, source_fps=float(fps), meta={**clip.meta, "format": motion.fmt})

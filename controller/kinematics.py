@@ -16,6 +16,10 @@ from bodies.skeleton import HINGE_ORDER, JOINTS, PARENTS, hinge_names, limits_ra
 from controller.clip import Clip
 
 FOOT_SEGMENTS = ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe")
+GROUNDING_SEGMENTS = tuple(n for n in JOINTS if not n.endswith(("_Wrist", "_Hand")))
+"""What a clip is grounded on: everything but the hands, whose pose many sources lack (a
+DeepMimic wrist is fixed, so in a cartwheel our fingers point into the floor instead of
+resting flat)."""
 
 
 def leg_length(joints: np.ndarray) -> float:
@@ -62,8 +66,9 @@ def lowest_points(clip: Clip, humanoid: Humanoid, *, segments: tuple[str, ...] |
 
 
 def ground(clip: Clip, humanoid: Humanoid) -> Clip:
-    """Lift or lower the clip so that its lowest point over all frames touches z = 0."""
-    shift = float(lowest_points(clip, humanoid).min())
+    """Lift or lower the clip so that its lowest point over all frames (``GROUNDING_SEGMENTS``)
+    touches z = 0."""
+    shift = float(lowest_points(clip, humanoid, segments=GROUNDING_SEGMENTS).min())
     return replace(clip, root_pos=clip.root_pos - np.array([0.0, 0.0, shift]), meta=dict(clip.meta))
 
 

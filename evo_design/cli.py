@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -48,6 +49,80 @@ def cmd_design(args: argparse.Namespace) -> int:
     return 0
 
 
+def _motion_errors():
+    from controller.render import RenderError
+    from controller.source import MotionFormatError
+    return (MotionFormatError, RenderError, KeyError, FileNotFoundError)
+
+
+def cmd_motion_import(args: argparse.Namespace) -> int:
+    from controller.importers import ImportOptions
+    from controller.library import import_paths
+
+    report = import_paths(args.paths, options=ImportOptions(fps=args.fps, asf=args.asf),
+                          cache=None if args.no_cache else args.cache, jobs=args.jobs,
+                          progress=sys.stderr.isatty())
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    clips = report.clips
+    if args.mirror:
+        from controller.clip import mirror
+        clips = clips + [mirror(c) for c in clips]
+    for clip in clips:
+        clip.save(out / f"{clip.name}.npz")
+    for path, message in report.failed:
+        print(f"failed: {message}", file=sys.stderr)
+    summary = report.summary()
+    summary["written"] = len(clips)
+    print(json.dumps(summary))
+    return 0
+
+
+def _library(path: str | None, mirror: bool):
+    from controller.library import MotionLibrary
+
+    library, report = MotionLibrary.load(None if path is None else [path], mirrored=mirror)
+    for _, message in report.failed:
+        print(f"failed: {message}", file=sys.stderr)
+    return library, report
+
+
+def cmd_motion_list(args: argparse.Namespace) -> int:
+    library, report = _library(args.dir, args.mirror)
+    print(f"{'clip':44s} {'category':12s} {'frames':>6s} {'seconds':>8s}  split")
+    for name in library.names():
+        c = library[name]
+        print(f"{name:44s} {c.category:12s} {c.n_frames:6d} {c.seconds:8.2f}  {library.split[name]}")
+    print(json.dumps({"clips": len(library), "failed": len(report.failed),
+                      "skipped": len(report.skipped), "categories": {k: len(v) for k, v in library.categories().items()}}))
+    return 0
+
+
+def resolve_clip(spec: str, *, library_dir: str | None = None):
+    """A clip from a motion or clip file path, or a name in a library (default: built-in)."""
+    from controller.importers import import_clip
+    from controller.library import MotionLibrary, base_name
+    from controller.clip import mirror
+
+    if Path(spec).is_file():
+        return import_clip(spec)
+    library, _ = MotionLibrary.load(None if library_dir is None else [library_dir])
+    if spec.endswith("_mirror"):
+        return mirror(library[base_name(spec)])
+    return library[spec]
+
+
+def cmd_motion_preview(args: argparse.Namespace) -> int:
+    from controller.render import save_preview
+    from controller.retarget import default_body
+
+    clip = resolve_clip(args.clip, library_dir=args.library)
+    path = save_preview(clip, default_body(), args.out)
+    print(json.dumps({"clip": clip.name, "category": clip.category, "frames": clip.n_frames,
+                      "out": str(path)}))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="evo-design", formatter_class=_Formatter,
@@ -80,16 +155,63 @@ def build_parser() -> argparse.ArgumentParser:
     design.add_argument("--symmetric", action="store_true",
                         help="for `random`: tie every right-side field to its left twin")
     design.set_defaults(func=cmd_design)
+
+    motion = sub.add_parser("motion", formatter_class=_Formatter,
+                            help="import, list and preview motion clips",
+                            description="Motion clips: DeepMimic JSON, BVH, ASF/AMC and AMASS .npz, "
+                                        "retargeted onto the 24-joint skeleton at 30 Hz.")
+    msub = motion.add_subparsers(dest="motion_command", required=True, metavar="ACTION")
+    imp = msub.add_parser("import", formatter_class=_Formatter, help="import motion files",
+                          description="Import files, folders (recursively) or index files (.list: "
+                                      "one path a line) and write one .npz per clip to DIR. Broken "
+                                      "files are reported and the rest go on; files that are not "
+                                      "motion are skipped. The last stdout line is a JSON object "
+                                      "with imported, failed, skipped and categories.")
+    imp.add_argument("paths", nargs="+", metavar="PATH")
+    imp.add_argument("--out", required=True, metavar="DIR")
+    imp.add_argument("--fps", type=float, default=None,
+                     help="capture rate to use instead of the file's (default: the file's own, or "
+                          "the CMU table's for files named like CMU trials)")
+    imp.add_argument("--asf", default=None, metavar="FILE",
+                     help="skeleton for AMC files (default: found by subject/actor name)")
+    imp.add_argument("--mirror", action="store_true", help="also write left-right mirrored copies")
+    imp.add_argument("--jobs", type=int, default=2, help="worker processes")
+    imp.add_argument("--cache", default=str(Path.home() / ".cache" / "evo-design" / "clips"),
+                     help="cache of imported clips")
+    imp.add_argument("--no-cache", action="store_true", help="import afresh, write no cache")
+    imp.set_defaults(func=cmd_motion_import)
+
+    lst = msub.add_parser("list", formatter_class=_Formatter, help="list clips",
+                          description="List clips with category, frames, seconds and split; DIR "
+                                      "holds motion files or imported clips (default: the "
+                                      "built-in DeepMimic clips).")
+    lst.add_argument("dir", nargs="?", default=None, metavar="DIR")
+    lst.add_argument("--mirror", action="store_true", help="include mirrored copies")
+    lst.set_defaults(func=cmd_motion_list)
+
+    prev = msub.add_parser("preview", formatter_class=_Formatter, help="render a clip",
+                           description="Render CLIP played kinematically on the default body: a "
+                                       "PNG strip of frames or an MP4 video. CLIP is a motion or "
+                                       "clip file, or a clip name as `motion list` shows it.")
+    prev.add_argument("clip", metavar="CLIP")
+    prev.add_argument("--out", required=True, metavar="FILE.png|FILE.mp4")
+    prev.add_argument("--library", default=None, metavar="DIR",
+                      help="where to look CLIP up by name (default: the built-in clips)")
+    prev.set_defaults(func=cmd_motion_preview)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    errors: tuple = (DesignError, BodyBuildError)
+    if args.command == "motion":
+        errors += _motion_errors()
     try:
         return args.func(args)
-    except (DesignError, BodyBuildError) as err:
-        print(f"evo-design {args.command}: error: {err}", file=sys.stderr)
+    except errors as err:
+        message = err.args[0] if isinstance(err, KeyError) and err.args else err
+        print(f"evo-design {args.command}: error: {message}", file=sys.stderr)
         return 2
 
 

@@ -1,0 +1,206 @@
+"""Clips: import, retargeting quality on real clips, kinematics against MuJoCo, mirroring,
+resampling, the AMASS layout, categories, split and the cache."""
+import json
+import shutil
+
+import mujoco
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from bodies import JOINTS, Design, build_humanoid
+from controller.amass import read_amass, write_amass
+from controller.clip import Clip, mirror, resample
+from controller.importers import ImportOptions, import_clip
+from controller.kinematics import clip_qpos, fit_to_body, hinge_angles, joint_positions, leg_length
+from controller.library import ClipCache, MotionLibrary, assign_splits, builtin_motion_files, import_paths
+from controller.motion_checks import check_clip
+from controller.retarget import default_body, retarget
+from controller.source import MotionFormatError
+from shared_data import SHARED_MOTIONS, requires_shared
+
+BUILTIN = {p.stem: p for p in builtin_motion_files()}
+
+
+@pytest.fixture(scope="module")
+def walk():
+    return import_clip(BUILTIN["humanoid3d_walk"])
+
+
+def test_builtin_clips_are_the_15_deepmimic_ones():
+    assert len(BUILTIN) == 15 and "humanoid3d_cartwheel" in BUILTIN
+
+
+def test_walk_moves_forward_at_walking_speed_on_level_feet(walk):
+    body = default_body()
+    check = check_clip(walk, body)
+    assert walk.fps == 30.0 and walk.category == "walk" and walk.source_fps == pytest.approx(30.0, rel=1e-3)
+    assert 1.0 <= check.root_speed_m_s <= 1.8
+    assert 0.8 <= check.pelvis_min_m and check.pelvis_max_m <= 1.1
+    assert check.stance_frames >= 20 and check.stance_foot_max_m <= 0.03
+    assert check.lowest_point_m == pytest.approx(0.0, abs=1e-9)
+    assert check.within_limits >= 0.99
+    # the walk goes the way the body faces: the feet point along the direction of travel
+    pos = joint_positions(walk, body)
+    travel = walk.root_pos[-1, :2] - walk.root_pos[0, :2]
+    toe_ahead = (pos[:, JOINTS.index("L_Toe")] - pos[:, JOINTS.index("L_Ankle")])[:, :2].mean(axis=0)
+    assert travel @ toe_ahead / (np.linalg.norm(travel) * np.linalg.norm(toe_ahead)) > 0.9
+
+
+def test_fk_matches_mujoco_kinematics(walk):
+    body = default_body()
+    m, d = body.model, mujoco.MjData(body.model)
+    qpos = clip_qpos(walk, body)
+    ours = joint_positions(walk, body)
+    for t in range(0, walk.n_frames, 5):
+        d.qpos[:] = qpos[t]
+        mujoco.mj_kinematics(m, d)
+        np.testing.assert_allclose(d.xpos[body.body_ids], ours[t], atol=1e-6)
+        G = Rotation.from_quat(d.xquat[body.body_ids], scalar_first=True)
+        ref = Rotation.from_quat(walk.rot[t, 0], scalar_first=True)
+        assert (G[0] * ref.inv()).magnitude() < 1e-6
+
+
+def test_knee_flexes_backwards_in_the_walk(walk):
+    knee = hinge_angles(walk)["L_Knee_x"]
+    assert knee.max() > np.deg2rad(40) and knee.min() > np.deg2rad(-1)
+
+
+def test_mirror_twice_is_identity_and_swaps_sides(walk):
+    m = mirror(walk)
+    assert m.name == "humanoid3d_walk_mirror" and m.mirrored
+    back = mirror(m)
+    assert back.name == walk.name and not back.mirrored
+    np.testing.assert_allclose(back.rot, walk.rot)
+    np.testing.assert_allclose(back.root_pos, walk.root_pos)
+    body = default_body()
+    a, b = joint_positions(walk, body), joint_positions(m, body)
+    flip = np.array([-1.0, 1.0, 1.0])
+    np.testing.assert_allclose(b[:, JOINTS.index("R_Ankle")], a[:, JOINTS.index("L_Ankle")] * flip, atol=1e-9)
+    np.testing.assert_allclose(b[:, JOINTS.index("Head")], a[:, JOINTS.index("Head")] * flip, atol=1e-9)
+
+
+def test_resample_keeps_frames_at_common_times_and_slerps_between(walk):
+    clip60 = resample(walk, 60.0)
+    assert clip60.n_frames == 2 * walk.n_frames - 1
+    back = resample(clip60, 30.0)
+    np.testing.assert_allclose(back.root_pos, walk.root_pos, atol=1e-9)
+    ang = (Rotation.from_quat(back.rot.reshape(-1, 4), scalar_first=True)
+           * Rotation.from_quat(walk.rot.reshape(-1, 4), scalar_first=True).inv()).magnitude()
+    assert ang.max() < 1e-9
+    mid = Rotation.from_quat(clip60.rot[1, 4], scalar_first=True)
+    a, b = (Rotation.from_quat(walk.rot[k, 4], scalar_first=True) for k in (0, 1))
+    halfway = a * Rotation.from_rotvec((a.inv() * b).as_rotvec() / 2)
+    assert (mid * halfway.inv()).magnitude() < 1e-9
+
+
+def test_clip_npz_round_trip(tmp_path, walk):
+    walk.save(tmp_path / "w.npz")
+    z = np.load(tmp_path / "w.npz")
+    assert {"name", "category", "fps", "root_pos", "rot"} <= set(z.files)
+    assert z["rot"].shape == (walk.n_frames, 24, 4)
+    back = Clip.load(tmp_path / "w.npz")
+    np.testing.assert_array_equal(back.rot, walk.rot)
+    assert (back.name, back.category, back.fps) == (walk.name, walk.category, walk.fps)
+
+
+def test_amass_layout_with_known_rotations(tmp_path):
+    T = 20
+    poses = np.zeros((T, 156))                  # SMPL-H: 52 joints x 3
+    poses[:, :3] = Rotation.from_euler("x", 90, degrees=True).as_rotvec()   # stand up in Z-up
+    poses[:, 3 * 4:3 * 4 + 3] = [0.6, 0.0, 0.0]                             # L_Knee +0.6 rad about x
+    poses[:, 3 * 16:3 * 16 + 3] = [0.0, 0.0, -1.2]                          # L_Shoulder down
+    trans = np.zeros((T, 3))
+    trans[:, 1] = -np.linspace(0.0, 1.9, T)                                 # 1 m/s along -Y, facing -Y
+    write_amass(tmp_path / "walkish.npz", poses=poses, trans=trans, fps=10.0)
+    motion = read_amass(tmp_path / "walkish.npz")
+    assert motion.fps == 10.0 and motion.up_axis == "z"
+    clip = resample(retarget(motion, category="test"), 30.0)
+    angles = hinge_angles(clip)
+    assert angles["L_Knee_x"] == pytest.approx(np.full(clip.n_frames, 0.6), abs=2e-3)
+    # SMPL's canonical axes conjugated into ours: -1.2 rad about canonical z (forward) lowers
+    # the left arm, which is +y (backward axis) in ours.
+    assert angles["L_Shoulder_y"] == pytest.approx(np.full(clip.n_frames, 1.2), abs=2e-3)
+    assert Rotation.from_quat(clip.rot[:, 0], scalar_first=True).magnitude().max() < 0.02
+    scale = leg_length(default_body().geometry.joints) / 0.78
+    speed = np.linalg.norm(clip.root_pos[-1, :2] - clip.root_pos[0, :2]) / clip.seconds
+    assert speed == pytest.approx(1.0 * scale, rel=1e-6)
+
+
+def test_amass_errors_name_the_file(tmp_path):
+    np.savez(tmp_path / "bad.npz", poses=np.zeros((5, 7)), trans=np.zeros((5, 3)), mocap_framerate=30.0)
+    with pytest.raises(MotionFormatError, match=r"bad\.npz.*'poses' has shape"):
+        read_amass(tmp_path / "bad.npz")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(MotionFormatError, match="junk.npz: not a readable"):
+        read_amass(tmp_path / "junk.npz")
+
+
+def test_fit_to_another_body_scales_strides(walk):
+    tall = build_humanoid(Design({"height": 1.2}))
+    fitted = fit_to_body(walk, tall)
+    base_stride = np.linalg.norm(walk.root_pos[-1, :2] - walk.root_pos[0, :2])
+    stride = np.linalg.norm(fitted.root_pos[-1, :2] - fitted.root_pos[0, :2])
+    assert stride / base_stride == pytest.approx(1.2, rel=1e-6)
+    assert check_clip(fitted, tall).lowest_point_m == pytest.approx(0.0, abs=1e-9)
+
+
+def test_split_is_stratified_deterministic_and_keeps_mirrors_together(walk):
+    clips = []
+    for cat, n in (("a", 30), ("b", 10), ("c", 3)):
+        clips += [Clip(name=f"{cat}{k}", category=cat, fps=30.0, root_pos=walk.root_pos[:2],
+                       rot=walk.rot[:2]) for k in range(n)]
+    clips += [mirror(c) for c in clips]
+    split = assign_splits(clips)
+    test = [n for n, s in split.items() if s == "test" and not n.endswith("_mirror")]
+    assert sum(n.startswith("a") for n in test) == 3 and sum(n.startswith("b") for n in test) == 1
+    assert not any(n.startswith("c") for n in test)
+    assert all(split[n + "_mirror"] == split[n] for n in split if not n.endswith("_mirror"))
+    assert assign_splits(list(reversed(clips))) == split
+
+
+def test_folder_import_reports_bad_files_and_skips_non_motion(tmp_path):
+    folder = tmp_path / "mix"
+    folder.mkdir()
+    shutil.copy(BUILTIN["humanoid3d_jump"], folder / "humanoid3d_jump.txt")  # a copy in tmp only
+    (folder / "README.md").write_text("about these clips")
+    (folder / "index.csv").write_text("a,b\n")
+    (folder / "humanoid3d_broken.txt").write_text('{"Frames": [[0.03, 1, 2]]}')
+    (folder / "notes.txt").write_text("plain notes")
+    report = import_paths([folder], cache=tmp_path / "cache")
+    s = report.summary()
+    assert (s["imported"], s["failed"], s["skipped"]) == (1, 1, 3)
+    assert "humanoid3d_broken.txt, frame 0: expected 44 values, got 3" in report.failed[0][1]
+
+
+def test_cache_hits_and_invalidates_on_change(tmp_path):
+    src = tmp_path / "humanoid3d_jump.txt"
+    shutil.copy(BUILTIN["humanoid3d_jump"], src)
+    cache = ClipCache(tmp_path / "cache")
+    first = cache.load(src, ImportOptions())
+    entries = list((tmp_path / "cache").glob("*.npz"))
+    assert len(entries) == 1
+    again = cache.load(src, ImportOptions())
+    np.testing.assert_array_equal(again.rot, first.rot)
+    data = json.loads(src.read_text())
+    data["Frames"] = data["Frames"][:-5]
+    src.write_text(json.dumps(data))
+    shorter = cache.load(src, ImportOptions())
+    assert len(list((tmp_path / "cache").glob("*.npz"))) == 2 and shorter.n_frames < first.n_frames
+
+
+def test_library_categories_and_lookup():
+    library, report = MotionLibrary.load(mirrored=True)
+    assert report.summary()["failed"] == 0 and len(library) == 30
+    assert set(library.categories()["kick"]) == {"humanoid3d_kick", "humanoid3d_spinkick",
+                                                 "humanoid3d_kick_mirror", "humanoid3d_spinkick_mirror"}
+    with pytest.raises(KeyError, match="no clip named 'humanoid3d_moonwalk'"):
+        library["humanoid3d_moonwalk"]
+
+
+@requires_shared
+def test_deepmimic_quaternions_are_normalised_on_load():
+    from controller.deepmimic import read_deepmimic
+    motion = read_deepmimic(SHARED_MOTIONS / "deepmimic" / "data" / "motions" / "humanoid3d_sideflip.txt")
+    norms = np.linalg.norm(motion.global_rotations, axis=-1)
+    np.testing.assert_allclose(norms, 1.0, atol=1e-9)
