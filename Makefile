@@ -11,6 +11,8 @@ DEMO_OUT ?= out/demo
 venv: $(STAMP)
 
 $(STAMP): setup.cfg pyproject.toml
+	# Offscreen rendering (motion previews) uses Mesa's EGL; install it where it is missing.
+	@ldconfig -p | grep -q 'libEGL.so.1' || { apt-get update -qq && apt-get install -y -qq libegl1 libgl1-mesa-dri; }
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch is pinned to the CPU build (torch==2.13.0) in setup.cfg; an unpinned torch pulls CUDA.

@@ -62,3 +62,26 @@ def test_help_says_what_and_defaults():
         text = run(*cmd).stdout
         assert "usage: evo-design" in text
     assert "default: the base design" in run("body", "--help").stdout
+
+
+def test_motion_import_list_and_preview(tmp_path):
+    from controller.library import builtin_motion_files
+    walk = next(p for p in builtin_motion_files() if p.stem == "humanoid3d_walk")
+    bad = tmp_path / "humanoid3d_bad.txt"
+    bad.write_text('{"Frames": [[1, 2]]}')
+    out = tmp_path / "clips"
+    proc = run("motion", "import", str(walk), str(bad), "--out", str(out), "--mirror", "--no-cache")
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert (summary["imported"], summary["failed"], summary["skipped"]) == (1, 1, 0)
+    assert summary["categories"] == {"walk": 1}
+    assert "humanoid3d_bad.txt, frame 0" in proc.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["humanoid3d_walk.npz", "humanoid3d_walk_mirror.npz"]
+    listing = run("motion", "list", str(out)).stdout
+    assert "humanoid3d_walk_mirror" in listing and "walk" in listing
+    png = tmp_path / "walk.png"
+    proc = run("motion", "preview", "humanoid3d_walk", "--out", str(png))
+    import imageio.v3 as iio
+    img = iio.imread(png)
+    assert img.shape[0] == 480 and img.shape[1] == 6 * 480
+    assert img.std() > 10  # a picture, not a blank frame
+    assert run("motion", "preview", "humanoid3d_nothing", "--out", str(png), check=False).returncode == 2
