@@ -88,9 +88,11 @@ def _wrap(a: np.ndarray) -> np.ndarray:
 
 
 def _euler_in_limits(rot: Rotation, joint: str) -> np.ndarray:
-    """(T, 3) hinge angles of ``joint`` in its hinge order: of the two Euler solutions of each
-    rotation, (a, b, c) and (a + pi, pi - b, c + pi), the one that leaves the joint's limits
-    least (then the one nearer the previous frame), then unwrapped over time."""
+    """(T, 3) hinge angles of ``joint`` in its hinge order, each in (-pi, pi]: of the two Euler
+    solutions of each rotation, (a, b, c) and (a + pi, pi - b, c + pi), the one that leaves the
+    joint's limits least, and on a tie the one nearer the previous frame. (No unwrapping: a
+    hinge cannot turn past half a turn inside its limits, and unwrapping across a switch of
+    solution would drift by whole turns.)"""
     order = HINGE_ORDER[joint]
     with np.errstate(all="ignore"):
         first = rot.as_euler(order.upper())
@@ -105,12 +107,12 @@ def _euler_in_limits(rot: Rotation, joint: str) -> np.ndarray:
 
     ex1, ex2 = excess(first), excess(second)
     out = np.where((ex2 < ex1 - 1e-9)[:, None], second, first)
-    tie = np.abs(ex1 - ex2) <= 1e-9
-    for t in np.flatnonzero(tie)[np.flatnonzero(tie) > 0]:
+    tie = np.flatnonzero(np.abs(ex1 - ex2) <= 1e-9)
+    for t in tie[tie > 0]:
         prev = out[t - 1]
         if np.abs(_wrap(second[t] - prev)).sum() < np.abs(_wrap(first[t] - prev)).sum():
             out[t] = second[t]
-    return np.unwrap(out, axis=0)
+    return out
 
 
 def hinge_angles(clip: Clip) -> dict[str, np.ndarray]:

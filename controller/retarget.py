@@ -26,7 +26,7 @@ from controller.clip import Clip, canonical_sign
 from controller.kinematics import ground, leg_length
 from controller.source import MotionFormatError, SourceMotion, source_fk
 
-RETARGET_VERSION = 2
+RETARGET_VERSION = 3
 """Bumped whenever the retargeting changes, so cached clips are re-imported."""
 
 _PRIMARY_CHILD = {"Pelvis": "Spine1", "Spine3": "Neck"}
@@ -56,6 +56,47 @@ def _frame(up: np.ndarray, left: np.ndarray) -> Rotation:
     rot, _ = Rotation.align_vectors(np.stack([up, left]), np.array([[0.0, 0, 1], [1.0, 0, 0]]),
                                     weights=[10.0, 1.0])
     return rot
+
+
+_FLEXION = {"L_Knee": (0, 0), "R_Knee": (0, 0), "L_Elbow": (2, 2), "R_Elbow": (2, 2)}
+"""Hinge-like joints: SMPL joint -> (our flexion axis index, unused); their flexion axis fixes
+the twist of the bone above and of their own bone."""
+_MIN_FLEXION_RAD = np.deg2rad(20.0)
+
+
+def _flexion_axes(D: dict[str, Rotation], a_root: Rotation) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """For the knees and elbows the source moves enough, (our flexion axis, the source's),
+    both in our rest body frame. A minimal rotation between bone directions leaves each bone's
+    twist free; sources disagree on it (an ASF's elbow hinge sits 30 deg off the vertical of
+    our T-pose), so the twist is taken where the source bends: the dominant axis of the joint's
+    rotation relative to its parent over the clip. Returned for the joint and for its parent."""
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for joint, (axis_index, _) in _FLEXION.items():
+        parent = JOINTS[PARENTS[JOINTS.index(joint)]]
+        if joint not in D or parent not in D:
+            continue
+        rv = (D[parent].inv() * D[joint]).as_rotvec()
+        if np.percentile(np.linalg.norm(rv, axis=1), 90) < _MIN_FLEXION_RAD:
+            continue
+        _, _, vt = np.linalg.svd(rv, full_matrices=False)
+        theirs = a_root.inv().apply(vt[0])
+        ours = np.eye(3)[axis_index]
+        out[joint] = (ours, theirs)
+        out.setdefault(parent, (ours, theirs))
+    return out
+
+
+_TWIST_FLIP = ("L_Wrist", "R_Wrist")
+"""Segments whose rest twist is chosen from the data in steps of 180 deg: some sources' hand
+frames sit half a turn from their forearm's (HDM05's left wrist twists 160-220 deg in every
+clip, its right one 0-15 deg); the half turn that keeps the clip's median twist within 90 deg
+of the forearm's is taken."""
+
+
+def _twist(rot: Rotation, axis: np.ndarray) -> np.ndarray:
+    """Angle (rad) of the twist part of each rotation about ``axis`` (swing-twist split)."""
+    q = rot.as_quat()  # x, y, z, w
+    return 2.0 * np.arctan2(q[:, :3] @ axis, q[:, 3])
 
 
 def _ancestor_alignment(aligned: dict[str, Rotation], i: int) -> Rotation:
@@ -90,6 +131,7 @@ def retarget(motion: SourceMotion, *, category: str, body: Humanoid | None = Non
     # D_j(t) in our world axes for each mapped source joint.
     D = {ours: W * Rotation.from_quat(motion.global_rotations[:, k]) * W.inv() for ours, k in smap.items()}
 
+    hinge_axes = _flexion_axes(D, a_root)
     aligned: dict[str, Rotation] = {}
     G = [None] * len(JOINTS)
     for i, joint in enumerate(JOINTS):
@@ -108,8 +150,21 @@ def retarget(motion: SourceMotion, *, category: str, body: Humanoid | None = Non
                 b = _ancestor_alignment(aligned, i)
             else:
                 b, _ = Rotation.align_vectors(theirs[None], ours[None])
-        aligned[joint] = b
+                hinge = hinge_axes.get(joint)
+                if hinge is not None:
+                    ours_axis, theirs_axis = hinge
+                    if b.apply(ours_axis) @ theirs_axis < 0:
+                        theirs_axis = -theirs_axis
+                    b, _ = Rotation.align_vectors(np.stack([theirs, theirs_axis]),
+                                                  np.stack([ours, ours_axis]), weights=[100.0, 1.0])
         G[i] = D[joint] * a_root * b
+        if joint in _TWIST_FLIP and target is not None:
+            axis = rest_ours[JOINTS.index(target)] - rest_ours[i]
+            axis /= np.linalg.norm(axis)
+            if np.median(np.abs(_twist(G[PARENTS[i]].inv() * G[i], axis))) > np.pi / 2:
+                b = b * Rotation.from_rotvec(np.pi * axis)
+                G[i] = D[joint] * a_root * b
+        aligned[joint] = b
 
     rot = np.empty((T, len(JOINTS), 4))
     rot[:, 0] = G[0].as_quat(scalar_first=True)
