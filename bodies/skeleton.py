@@ -100,22 +100,25 @@ ARM_CHAINS: dict[str, tuple[str, ...]] = {
 #   +x at knee/ankle/toe flexes (foot or toes move back/down); +x at hip swings the leg back;
 #   +x at spine/neck/head bends forward; left shoulder +y lowers the arm, -z swings it forward;
 #   left elbow -z flexes (forearm forward); left wrist +y flexes the palm down.
+# Ranges are human (a trained dancer's or acrobat's where the mocap needs it): the knee allows
+# 5 deg of the usual hyperextension; the wrist's twist is the forearm's pronation/supination,
+# which rigid segments put at the wrist (as the ASF and CMU skeletons do).
 # Twist about the bone comes last, so the singular pose is the bone lying along the first axis.
 _LIMITS_LEFT_AND_MID: dict[str, tuple[str, dict[str, tuple[float, float]]]] = {
-    "L_Hip": ("xyz", {"x": (-150, 50), "y": (-80, 35), "z": (-60, 60)}),
-    "L_Knee": ("xyz", {"x": (0, 150), "y": (-10, 10), "z": (-25, 25)}),
-    "L_Ankle": ("xyz", {"x": (-35, 55), "y": (-35, 35), "z": (-35, 35)}),
-    "L_Toe": ("xyz", {"x": (-60, 35), "y": (-10, 10), "z": (-15, 15)}),
-    "Spine1": ("xyz", {"x": (-40, 60), "y": (-40, 40), "z": (-40, 40)}),
-    "Spine2": ("xyz", {"x": (-40, 60), "y": (-40, 40), "z": (-40, 40)}),
-    "Spine3": ("xyz", {"x": (-40, 60), "y": (-40, 40), "z": (-40, 40)}),
-    "Neck": ("xyz", {"x": (-50, 60), "y": (-45, 45), "z": (-60, 60)}),
-    "Head": ("xyz", {"x": (-40, 45), "y": (-35, 35), "z": (-50, 50)}),
+    "L_Hip": ("xyz", {"x": (-150, 50), "y": (-110, 35), "z": (-60, 60)}),
+    "L_Knee": ("xyz", {"x": (-5, 155), "y": (-10, 10), "z": (-25, 25)}),
+    "L_Ankle": ("xyz", {"x": (-50, 60), "y": (-35, 35), "z": (-45, 45)}),
+    "L_Toe": ("xyz", {"x": (-60, 50), "y": (-10, 10), "z": (-20, 20)}),
+    "Spine1": ("xyz", {"x": (-45, 75), "y": (-40, 40), "z": (-40, 40)}),
+    "Spine2": ("xyz", {"x": (-45, 75), "y": (-40, 40), "z": (-40, 40)}),
+    "Spine3": ("xyz", {"x": (-45, 75), "y": (-40, 40), "z": (-40, 40)}),
+    "Neck": ("xyz", {"x": (-50, 60), "y": (-45, 45), "z": (-80, 80)}),
+    "Head": ("xyz", {"x": (-45, 60), "y": (-40, 40), "z": (-50, 50)}),
     "L_Collar": ("yzx", {"x": (-15, 15), "y": (-35, 15), "z": (-30, 25)}),
-    "L_Shoulder": ("yzx", {"x": (-100, 100), "y": (-110, 105), "z": (-95, 70)}),
-    "L_Elbow": ("zyx", {"x": (-90, 90), "y": (-10, 10), "z": (-150, 0)}),
-    "L_Wrist": ("yzx", {"x": (-45, 45), "y": (-70, 80), "z": (-30, 30)}),
-    "L_Hand": ("yzx", {"x": (-15, 15), "y": (-40, 90), "z": (-15, 15)}),
+    "L_Shoulder": ("yzx", {"x": (-110, 110), "y": (-120, 140), "z": (-135, 70)}),
+    "L_Elbow": ("zyx", {"x": (-90, 90), "y": (-10, 10), "z": (-160, 0)}),
+    "L_Wrist": ("yzx", {"x": (-90, 90), "y": (-70, 80), "z": (-30, 30)}),
+    "L_Hand": ("yzx", {"x": (-30, 30), "y": (-70, 90), "z": (-30, 30)}),
 }
 
 

@@ -16,11 +16,12 @@ import numpy as np
 from bodies import Humanoid
 from controller.categories import category_for, cmu_fps
 from controller.clip import CONTROL_FPS, Clip, resample
+from controller.contacts import plant_feet
 from controller.kinematics import ground
 from controller.retarget import default_body, retarget
 from controller.source import MotionFormatError, NotMotionFile, SourceMotion
 
-IMPORTER_VERSION = 2
+IMPORTER_VERSION = 5
 """Bumped whenever an importer changes, so cached clips are re-imported."""
 
 MOTION_SUFFIXES = (".txt", ".json", ".bvh", ".amc", ".npz")
@@ -104,5 +105,6 @@ def import_clip(path: str | Path, *, options: ImportOptions = ImportOptions(),
     motion.fps = float(fps)
     body = default_body() if body is None else body
     clip = retarget(motion, category=category_for(motion.name, hint=motion.category_hint), body=body)
-    clip = ground(resample(clip, CONTROL_FPS), body)  # resampling can move the lowest point
+    # resampling can move the lowest point; then standing feet are put on the floor
+    clip = plant_feet(ground(resample(clip, CONTROL_FPS), body), body)
     return replace(clip, source_fps=float(fps), meta={**clip.meta, "format": motion.fmt})

@@ -16,10 +16,10 @@ from bodies.skeleton import HINGE_ORDER, JOINTS, PARENTS, hinge_names, limits_ra
 from controller.clip import Clip
 
 FOOT_SEGMENTS = ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe")
-GROUNDING_SEGMENTS = tuple(n for n in JOINTS if not n.endswith(("_Wrist", "_Hand")))
-"""What a clip is grounded on: everything but the hands, whose pose many sources lack (a
-DeepMimic wrist is fixed, so in a cartwheel our fingers point into the floor instead of
-resting flat)."""
+GROUNDING_SEGMENTS = FOOT_SEGMENTS
+"""What a clip is grounded on: its feet touch, and never pierce, the floor. Other segments may
+dip below it where our thicker limbs or longer fingers differ from the source's body (a
+DeepMimic wrist is fixed, so in a cartwheel our fingers point into the floor)."""
 
 
 def leg_length(joints: np.ndarray) -> float:
@@ -113,6 +113,17 @@ def _euler_in_limits(rot: Rotation, joint: str) -> np.ndarray:
         if np.abs(_wrap(second[t] - prev)).sum() < np.abs(_wrap(first[t] - prev)).sum():
             out[t] = second[t]
     return out
+
+
+def limit_excess(rot: Rotation, joint: str) -> np.ndarray:
+    """(T,) how far (rad, summed over the hinges) each rotation of ``joint`` lies outside its
+    limits, taking the better of the two Euler solutions."""
+    euler = _euler_in_limits(rot, joint)
+    lim = limits_rad(joint)
+    order = HINGE_ORDER[joint]
+    lo = np.array([lim[a][0] for a in order])
+    hi = np.array([lim[a][1] for a in order])
+    return (np.maximum(lo - euler, 0) + np.maximum(euler - hi, 0)).sum(axis=1)
 
 
 def hinge_angles(clip: Clip) -> dict[str, np.ndarray]:

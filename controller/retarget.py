@@ -23,10 +23,10 @@ from scipy.spatial.transform import Rotation
 from bodies import Design, Humanoid, build_humanoid
 from bodies.skeleton import JOINTS, PARENTS, children
 from controller.clip import Clip, canonical_sign
-from controller.kinematics import ground, leg_length
+from controller.kinematics import ground, leg_length, limit_excess
 from controller.source import MotionFormatError, SourceMotion, source_fk
 
-RETARGET_VERSION = 3
+RETARGET_VERSION = 5
 """Bumped whenever the retargeting changes, so cached clips are re-imported."""
 
 _PRIMARY_CHILD = {"Pelvis": "Spine1", "Spine3": "Neck"}
@@ -86,17 +86,34 @@ def _flexion_axes(D: dict[str, Rotation], a_root: Rotation) -> dict[str, tuple[n
     return out
 
 
-_TWIST_FLIP = ("L_Wrist", "R_Wrist")
-"""Segments whose rest twist is chosen from the data in steps of 180 deg: some sources' hand
-frames sit half a turn from their forearm's (HDM05's left wrist twists 160-220 deg in every
-clip, its right one 0-15 deg); the half turn that keeps the clip's median twist within 90 deg
-of the forearm's is taken."""
+_TWIST_SEARCH_DEG = {"L_Wrist": 180, "R_Wrist": 180, "L_Hand": 90, "R_Hand": 90,
+                     "L_Ankle": 30, "R_Ankle": 30}
+"""Segments whose rest twist about their bone is taken from the data: bone directions leave it
+free and sources disagree on it (HDM05's left wrist sits half a turn from its forearm in every
+clip, its right one does not; a foot's roll about its length is not in its direction). The
+twist, within this many degrees of the smallest alignment, that keeps the clip's rotations of
+the joint most inside the joint's limits is taken: the most anatomical reading of the source."""
+_TWIST_STEP_DEG = 10
 
 
-def _twist(rot: Rotation, axis: np.ndarray) -> np.ndarray:
-    """Angle (rad) of the twist part of each rotation about ``axis`` (swing-twist split)."""
-    q = rot.as_quat()  # x, y, z, w
-    return 2.0 * np.arctan2(q[:, :3] @ axis, q[:, 3])
+def _best_twist(joint: str, b: Rotation, d_a: Rotation, g_parent: Rotation,
+                rest_ours: np.ndarray, target: str | None) -> Rotation:
+    """``b`` turned about our bone of ``joint`` by the twist (see ``_TWIST_SEARCH_DEG``) that
+    minimises the joint's total limit excess over the clip; the smallest turn among ties."""
+    i = JOINTS.index(joint)
+    end = JOINTS.index(target) if target is not None else None
+    axis = rest_ours[end] - rest_ours[i] if end is not None else rest_ours[i] - rest_ours[PARENTS[i]]
+    axis = axis / np.linalg.norm(axis)
+    limit = _TWIST_SEARCH_DEG[joint]
+    steps = np.arange(-limit, limit + 1, _TWIST_STEP_DEG)
+    steps = steps[np.argsort(np.abs(steps), kind="stable")]
+    best, best_cost = b, np.inf
+    for deg in steps:
+        cand = b * Rotation.from_rotvec(np.deg2rad(deg) * axis)
+        cost = float(limit_excess(g_parent.inv() * d_a * cand, joint).sum())
+        if cost < best_cost - 1e-9:
+            best, best_cost = cand, cost
+    return best
 
 
 def _ancestor_alignment(aligned: dict[str, Rotation], i: int) -> Rotation:
@@ -158,12 +175,9 @@ def retarget(motion: SourceMotion, *, category: str, body: Humanoid | None = Non
                     b, _ = Rotation.align_vectors(np.stack([theirs, theirs_axis]),
                                                   np.stack([ours, ours_axis]), weights=[100.0, 1.0])
         G[i] = D[joint] * a_root * b
-        if joint in _TWIST_FLIP and target is not None:
-            axis = rest_ours[JOINTS.index(target)] - rest_ours[i]
-            axis /= np.linalg.norm(axis)
-            if np.median(np.abs(_twist(G[PARENTS[i]].inv() * G[i], axis))) > np.pi / 2:
-                b = b * Rotation.from_rotvec(np.pi * axis)
-                G[i] = D[joint] * a_root * b
+        if joint in _TWIST_SEARCH_DEG:
+            b = _best_twist(joint, b, D[joint] * a_root, G[PARENTS[i]], rest_ours, target)
+            G[i] = D[joint] * a_root * b
         aligned[joint] = b
 
     rot = np.empty((T, len(JOINTS), 4))

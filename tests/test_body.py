@@ -80,7 +80,7 @@ def test_knee_flexion_moves_the_ankle_back(base):
     moved = d.xpos[m.body("L_Ankle").id] - ankle0
     assert moved[1] > 0.1  # +Y is behind a body that faces -Y
     lo, hi = m.jnt_range[m.joint("L_Knee_x").id]
-    assert lo == 0.0 and hi > 2.0  # knees bend one way
+    assert lo == pytest.approx(np.deg2rad(-5.0)) and hi > 2.0  # one way, past 5 deg of hyperextension
     assert m.jnt_range[m.joint("L_Elbow_z").id][1] == 0.0 and m.jnt_range[m.joint("R_Elbow_z").id][0] == 0.0
 
 

@@ -204,3 +204,53 @@ def test_deepmimic_quaternions_are_normalised_on_load():
     motion = read_deepmimic(SHARED_MOTIONS / "deepmimic" / "data" / "motions" / "humanoid3d_sideflip.txt")
     norms = np.linalg.norm(motion.global_rotations, axis=-1)
     np.testing.assert_allclose(norms, 1.0, atol=1e-9)
+
+
+@requires_shared
+def test_every_shared_motion_file_imports(tmp_path):
+    report = import_paths([SHARED_MOTIONS], cache=tmp_path / "cache", jobs=2)
+    s = report.summary()
+    assert s["failed"] == 0, report.failed[:3]
+    assert s["imported"] == 277
+    assert s["categories"]["dance"] >= 17 and s["categories"]["cartwheel"] == 2
+    skipped = {p.rsplit("/", 1)[-1] for p, _ in report.skipped}
+    assert {"humanoid3d.txt", "cmu_index_with_fps.csv", "HDM_bd.asf", "README.md"} <= skipped
+
+
+@requires_shared
+def test_real_clips_from_three_formats_pass_the_quality_checks():
+    body = default_body()
+    walk = check_clip(import_clip(SHARED_MOTIONS / "cmu_bvh" / "samples" / "02_01.bvh"), body)
+    assert 1.0 <= walk.root_speed_m_s <= 1.8 and 0.8 <= walk.pelvis_min_m <= walk.pelvis_max_m <= 1.1
+    assert walk.within_limits >= 0.99 and walk.stance_frames > 40 and walk.stance_foot_max_m <= 0.03
+    jog = check_clip(import_clip(SHARED_MOTIONS / "hdm05" / "amc" / "HDM_mm_jogLeftCircle4StepsRstart_011_120.amc"), body)
+    assert jog.within_limits >= 0.99 and jog.stance_foot_max_m <= 0.03 and jog.root_speed_m_s > 1.2
+    for name in ("humanoid3d_cartwheel", "humanoid3d_crawl", "humanoid3d_walk"):
+        assert check_clip(import_clip(BUILTIN[name]), body).within_limits >= 0.99, name
+
+
+@requires_shared
+def test_a_hop_leaves_the_ground_and_comes_back():
+    from controller.contacts import foot_heights
+    clip = import_clip(SHARED_MOTIONS / "hdm05" / "amc" / "HDM_bd_hopBothLegs1hops_001_120.amc")
+    feet = foot_heights(clip, default_body())
+    low = np.minimum(feet["L"], feet["R"])
+    top = int(np.argmax(low))
+    assert low[top] > 0.15                          # both feet well clear of the floor
+    assert low[:top].min() < 0.03 and low[top:].min() < 0.03   # and on it before and after
+
+
+@requires_shared
+def test_salsa_takes_its_true_rate_from_the_cmu_table():
+    clip = import_clip(SHARED_MOTIONS / "cmu_bvh" / "salsa" / "60_01_scaled.bvh")
+    assert clip.source_fps == 60.0 and clip.category == "dance"
+    clip = import_clip(SHARED_MOTIONS / "cmu_amc" / "amc" / "88_01.amc")
+    assert clip.source_fps == 60.0 and clip.category == "flip"
+
+
+def test_fps_override(tmp_path):
+    src = BUILTIN["humanoid3d_walk"]
+    fast = import_clip(src, options=ImportOptions(fps=60.0))
+    normal = import_clip(src)
+    assert fast.source_fps == 60.0
+    assert fast.seconds == pytest.approx(normal.seconds / 2, abs=1 / 30)

@@ -1,0 +1,85 @@
+"""Foot contacts of a clip on a body: which frames a foot stands, and the ground correction
+that puts standing feet on the floor.
+
+A foot stands while its ankle moves slower than ``STANCE_SPEED_M_S`` for at least
+``STANCE_MIN_FRAMES`` frames in a row; in a frame where the lower foot stands, that foot should
+touch z = 0. Joint angles retargeted onto other proportions do not keep that by themselves
+(mocap floors drift too: CMU 02_01's rises 6 cm over the walk), so the root height is corrected
+frame by frame: by the standing foot's height where one stands within ``MAX_PLANT_M`` of the
+floor, interpolated in between, and never so far that a foot goes below the floor.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from bodies import Humanoid
+from bodies.skeleton import JOINTS
+from controller.clip import Clip
+from controller.kinematics import joint_positions, lowest_points
+
+STANCE_SPEED_M_S = 0.3
+STANCE_MIN_FRAMES = 3
+SMOOTH_FRAMES = 5
+MAX_PLANT_M = 0.15
+"""A standing foot higher than this above the floor stands on something else (a platform, a
+step): those frames keep their height."""
+"""Width of the moving average applied to the root correction (frames at 30 Hz)."""
+
+
+def _runs(mask: np.ndarray, min_len: int) -> np.ndarray:
+    """``mask`` with runs shorter than ``min_len`` cleared."""
+    out = np.zeros_like(mask)
+    start = None
+    for t, v in enumerate(np.append(mask, False)):
+        if v and start is None:
+            start = t
+        elif not v and start is not None:
+            if t - start >= min_len:
+                out[start:t] = True
+            start = None
+    return out
+
+
+def stance_masks(clip: Clip, humanoid: Humanoid) -> dict[str, np.ndarray]:
+    """Per side ("L", "R"), (T,) frames in which that foot's ankle stays put."""
+    pos = joint_positions(clip, humanoid)
+    out = {}
+    for side in "LR":
+        ankle = pos[:, JOINTS.index(f"{side}_Ankle")]
+        speed = np.linalg.norm(np.gradient(ankle, axis=0), axis=1) * clip.fps if clip.n_frames > 1 \
+            else np.zeros(1)
+        out[side] = _runs(speed < STANCE_SPEED_M_S, STANCE_MIN_FRAMES)
+    return out
+
+
+def foot_heights(clip: Clip, humanoid: Humanoid) -> dict[str, np.ndarray]:
+    """Per side, (T,) height of the foot's lowest point (ankle and toe hulls), metres."""
+    return {s: lowest_points(clip, humanoid, segments=(f"{s}_Ankle", f"{s}_Toe")) for s in "LR"}
+
+
+def standing_frames(clip: Clip, humanoid: Humanoid) -> tuple[np.ndarray, np.ndarray]:
+    """(T,) mask of frames in which the lower foot stands, and (T,) the lower foot's height."""
+    feet, stance = foot_heights(clip, humanoid), stance_masks(clip, humanoid)
+    left_lower = feet["L"] <= feet["R"]
+    return np.where(left_lower, stance["L"], stance["R"]), np.minimum(feet["L"], feet["R"])
+
+
+def plant_feet(clip: Clip, humanoid: Humanoid) -> Clip:
+    """The clip with its root height corrected so that standing feet touch the floor (see the
+    module docstring); a clip in which no foot ever stands is returned unchanged."""
+    standing, low = standing_frames(clip, humanoid)
+    standing &= low <= MAX_PLANT_M
+    if not standing.any():
+        return clip
+    t = np.arange(clip.n_frames)
+    offset = np.interp(t, t[standing], low[standing])
+    if clip.n_frames >= SMOOTH_FRAMES:
+        pad = SMOOTH_FRAMES // 2
+        padded = np.pad(offset, pad, mode="edge")
+        offset = np.convolve(padded, np.ones(SMOOTH_FRAMES) / SMOOTH_FRAMES, mode="valid")
+    offset = np.minimum(offset, low)  # never push a foot through the floor
+    root = clip.root_pos.copy()
+    root[:, 2] -= offset
+    return replace(clip, root_pos=root, meta=dict(clip.meta))
