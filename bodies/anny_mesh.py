@@ -53,17 +53,20 @@ def _cache_is_built() -> bool:
 
 
 @contextlib.contextmanager
-def _stdout_to_stderr():
-    """Anny's GPU-kernel library prints a banner on stdout at import; keep stdout for results."""
+def _quiet_stdout():
+    """Anny's GPU-kernel library (warp) prints a start-up banner on stdout when imported, and a
+    CUDA notice on a machine without a GPU; keep stdout for results."""
     sys.stdout.flush()
     saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
     try:
-        os.dup2(2, 1)
+        os.dup2(devnull, 1)
         yield
     finally:
         sys.stdout.flush()
         os.dup2(saved, 1)
         os.close(saved)
+        os.close(devnull)
 
 
 @functools.lru_cache(maxsize=1)
@@ -76,7 +79,7 @@ def anny_model():
             file=sys.stderr, flush=True,
         )
     start = time.perf_counter()
-    with _stdout_to_stderr():
+    with _quiet_stdout():
         import anny
         import torch
 

@@ -26,7 +26,7 @@ from controller.clip import Clip, canonical_sign
 from controller.kinematics import ground, leg_length, limit_excess
 from controller.source import MotionFormatError, SourceMotion, source_fk
 
-RETARGET_VERSION = 5
+RETARGET_VERSION = 7
 """Bumped whenever the retargeting changes, so cached clips are re-imported."""
 
 _PRIMARY_CHILD = {"Pelvis": "Spine1", "Spine3": "Neck"}
@@ -58,27 +58,34 @@ def _frame(up: np.ndarray, left: np.ndarray) -> Rotation:
     return rot
 
 
-_FLEXION = {"L_Knee": (0, 0), "R_Knee": (0, 0), "L_Elbow": (2, 2), "R_Elbow": (2, 2)}
-"""Hinge-like joints: SMPL joint -> (our flexion axis index, unused); their flexion axis fixes
-the twist of the bone above and of their own bone."""
+_FLEXION = {"L_Knee": 0, "R_Knee": 0, "L_Elbow": 2, "R_Elbow": 2}
+"""Hinge-like joints -> the index of our flexion axis (x, y, z); their flexion axis fixes the
+twist of the bone above and of their own bone."""
 _MIN_FLEXION_RAD = np.deg2rad(20.0)
+_AXIS_DOMINANCE = 1.5
+_MAX_HINGE_TWIST_RAD = np.deg2rad(90.0)
 
 
 def _flexion_axes(D: dict[str, Rotation], a_root: Rotation) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """For the knees and elbows the source moves enough, (our flexion axis, the source's),
+    """For the knees and elbows the source clearly bends, (our flexion axis, the source's),
     both in our rest body frame. A minimal rotation between bone directions leaves each bone's
     twist free; sources disagree on it (an ASF's elbow hinge sits 30 deg off the vertical of
     our T-pose), so the twist is taken where the source bends: the dominant axis of the joint's
-    rotation relative to its parent over the clip. Returned for the joint and for its parent."""
+    rotation relative to its parent over the clip. Only a clear hinge counts: bending past
+    ``_MIN_FLEXION_RAD`` in a tenth of the frames about one axis at least ``_AXIS_DOMINANCE``
+    times stronger than any other; otherwise the minimal rotation stands. Returned for the joint
+    and for its parent."""
     out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    for joint, (axis_index, _) in _FLEXION.items():
+    for joint, axis_index in _FLEXION.items():
         parent = JOINTS[PARENTS[JOINTS.index(joint)]]
         if joint not in D or parent not in D:
             continue
         rv = (D[parent].inv() * D[joint]).as_rotvec()
         if np.percentile(np.linalg.norm(rv, axis=1), 90) < _MIN_FLEXION_RAD:
             continue
-        _, _, vt = np.linalg.svd(rv, full_matrices=False)
+        _, sv, vt = np.linalg.svd(rv, full_matrices=False)
+        if sv[0] < _AXIS_DOMINANCE * sv[1]:
+            continue
         theirs = a_root.inv().apply(vt[0])
         ours = np.eye(3)[axis_index]
         out[joint] = (ours, theirs)
@@ -172,8 +179,10 @@ def retarget(motion: SourceMotion, *, category: str, body: Humanoid | None = Non
                     ours_axis, theirs_axis = hinge
                     if b.apply(ours_axis) @ theirs_axis < 0:
                         theirs_axis = -theirs_axis
-                    b, _ = Rotation.align_vectors(np.stack([theirs, theirs_axis]),
-                                                  np.stack([ours, ours_axis]), weights=[100.0, 1.0])
+                    hinged, _ = Rotation.align_vectors(np.stack([theirs, theirs_axis]),
+                                                       np.stack([ours, ours_axis]), weights=[100.0, 1.0])
+                    if (b.inv() * hinged).magnitude() <= _MAX_HINGE_TWIST_RAD:
+                        b = hinged
         G[i] = D[joint] * a_root * b
         if joint in _TWIST_SEARCH_DEG:
             b = _best_twist(joint, b, D[joint] * a_root, G[PARENTS[i]], rest_ours, target)

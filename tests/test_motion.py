@@ -254,3 +254,14 @@ def test_fps_override(tmp_path):
     normal = import_clip(src)
     assert fast.source_fps == 60.0
     assert fast.seconds == pytest.approx(normal.seconds / 2, abs=1 / 30)
+
+
+def test_index_file_lists_clips_relative_to_itself(tmp_path):
+    folder = tmp_path / "clips"
+    folder.mkdir()
+    for name in ("humanoid3d_walk", "humanoid3d_kick"):
+        shutil.copy(BUILTIN[name], folder / f"{name}.txt")
+    (tmp_path / "mine.list").write_text("# my clips\nclips/humanoid3d_walk.txt\nclips/humanoid3d_kick.txt  # a kick\n")
+    library, report = MotionLibrary.load([tmp_path / "mine.list"], cache=None)
+    assert sorted(library.clips) == ["humanoid3d_kick", "humanoid3d_walk"]
+    assert library.categories() == {"kick": ["humanoid3d_kick"], "walk": ["humanoid3d_walk"]}
