@@ -106,7 +106,7 @@ ARM_CHAINS: dict[str, tuple[str, ...]] = {
 # Twist about the bone comes last, so the singular pose is the bone lying along the first axis.
 _LIMITS_LEFT_AND_MID: dict[str, tuple[str, dict[str, tuple[float, float]]]] = {
     "L_Hip": ("xyz", {"x": (-150, 50), "y": (-110, 35), "z": (-60, 60)}),
-    "L_Knee": ("xyz", {"x": (-5, 155), "y": (-10, 10), "z": (-25, 25)}),
+    "L_Knee": ("xyz", {"x": (-5, 160), "y": (-10, 10), "z": (-25, 25)}),
     "L_Ankle": ("xyz", {"x": (-50, 60), "y": (-35, 35), "z": (-45, 45)}),
     "L_Toe": ("xyz", {"x": (-60, 50), "y": (-10, 10), "z": (-20, 20)}),
     "Spine1": ("xyz", {"x": (-45, 75), "y": (-40, 40), "z": (-40, 40)}),

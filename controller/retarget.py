@@ -26,7 +26,7 @@ from controller.clip import Clip, canonical_sign
 from controller.kinematics import ground, leg_length, limit_excess
 from controller.source import MotionFormatError, SourceMotion, source_fk
 
-RETARGET_VERSION = 7
+RETARGET_VERSION = 8
 """Bumped whenever the retargeting changes, so cached clips are re-imported."""
 
 _PRIMARY_CHILD = {"Pelvis": "Spine1", "Spine3": "Neck"}
@@ -94,7 +94,7 @@ def _flexion_axes(D: dict[str, Rotation], a_root: Rotation) -> dict[str, tuple[n
 
 
 _TWIST_SEARCH_DEG = {"L_Wrist": 180, "R_Wrist": 180, "L_Hand": 90, "R_Hand": 90,
-                     "L_Ankle": 30, "R_Ankle": 30}
+                     "L_Ankle": 180, "R_Ankle": 180}
 """Segments whose rest twist about their bone is taken from the data: bone directions leave it
 free and sources disagree on it (HDM05's left wrist sits half a turn from its forearm in every
 clip, its right one does not; a foot's roll about its length is not in its direction). The
