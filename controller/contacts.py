@@ -6,7 +6,8 @@ A foot stands while its ankle moves slower than ``STANCE_SPEED_M_S`` for at leas
 touch z = 0. Joint angles retargeted onto other proportions do not keep that by themselves
 (mocap floors drift too: CMU 02_01's rises 6 cm over the walk), so the root height is corrected
 frame by frame: by the standing foot's height where one stands within ``MAX_PLANT_M`` of the
-floor, interpolated in between, and never so far that a foot goes below the floor.
+floor, interpolated in between, and never so far that a foot, or a body lying on the floor,
+goes below it.
 """
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from controller.kinematics import joint_positions, lowest_points
 STANCE_SPEED_M_S = 0.3
 STANCE_MIN_FRAMES = 3
 SMOOTH_FRAMES = 5
+_BODY_WITHOUT_HANDS = tuple(n for n in JOINTS if not n.endswith(("_Wrist", "_Hand")))
 MAX_PLANT_M = 0.15
 """A standing foot higher than this above the floor stands on something else (a platform, a
 step): those frames keep their height."""
@@ -79,7 +81,10 @@ def plant_feet(clip: Clip, humanoid: Humanoid) -> Clip:
         pad = SMOOTH_FRAMES // 2
         padded = np.pad(offset, pad, mode="edge")
         offset = np.convolve(padded, np.ones(SMOOTH_FRAMES) / SMOOTH_FRAMES, mode="valid")
-    offset = np.minimum(offset, low)  # never push a foot through the floor
+    offset[standing] = low[standing]  # standing feet touch exactly; the rest is smoothed
+    # never push a foot, nor a body lying on the floor, through it (hands aside: see ground())
+    body = lowest_points(clip, humanoid, segments=_BODY_WITHOUT_HANDS)
+    offset = np.minimum(offset, np.minimum(low, body))
     root = clip.root_pos.copy()
     root[:, 2] -= offset
     return replace(clip, root_pos=root, meta=dict(clip.meta))
