@@ -103,9 +103,12 @@ ARM_CHAINS: dict[str, tuple[str, ...]] = {
 # Ranges are human (a trained dancer's or acrobat's where the mocap needs it): the knee allows
 # 5 deg of the usual hyperextension; the wrist's twist is the forearm's pronation/supination,
 # which rigid segments put at the wrist (as the ASF and CMU skeletons do).
-# Twist about the bone comes last, so the singular pose is the bone lying along the first axis.
+# The middle hinge is one whose range stays well inside +-90 deg (a knee's or hip's twist, an
+# ankle's roll), so the Euler singularity (middle angle +-90) lies outside the joint's range;
+# only the shoulder, whose range covers most of the sphere, cannot avoid it: there the twist
+# comes last and the singular pose is the arm pointing straight forward or back.
 _LIMITS_LEFT_AND_MID: dict[str, tuple[str, dict[str, tuple[float, float]]]] = {
-    "L_Hip": ("xyz", {"x": (-150, 50), "y": (-110, 35), "z": (-60, 60)}),
+    "L_Hip": ("xzy", {"x": (-150, 50), "y": (-110, 35), "z": (-60, 60)}),
     "L_Knee": ("xyz", {"x": (-5, 160), "y": (-10, 10), "z": (-25, 25)}),
     "L_Ankle": ("xyz", {"x": (-50, 60), "y": (-35, 35), "z": (-45, 45)}),
     "L_Toe": ("xyz", {"x": (-60, 50), "y": (-10, 10), "z": (-20, 20)}),

@@ -74,7 +74,8 @@ def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
 
 class ClipCache:
     """Imported clips as ``.npz``, keyed by the source bytes (and its ASF), the importer and
-    retargeter versions, the options and the base body, so any change re-imports."""
+    retargeter versions, the options, the base body and its hinge orders and limits, so any
+    change re-imports."""
 
     def __init__(self, root: str | Path | None = DEFAULT_CACHE) -> None:
         self.root = Path(root) if root else None
@@ -82,7 +83,12 @@ class ClipCache:
 
     def _key(self, path: Path, options: ImportOptions) -> str:
         if self._body_sig is None:
-            self._body_sig = hashlib.sha1(np.round(default_body().geometry.joints, 9).tobytes()).hexdigest()
+            from bodies.skeleton import HINGE_ORDER, JOINT_LIMITS_DEG
+            h = hashlib.sha1(np.round(default_body().geometry.joints, 9).tobytes())
+            # the retargeter reads the hinge orders and limits (the twists it picks)
+            h.update(repr(sorted(HINGE_ORDER.items())).encode())
+            h.update(repr(sorted(JOINT_LIMITS_DEG.items())).encode())
+            self._body_sig = h.hexdigest()
         h = hashlib.sha1()
         h.update(path.read_bytes())
         if path.suffix.lower() == ".amc":

@@ -5,7 +5,7 @@ import pytest
 
 from bodies import JOINTS, PARENTS, Design, build_humanoid
 from bodies.anny_mesh import anny_mesh_height
-from bodies.skeleton import ACTUATED_JOINTS, HINGE_ORDER, hinge_names
+from bodies.skeleton import ACTUATED_JOINTS, HINGE_ORDER, JOINT_LIMITS_DEG, hinge_names
 from physics_checks import hold_with_pd
 
 
@@ -84,14 +84,16 @@ def test_knee_flexion_moves_the_ankle_back(base):
     assert m.jnt_range[m.joint("L_Elbow_z").id][1] == 0.0 and m.jnt_range[m.joint("R_Elbow_z").id][0] == 0.0
 
 
-def test_hinge_orders_keep_twist_last():
-    twist = {"Hip": "z", "Knee": "z", "Ankle": "z", "Shoulder": "x", "Elbow": "x", "Wrist": "x",
-             "Collar": "x", "Spine1": "z", "Neck": "z", "Head": "z"}
+def test_hinge_orders_keep_gimbal_lock_outside_the_joint_range():
+    """Three hinges lock when the middle angle reaches +-90 deg: every joint but the shoulders
+    has a middle hinge whose range stays clear of it."""
     for joint, order in HINGE_ORDER.items():
-        key = joint[2:] if joint[:2] in ("L_", "R_") else joint
-        if key in twist:
-            assert order[-1] == twist[key], joint
         assert sorted(order) == ["x", "y", "z"]
+        lo, hi = JOINT_LIMITS_DEG[joint][order[1]]
+        if joint.endswith("_Shoulder"):
+            assert order[2] == "x"  # the arm's twist last: locked only pointing forward or back
+        else:
+            assert -80 <= lo and hi <= 80, joint
 
 
 def test_excludes_are_exactly_the_pairs_overlapping_at_rest(base):
