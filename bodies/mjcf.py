@@ -14,7 +14,6 @@ import numpy as np
 
 from bodies.design import Design
 from bodies.geometry import BodyGeometry
-from bodies.hulls import Hull
 from bodies.skeleton import (ARMATURE, AXES, BASE_GEAR, DAMPING, HINGE_ORDER, JOINTS, PARENTS,
                              hinge_names, limits_rad)
 

@@ -70,7 +70,7 @@ def cmd_motion_import(args: argparse.Namespace) -> int:
         clips = clips + [mirror(c) for c in clips]
     for clip in clips:
         clip.save(out / f"{clip.name}.npz")
-    for path, message in report.failed:
+    for _path, message in report.failed:
         print(f"failed: {message}", file=sys.stderr)
     summary = report.summary()
     summary["written"] = len(clips)

@@ -25,10 +25,11 @@ from bodies import Design, build_humanoid  # noqa: E402
 BUDGET_MS = 100.0
 
 
-def _time_ms(fn) -> float:
+def _timed(fn, *args):
+    """(result, milliseconds) of one call."""
     start = time.perf_counter()
-    fn()
-    return 1e3 * (time.perf_counter() - start)
+    out = fn(*args)
+    return out, 1e3 * (time.perf_counter() - start)
 
 
 def main() -> None:
@@ -46,15 +47,11 @@ def main() -> None:
     full, same_beta, compile_only = [], [], []
     for _ in range(args.n):
         d = Design.random(rng)
-        full.append(_time_ms(lambda: build_humanoid(d)))
+        full.append(_timed(build_humanoid, d)[1])
         keep = Design({**d.as_flat(), **{f"beta.{k}": v for k, v in base_beta.items()}})
-        h = None
-
-        def build_same():
-            nonlocal h
-            h = build_humanoid(keep)
-        same_beta.append(_time_ms(build_same))
-        compile_only.append(_time_ms(lambda: mujoco.MjModel.from_xml_string(h.xml, h.assets)))
+        h, ms = _timed(build_humanoid, keep)
+        same_beta.append(ms)
+        compile_only.append(_timed(mujoco.MjModel.from_xml_string, h.xml, h.assets)[1])
 
     ref = statistics.median(compile_only)
     rows = [("random design, new phenotype", statistics.median(full)),

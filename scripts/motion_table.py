@@ -46,7 +46,7 @@ def main() -> None:
     print(f"\n{len(rows)} clips imported, {len(report.failed)} failed, {len(report.skipped)} skipped")
     print(f"joint limits held in >= 99% of frames: {ok_limits}/{len(rows)}")
     print(f"stance foot within 3 cm of the ground: {ok_feet}/{with_stance} clips with stance frames")
-    for path, message in report.failed:
+    for _path, message in report.failed:
         print(f"failed: {message}")
     if args.jsonl:
         Path(args.jsonl).parent.mkdir(parents=True, exist_ok=True)
