@@ -51,9 +51,13 @@ for _s, _a in (("L", "l"), ("R", "r")):
         f"{_s}_Hip": f"{_a}femur", f"{_s}_Knee": f"{_a}tibia", f"{_s}_Ankle": f"{_a}foot",
         f"{_s}_Toe": f"{_a}toes", f"{_s}_Collar": f"{_a}clavicle",
         f"{_s}_Shoulder": f"{_a}humerus", f"{_s}_Elbow": f"{_a}radius",
-        f"{_s}_Wrist": f"{_a}wrist", f"{_s}_Hand": f"{_a}hand",
+        f"{_s}_Wrist": f"{_a}hand", f"{_s}_Hand": f"{_a}fingers",
     })
-"""SMPL joint -> Acclaim bone whose start is that joint (CMU and HDM05 share the names)."""
+"""SMPL joint -> Acclaim bone whose start is that joint (CMU and HDM05 share the names).
+The Acclaim hand is split three ways: ``lwrist`` carries only the forearm's twist (its one dof
+is ry), ``lhand`` the wrist's flexion and deviation (rx, rz), ``lfingers`` the fingers. SMPL's
+wrist is the first two, so it plays ``lhand`` (whose global rotation includes lwrist's twist;
+the wrist's hinges put the twist first), and SMPL's hand plays the fingers."""
 
 _DOFS = ("tx", "ty", "tz", "rx", "ry", "rz", "l")
 _ANGLE_UNITS = {"deg": "deg", "degree": "deg", "degrees": "deg",

@@ -514,6 +514,29 @@ def _first(candidates: list[int], test) -> int | None:
     return next((c for c in candidates if test(c)), None)
 
 
+def _wrist_at_finger_base(jidx: dict[str, int], data: "BvhData") -> dict[str, int]:
+    """CMU's BVH (converted from Acclaim) splits the wrist: ``LeftHand`` carries only the
+    forearm's twist, and a joint at the same point below it (``LeftFingerBase``, Acclaim's
+    ``lhand``) the wrist's flexion and deviation. SMPL's wrist plays that second joint, whose
+    global rotation holds both; the wrist's hinges put the twist first."""
+    out = dict(jidx)
+    rest = data.rest_positions()
+    for side in "LR":
+        wrist, hand = out.get(f"{side}_Wrist"), out.get(f"{side}_Hand")
+        if wrist is None or hand is None:
+            continue
+        j, chain = hand, []
+        while j >= 0 and j != wrist:
+            chain.append(j)
+            j = data.parents[j]
+        if j != wrist:
+            continue
+        for k in reversed(chain[1:]):  # joints strictly between wrist and hand, top first
+            if np.linalg.norm(rest[k] - rest[wrist]) < 1e-9:
+                out[f"{side}_Wrist"] = k
+    return out
+
+
 def find_joint_map(names: list[str], parents: list[int]) -> dict[str, int]:
     """SMPL joint name -> index of the source joint at the same anatomical place.
 
@@ -658,7 +681,7 @@ def bvh_to_source(data: BvhData, *, scale: float | None = None,
     warns: list[str] = []
     if data.n_frames == 0:
         raise MotionFormatError(path, "no frames ('Frames: 0')")
-    jidx = find_joint_map(data.joint_names, data.parents)
+    jidx = _wrist_at_finger_base(find_joint_map(data.joint_names, data.parents), data)
     missing = [k for k in ("Pelvis", "L_Hip", "R_Hip", "L_Knee", "L_Ankle") if k not in jidx]
     if missing:
         raise MotionFormatError(path, f"unknown skeleton: no joint found for SMPL's {', '.join(missing)} "
