@@ -95,7 +95,8 @@ def test_joint_maps_of_the_three_namings():
         expected.update({f"{s}_Hip": f"{side}UpLeg", f"{s}_Knee": f"{side}Leg",
                          f"{s}_Ankle": f"{side}Foot", f"{s}_Toe": f"{side}ToeBase",
                          f"{s}_Collar": f"{side}Shoulder", f"{s}_Shoulder": f"{side}Arm",
-                         f"{s}_Elbow": f"{side}ForeArm", f"{s}_Wrist": f"{side}Hand",
+                         # the wrist's flexion sits at FingerBase, at the same point as Hand
+                         f"{s}_Elbow": f"{side}ForeArm", f"{s}_Wrist": f"{side}FingerBase",
                          f"{s}_Hand": f"{side}HandIndex1"})
     assert cmu == expected
 
@@ -106,7 +107,7 @@ def test_joint_maps_of_the_three_namings():
         expected.update({f"{s}_Hip": f"{side}Hip", f"{s}_Knee": f"{side}Knee",
                          f"{s}_Ankle": f"{side}Ankle", f"{s}_Toe": f"{side}Toe",
                          f"{s}_Collar": f"{side}Collar", f"{s}_Shoulder": f"{side}Shoulder",
-                         f"{s}_Elbow": f"{side}Elbow", f"{s}_Wrist": f"{side}Wrist",
+                         f"{s}_Elbow": f"{side}Elbow", f"{s}_Wrist": f"{s[0].lower()}hand",
                          f"{s}_Hand": f"{s}Fingers"})
     assert max3ds == expected
 
