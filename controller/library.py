@@ -146,6 +146,9 @@ def import_paths(paths: Iterable[str | Path], *, options: ImportOptions = Import
     report = ImportReport()
     todo = []
     for f in files:
+        if not f.exists():
+            report.failed.append((str(f), f"{f}: no such file or folder"))
+            continue
         reason = not_motion_reason(f)
         if reason:
             report.skipped.append((str(f), reason))

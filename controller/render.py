@@ -67,6 +67,8 @@ def save_preview(clip: Clip, humanoid: Humanoid, out: str | Path, *, n_strip: in
     import imageio.v3 as iio
 
     out = Path(out)
+    if out.suffix.lower() not in (".png", ".mp4"):
+        raise RenderError(f"{out}: the preview must be a .png or an .mp4")
     out.parent.mkdir(parents=True, exist_ok=True)
     suffix = out.suffix.lower()
     if suffix == ".png":
@@ -74,11 +76,9 @@ def save_preview(clip: Clip, humanoid: Humanoid, out: str | Path, *, n_strip: in
         images = render_frames(clip, humanoid, idx, height=height, width=width, follow=False,
                                distance=4.5)
         iio.imwrite(out, np.concatenate(list(images), axis=1))
-    elif suffix == ".mp4":
+    else:
         images = render_frames(clip, humanoid, np.arange(clip.n_frames), height=height, width=width)
         _write_mp4(out, images, clip.fps)
-    else:
-        raise ValueError(f"{out}: the preview must be a .png or an .mp4")
     return out
 
 

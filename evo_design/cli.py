@@ -106,6 +106,9 @@ def resolve_clip(spec: str, *, library_dir: str | None = None):
 
     if Path(spec).is_file():
         return import_clip(spec)
+    if "/" in spec or Path(spec).suffix:
+        from controller.source import MotionFormatError
+        raise MotionFormatError(spec, "no such file (and not a clip name)")
     library, _ = MotionLibrary.load(None if library_dir is None else [library_dir])
     if spec.endswith("_mirror"):
         return mirror(library[base_name(spec)])

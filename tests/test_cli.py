@@ -85,3 +85,13 @@ def test_motion_import_list_and_preview(tmp_path):
     assert img.shape[0] == 480 and img.shape[1] == 6 * 480
     assert img.std() > 10  # a picture, not a blank frame
     assert run("motion", "preview", "humanoid3d_nothing", "--out", str(png), check=False).returncode == 2
+
+
+def test_motion_commands_report_missing_inputs(tmp_path):
+    proc = run("motion", "import", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o"), "--no-cache")
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["failed"] == 1 and "no such file or folder" in proc.stderr
+    proc = run("motion", "preview", str(tmp_path / "gone.bvh"), "--out", str(tmp_path / "x.png"), check=False)
+    assert proc.returncode == 2 and "gone.bvh: no such file" in proc.stderr
+    proc = run("motion", "preview", "humanoid3d_walk", "--out", str(tmp_path / "x.gif"), check=False)
+    assert proc.returncode == 2 and "must be a .png or an .mp4" in proc.stderr
