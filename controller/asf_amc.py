@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from controller.source import MotionFormatError, NotMotionFile, SourceMotion
+from controller.source import MotionFormatError, NotMotionFile, SourceMotion, TextCursor
 
 INCH = 0.0254
 """Metres per inch: ASF lengths are inches divided by the ``:units length`` value."""
@@ -137,29 +137,13 @@ def _euler(order: str, xyz: np.ndarray) -> Rotation:
     return Rotation.from_euler(order.lower(), np.asarray(xyz)[..., idx])
 
 
-class _Lines:
-    """A text file's lines with 1-based numbers, skipping blanks and ``#`` comments."""
+class _Lines(TextCursor):
+    """A text file's lines with 1-based numbers, skipping blanks and ``#`` comments; items are
+    (line, tokens)."""
 
     def __init__(self, path: Path, text_lines: list[str]) -> None:
-        self.path = path
-        self.items = [(i + 1, s.split()) for i, s in enumerate(text_lines)
-                      if s.strip() and not s.lstrip().startswith("#")]
-        self.pos = 0
-        self.last_line = len(text_lines)
-
-    def peek(self) -> tuple[int, list[str]] | None:
-        return self.items[self.pos] if self.pos < len(self.items) else None
-
-    def next(self, what: str) -> tuple[int, list[str]]:
-        item = self.peek()
-        if item is None:
-            raise MotionFormatError(self.path, f"file ends inside {what} (truncated?)",
-                                    line=self.last_line)
-        self.pos += 1
-        return item
-
-    def error(self, line: int, message: str) -> MotionFormatError:
-        return MotionFormatError(self.path, message, line=line)
+        super().__init__(path, [(i + 1, s.split()) for i, s in enumerate(text_lines)
+                                if s.strip() and not s.lstrip().startswith("#")], len(text_lines))
 
 
 def _read_text_lines(path: Path) -> list[str]:

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from controller.source import MotionFormatError, SourceMotion, chain_globals, source_fk
+from controller.source import MotionFormatError, SourceMotion, TextCursor, chain_globals, source_fk
 
 CMU_UNIT = 0.056444
 """Metres per CMU BVH length unit (the ASF's inch/0.45, per the CMU FAQ)."""
@@ -171,25 +171,15 @@ def _read_lines(path: Path) -> list[str]:
 _TOKEN = re.compile(r"[{}]|[^\s{}]+")
 
 
-class _Tokens:
-    """The hierarchy's tokens with their 1-based line numbers (braces are tokens of their own)."""
+class _Tokens(TextCursor):
+    """The hierarchy's tokens with their 1-based line numbers (braces are tokens of their own);
+    items are (token, line)."""
+
+    ends = "hierarchy ends"
 
     def __init__(self, path: Path, lines: list[str], stop: int) -> None:
-        self.path = path
-        self.items = [(t, i + 1) for i in range(stop) for t in _TOKEN.findall(lines[i])]
-        self.pos = 0
-        self.last_line = max(stop, 1)
-
-    def peek(self) -> tuple[str, int] | None:
-        return self.items[self.pos] if self.pos < len(self.items) else None
-
-    def next(self, what: str) -> tuple[str, int]:
-        item = self.peek()
-        if item is None:
-            raise MotionFormatError(self.path, f"hierarchy ends inside {what} (truncated?)",
-                                    line=self.last_line)
-        self.pos += 1
-        return item
+        super().__init__(path, [(t, i + 1) for i in range(stop) for t in _TOKEN.findall(lines[i])],
+                         max(stop, 1))
 
     def expect(self, word: str, what: str) -> int:
         tok, line = self.next(what)
@@ -206,9 +196,6 @@ class _Tokens:
         if not np.isfinite(value):
             raise self.error(line, f"{what}: {tok!r} is not finite")
         return value
-
-    def error(self, line: int, message: str) -> MotionFormatError:
-        return MotionFormatError(self.path, message, line=line)
 
 
 # -------------------------------------------------------------------------------------- parsing

@@ -40,6 +40,33 @@ class MotionFormatError(ValueError):
         self.frame = frame
 
 
+class TextCursor:
+    """Items of a text file (lines or tokens), each with its 1-based line number, read one at
+    a time; running out, or a bad item, is a ``MotionFormatError`` naming the file and line."""
+
+    ends = "file ends"
+
+    def __init__(self, path: str | Path, items: list, last_line: int) -> None:
+        self.path = path
+        self.items = items
+        self.pos = 0
+        self.last_line = last_line
+
+    def peek(self):
+        return self.items[self.pos] if self.pos < len(self.items) else None
+
+    def next(self, what: str):
+        item = self.peek()
+        if item is None:
+            raise MotionFormatError(self.path, f"{self.ends} inside {what} (truncated?)",
+                                    line=self.last_line)
+        self.pos += 1
+        return item
+
+    def error(self, line: int, message: str) -> MotionFormatError:
+        return MotionFormatError(self.path, message, line=line)
+
+
 class NotMotionFile(Exception):
     """A file in a motion folder that is not motion (README, licence, ASF, CSV index, the
     DeepMimic character file): skipped and counted as skipped, never as failed."""
