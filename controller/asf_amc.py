@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from controller.source import MotionFormatError, NotMotionFile, SourceMotion, TextCursor
+from controller.source import (MotionFormatError, NotMotionFile, SourceMotion, TextCursor,
+                               read_text_lines)
 
 INCH = 0.0254
 """Metres per inch: ASF lengths are inches divided by the ``:units length`` value."""
@@ -146,24 +147,6 @@ class _Lines(TextCursor):
                                 if s.strip() and not s.lstrip().startswith("#")], len(text_lines))
 
 
-def _read_text_lines(path: Path) -> list[str]:
-    """The file's lines; errors (unreadable, empty, binary) name the file and line."""
-    try:
-        data = path.read_bytes()
-    except OSError as err:
-        raise MotionFormatError(path, f"cannot read file: {err.strerror or err}") from None
-    if not data.strip():
-        raise MotionFormatError(path, "empty file", line=1)
-    nul = data.find(b"\0")
-    if nul >= 0:
-        raise MotionFormatError(path, "binary data, not a text file", line=data.count(b"\n", 0, nul) + 1)
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        text = data.decode("latin-1")  # HDM05 headers carry a Latin-1 path ("f\xfcr Bonn")
-    return text.split("\n")  # not splitlines(): keep line numbers equal to newline counts
-
-
 def _floats(lines: _Lines, line: int, tokens: list[str], n: int, what: str) -> list[float]:
     if len(tokens) != n:
         raise lines.error(line, f"{what}: expected {n} numbers, got {len(tokens)}")
@@ -207,7 +190,7 @@ class _Bone:
 def read_asf(path: str | Path) -> AsfSkeleton:
     """Parse an ASF skeleton file; a malformed one raises MotionFormatError (file, line)."""
     path = Path(path)
-    lines = _Lines(path, _read_text_lines(path))
+    lines = _Lines(path, read_text_lines(path, kind="Acclaim text", keep_final_empty=True))
     name, length_unit, mass_unit, angle_unit = path.stem, 1.0, 1.0, "deg"
     root_order: tuple[str, ...] = ("tx", "ty", "tz", "rx", "ry", "rz")
     root_axis, root_pos, root_ori = "XYZ", [0.0] * 3, [0.0] * 3
@@ -445,7 +428,7 @@ def parse_amc(path: str | Path, skeleton: AsfSkeleton | str | Path) -> AmcData:
     an ASF -> NotMotionFile."""
     path = Path(path)
     skel = _as_skeleton(skeleton)
-    text_lines = _read_text_lines(path)
+    text_lines = read_text_lines(path, kind="Acclaim text", keep_final_empty=True)
     nb = len(skel.bone_names)
     index = {n: b for b, n in enumerate(skel.bone_names)}
     width = [len(d) for d in skel.dofs]

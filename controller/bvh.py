@@ -32,7 +32,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from controller.source import MotionFormatError, SourceMotion, TextCursor, chain_globals, source_fk
+from controller.source import (MotionFormatError, SourceMotion, TextCursor, chain_globals,
+                               read_text_lines, source_fk)
 
 CMU_UNIT = 0.056444
 """Metres per CMU BVH length unit (the ASF's inch/0.45, per the CMU FAQ)."""
@@ -145,28 +146,6 @@ def _adds_offset(first: np.ndarray, offset: np.ndarray) -> bool:
 
 
 # ----------------------------------------------------------------------------------- tokenising
-
-def _read_lines(path: Path) -> list[str]:
-    """The file's lines (1-based line N is element N-1); unreadable, empty and binary files
-    raise MotionFormatError."""
-    try:
-        data = path.read_bytes()
-    except OSError as err:
-        raise MotionFormatError(path, f"cannot read file: {err.strerror or err}") from None
-    if not data.strip():
-        raise MotionFormatError(path, "empty file", line=1)
-    nul = data.find(b"\0")
-    if nul >= 0:
-        raise MotionFormatError(path, "binary data, not a BVH text file",
-                                line=data.count(b"\n", 0, nul) + 1)
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        text = data.decode("latin-1")  # joint names from old exporters; never fails
-    # not splitlines(): it also splits on form feeds etc., which editors do not count as lines
-    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
-    return lines[:-1] if lines[-1] == "" else lines  # a final newline ends the last line
-
 
 _TOKEN = re.compile(r"[{}]|[^\s{}]+")
 
@@ -393,8 +372,8 @@ def parse_bvh(path: str | Path) -> BvhData:
     """Everything the BVH file at ``path`` says (file units, degrees, seconds); any malformed
     content raises ``MotionFormatError`` naming the file and the 1-based line."""
     path = Path(path)
-    lines = _read_lines(path)
-    first = next(i for i, s in enumerate(lines) if s.strip())  # _read_lines: not all blank
+    lines = read_text_lines(path, kind="BVH text")
+    first = next(i for i, s in enumerate(lines) if s.strip())  # read_text_lines: not all blank
     if lines[first].split()[0] != "HIERARCHY":  # before tokenising what may be a big text file
         raise MotionFormatError(path, f"not a BVH file: expected 'HIERARCHY', got "
                                       f"{lines[first].split()[0][:40]!r}", line=first + 1)

@@ -21,7 +21,7 @@ from controller.kinematics import ground
 from controller.retarget import default_body, retarget
 from controller.source import MotionFormatError, NotMotionFile, SourceMotion
 
-IMPORTER_VERSION = 11
+IMPORTER_VERSION = 12
 """Bumped whenever an importer changes, so cached clips are re-imported."""
 
 MOTION_SUFFIXES = (".txt", ".json", ".bvh", ".amc", ".npz")

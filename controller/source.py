@@ -40,6 +40,33 @@ class MotionFormatError(ValueError):
         self.frame = frame
 
 
+def read_text_lines(path: str | Path, *, kind: str = "text", keep_final_empty: bool = False) -> list[str]:
+    """The file's lines (1-based line N is element N-1), any newline convention; unreadable,
+    empty and binary files raise ``MotionFormatError`` naming the file (and line).
+    ``keep_final_empty`` keeps the empty line after a final newline (the ASF/AMC parser reports
+    "file ends" there)."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as err:
+        raise MotionFormatError(path, f"cannot read file: {err.strerror or err}") from None
+    if not data.strip():
+        raise MotionFormatError(path, "empty file", line=1)
+    nul = data.find(b"\0")
+    if nul >= 0:
+        raise MotionFormatError(path, f"binary data, not a {kind} file",
+                                line=data.count(b"\n", 0, nul) + 1)
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        text = data.decode("latin-1")  # old exporters (HDM05 headers say "f\xfcr Bonn"); never fails
+    # not splitlines(): it also splits on form feeds etc., which editors do not count as lines
+    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+    if lines[-1] == "" and not keep_final_empty:
+        lines = lines[:-1]  # a final newline ends the last line
+    return lines
+
+
 class TextCursor:
     """Items of a text file (lines or tokens), each with its 1-based line number, read one at
     a time; running out, or a bad item, is a ``MotionFormatError`` naming the file and line."""
