@@ -642,6 +642,42 @@ def amc_rotations(data: AmcData) -> tuple[np.ndarray, np.ndarray]:
     return quats.reshape(T, B, 4), (skel.root_position + root_t) * skel.length_scale
 
 
+_HINGE_BONES = frozenset(JOINT_MAP[j] for j in ("L_Knee", "R_Knee", "L_Elbow", "R_Elbow"))
+SOURCE_LIMIT_TOLERANCE_DEG = 10.0
+"""How far past its ASF's own ``limits`` an AMC angle may go before it is reported."""
+
+
+def limit_breaches(data: AmcData, *, tolerance_deg: float = SOURCE_LIMIT_TOLERANCE_DEG) -> list[str]:
+    """Per knee or elbow bone (``_HINGE_BONES``) whose one angle leaves the ASF's own
+    ``limits`` by more than ``tolerance_deg`` (modulo whole turns) in some frame, a line like
+    "rtibia rx: 19 frames (0-based 78-96), 207.3 deg against the ASF's (-10, 170)": a knee
+    bent past 180 deg is impossible source data. Other bones are not judged: Euler angles of
+    several axes have other, equivalent readings, and the ASFs' wrist and toe limits do not
+    hold even for clean data."""
+    skel = data.skeleton
+    to_deg = 1.0 if data.angle_unit == "deg" else 180.0 / np.pi
+    out = []
+    for b, name in enumerate(skel.bone_names):
+        if name not in _HINGE_BONES or name not in data.values or not skel.limits[b] \
+                or len(skel.dofs[b]) != 1:
+            continue
+        for k, (dof, (lo, hi)) in enumerate(zip(skel.dofs[b], skel.limits[b])):
+            if dof[0] != "r" or not (np.isfinite(lo) and np.isfinite(hi)):
+                continue
+            v = data.values[name][:, k] * to_deg
+            lo_d, hi_d = lo * to_deg, hi * to_deg
+            # distance to [lo, hi] of the nearest equivalent angle (v + 360 n)
+            mid = (lo_d + hi_d) / 2
+            w = mid + (v - mid + 180.0) % 360.0 - 180.0
+            excess = np.maximum(lo_d - w, 0) + np.maximum(w - hi_d, 0)
+            bad = np.flatnonzero(excess > tolerance_deg)
+            if bad.size:
+                worst = bad[np.argmax(excess[bad])]
+                out.append(f"{name} {dof}: {bad.size} frames (0-based {bad[0]}-{bad[-1]}), "
+                           f"{v[worst]:.1f} deg against the ASF's ({lo_d:g}, {hi_d:g})")
+    return out
+
+
 def amc_to_source(data: AmcData, *, fps: float | None = None,
                   warnings: list[str] | None = None) -> SourceMotion:
     """The contract's SourceMotion for parsed AMC channels (joint b at bone b's start)."""
@@ -654,6 +690,10 @@ def amc_to_source(data: AmcData, *, fps: float | None = None,
              and np.any(data.values[n][:, [k for k, d in enumerate(skel.dofs[b]) if d[0] in "tl"]])]
     if moved:  # the contract has fixed bone lengths: such channels cannot be carried
         warns.append(f"translation/length channels of {', '.join(moved)} ignored")
+    breaches = limit_breaches(data)
+    if breaches:
+        warns.append(f"impossible source angles (past the ASF's own limits by > "
+                     f"{SOURCE_LIMIT_TOLERANCE_DEG:g} deg): {'; '.join(breaches)}")
     rotations, root_pos = amc_rotations(data)
     up, warn = _up_axis(skel, skel.rest_ends())
     if warn:

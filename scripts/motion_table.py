@@ -2,8 +2,9 @@
 
 Per clip, on the default body: fraction of frames with every hinge inside its limits (and the
 hinges that leave them), stance frames and the highest lowest-foot point among them, the lowest
-point of the body, mean pelvis speed and height range, airborne frames. Also writes the rows as
-JSON lines to ``--jsonl`` if given.
+point of the body, mean pelvis speed and height range, airborne frames; then, for clips that
+fail the limits, the importer's report of impossible source angles (e.g. a knee past 180 deg).
+Also writes the rows as JSON lines to ``--jsonl`` if given.
 
     python scripts/motion_table.py [PATH ...] [--jsonl out/motion_table.jsonl] [--jobs 2]
 """
@@ -17,9 +18,21 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from controller.importers import read_source  # noqa: E402
 from controller.library import builtin_motion_files, import_paths  # noqa: E402
 from controller.motion_checks import check_clip  # noqa: E402
 from controller.retarget import default_body  # noqa: E402
+from controller.source import MotionFormatError, NotMotionFile  # noqa: E402
+
+
+def source_problems(clip) -> list[str]:
+    """The importer's warnings about impossible source data for ``clip`` (re-read from its
+    source file: cached clips do not keep warnings)."""
+    try:
+        motion = read_source(clip.source)
+    except (MotionFormatError, NotMotionFile, OSError):
+        return []
+    return [w for w in motion.warnings if w.startswith("impossible source angles")]
 
 
 def main() -> None:
@@ -48,6 +61,10 @@ def main() -> None:
     print(f"stance foot within 3 cm of the ground: {ok_feet}/{with_stance} clips with stance frames")
     for _path, message in report.failed:
         print(f"failed: {message}")
+    for r, clip in sorted(zip(rows, report.clips), key=lambda rc: rc[0]["name"]):
+        if r["within_limits"] < 0.99:
+            for w in source_problems(clip):
+                print(f"{r['name']}: {w}")
     if args.jsonl:
         Path(args.jsonl).parent.mkdir(parents=True, exist_ok=True)
         with open(args.jsonl, "w") as fh:

@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from controller.asf_amc import (
-    JOINT_MAP, AsfSkeleton, category_hint, find_asf, parse_amc, read_amc, read_asf, write_amc,
+    JOINT_MAP, AsfSkeleton, category_hint, find_asf, limit_breaches, parse_amc, read_amc, read_asf,
+    write_amc,
 )
 from controller.source import MotionFormatError, NotMotionFile, SourceMotion, source_fk
 from shared_data import SHARED_MOTIONS, requires_shared
@@ -88,14 +89,29 @@ def test_every_amc_parses_with_its_skeleton():
         if f.name.startswith("HDM_"):
             actor = f.name.split("_")[1]
             assert find_asf(f) == (HDM / "asf" / f"HDM_{actor}.asf", None)
-            assert m.warnings == []
+            assert [w for w in m.warnings if not w.startswith("impossible source angles")] == []
             assert m.category_hint == f.stem.split("_")[2]
         else:  # 05.asf, 88.asf and 90.asf are not shipped: the sibling folder's first ASF
             asf, warn = find_asf(f)
             assert asf == CMU / "asf" / "01.asf" and "bone lengths may differ" in warn
-            assert m.warnings == [warn] and m.category_hint is None
+            assert m.warnings[0] == warn and m.category_hint is None
             assert m.n_frames == CMU_FRAMES[f.stem]
     assert category_hint("HDM_bd_kickFrontR1Reps_001_120.amc") == "kickFrontR1Reps"
+
+
+@requires_shared
+def test_knees_bent_past_a_half_turn_are_reported_with_their_frames():
+    # HDM_dg_squat1Reps_026: both tibiae reach ~210 deg (the ASF allows -10..170): a knee
+    # folded through the thigh, impossible source data; a clean squat of the same actor is
+    # not reported
+    bad = parse_amc(HDM / "amc" / "HDM_dg_squat1Reps_026_120.amc", HDM / "asf" / "HDM_dg.asf")
+    lines = limit_breaches(bad)
+    assert [ln.split(":")[0] for ln in lines] == ["ltibia rx", "rtibia rx"]
+    assert "20 frames (0-based 80-99), 210.6 deg against the ASF's (-10, 170)" in lines[1]
+    assert any(w.startswith("impossible source angles") and "rtibia rx" in w
+               for w in _motion(HDM / "amc" / "HDM_dg_squat1Reps_026_120.amc").warnings)
+    good = parse_amc(HDM / "amc" / "HDM_dg_squat1Reps_029_120.amc", HDM / "asf" / "HDM_dg.asf")
+    assert limit_breaches(good) == []
 
 
 @requires_shared
