@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 from bodies import Humanoid
 from bodies.skeleton import HINGE_ORDER, JOINTS, PARENTS, hinge_names, limits_rad
 from controller.clip import Clip
+from controller.vecmath import wrap_angle
 
 FOOT_SEGMENTS = ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe")
 GROUNDING_SEGMENTS = FOOT_SEGMENTS
@@ -83,10 +84,6 @@ def fit_to_body(clip: Clip, humanoid: Humanoid) -> Clip:
     return ground(scaled, humanoid)
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
-
-
 def _euler_in_limits(rot: Rotation, joint: str) -> np.ndarray:
     """(T, 3) hinge angles of ``joint`` in its hinge order, each in (-pi, pi]: of the two Euler
     solutions of each rotation, (a, b, c) and (a + pi, pi - b, c + pi), the one that leaves the
@@ -96,8 +93,8 @@ def _euler_in_limits(rot: Rotation, joint: str) -> np.ndarray:
     order = HINGE_ORDER[joint]
     with np.errstate(all="ignore"):
         first = rot.as_euler(order.upper())
-    second = _wrap(first + np.array([np.pi, 0.0, np.pi]))
-    second[:, 1] = _wrap(np.pi - first[:, 1])
+    second = wrap_angle(first + np.array([np.pi, 0.0, np.pi]))
+    second[:, 1] = wrap_angle(np.pi - first[:, 1])
     lim = limits_rad(joint)
     lo = np.array([lim[a][0] for a in order])
     hi = np.array([lim[a][1] for a in order])
@@ -110,7 +107,7 @@ def _euler_in_limits(rot: Rotation, joint: str) -> np.ndarray:
     tie = np.flatnonzero(np.abs(ex1 - ex2) <= 1e-9)
     for t in tie[tie > 0]:
         prev = out[t - 1]
-        if np.abs(_wrap(second[t] - prev)).sum() < np.abs(_wrap(first[t] - prev)).sum():
+        if np.abs(wrap_angle(second[t] - prev)).sum() < np.abs(wrap_angle(first[t] - prev)).sum():
             out[t] = second[t]
     return out
 

@@ -41,24 +41,60 @@ def _camera(center: np.ndarray, *, distance: float, azimuth: float) -> mujoco.Mj
     return cam
 
 
-def render_frames(clip: Clip, humanoid: Humanoid, frames: np.ndarray, *, height: int = 480,
-                  width: int = 480, azimuth: float = 135.0, distance: float = 3.6,
-                  follow: bool = True) -> np.ndarray:
-    """(len(frames), height, width, 3) uint8 images of the body posed at the given frames.
-    The camera looks at the pelvis (``follow``) or at the clip's mean position, from the side."""
-    m = humanoid.model
-    d = mujoco.MjData(m)
-    qpos = clip_qpos(clip, humanoid)
-    still = clip.root_pos.mean(axis=0) * np.array([1.0, 1.0, 0.0]) + np.array([0.0, 0.0, 0.9])
+def render_qpos(model: mujoco.MjModel, qpos: np.ndarray, frames: np.ndarray, *,
+                height: int = 480, width: int = 480, azimuth: float = 135.0,
+                distance: float = 3.6, look_at: np.ndarray | None = None) -> np.ndarray:
+    """(len(frames), height, width, 3) uint8 images of ``model`` posed at ``qpos[frames]``.
+    The camera looks from the side at ``look_at[t]`` ((T, 3), default: each frame's pelvis at
+    0.9 m) or, for a (3,) ``look_at``, at one fixed point."""
+    d = mujoco.MjData(model)
     images = np.empty((len(frames), height, width, 3), dtype=np.uint8)
-    with _renderer(m, height, width) as r:
+    with _renderer(model, height, width) as r:
         for k, t in enumerate(frames):
             d.qpos[:] = qpos[t]
-            mujoco.mj_kinematics(m, d)
-            center = np.array([d.qpos[0], d.qpos[1], 0.9]) if follow else still
+            mujoco.mj_kinematics(model, d)
+            if look_at is None:
+                center = np.array([qpos[t, 0], qpos[t, 1], 0.9])
+            else:
+                center = look_at if np.ndim(look_at) == 1 else look_at[t]
             r.update_scene(d, camera=_camera(center, distance=distance, azimuth=azimuth))
             images[k] = r.render()
     return images
+
+
+def render_frames(clip: Clip, humanoid: Humanoid, frames: np.ndarray, *, height: int = 480,
+                  width: int = 480, azimuth: float = 135.0, distance: float = 3.6,
+                  follow: bool = True) -> np.ndarray:
+    """Images of the clip played kinematically on ``humanoid`` at the given frames; the camera
+    follows the pelvis (``follow``) or looks at the clip's mean position."""
+    still = clip.root_pos.mean(axis=0) * np.array([1.0, 1.0, 0.0]) + np.array([0.0, 0.0, 0.9])
+    return render_qpos(humanoid.model, clip_qpos(clip, humanoid), frames, height=height,
+                       width=width, azimuth=azimuth, distance=distance,
+                       look_at=None if follow else still)
+
+
+def save_side_by_side(model: mujoco.MjModel, qpos: np.ndarray, ref_qpos: np.ndarray, fps: float,
+                      out: str | Path, *, height: int = 480, width: int = 480) -> Path:
+    """An MP4 (or a PNG strip of 6 frames) of a simulated rollout (left) beside its reference
+    (right), both filmed by the same camera following the reference's pelvis."""
+    import imageio.v3 as iio
+
+    out = Path(out)
+    suffix = out.suffix.lower()
+    if suffix not in (".png", ".mp4"):
+        raise RenderError(f"{out}: the video must be a .png or an .mp4")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    T = len(qpos)
+    frames = np.arange(T) if suffix == ".mp4" else np.linspace(0, T - 1, min(6, T)).round().astype(int)
+    look = np.stack([ref_qpos[:, 0], ref_qpos[:, 1], np.full(T, 0.9)], axis=1)
+    sim = render_qpos(model, qpos, frames, height=height, width=width, look_at=look)
+    ref = render_qpos(model, ref_qpos, frames, height=height, width=width, look_at=look)
+    pairs = np.concatenate([sim, ref], axis=2)
+    if suffix == ".png":
+        iio.imwrite(out, np.concatenate(list(pairs), axis=0))
+    else:
+        _write_mp4(out, pairs, fps)
+    return out
 
 
 def save_preview(clip: Clip, humanoid: Humanoid, out: str | Path, *, n_strip: int = 6,

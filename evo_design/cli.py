@@ -126,6 +126,77 @@ def cmd_motion_preview(args: argparse.Namespace) -> int:
     return 0
 
 
+def _controller_errors():
+    from controller.checkpoint import CheckpointError
+    return (CheckpointError, ValueError) + _motion_errors()
+
+
+def _eval_clips(args: argparse.Namespace, controller):
+    """The clips ``controller eval`` runs: --clips paths, or a split of the checkpoint's library."""
+    from controller.library import MotionLibrary, import_paths
+    if args.clips:
+        report = import_paths(args.clips, jobs=args.jobs)
+        for _path, message in report.failed:
+            print(f"failed: {message}", file=sys.stderr)
+        return report.clips
+    info = controller.info
+    split = info.get("split")
+    if not split:
+        raise ValueError("this checkpoint records no train/test split; give --clips")
+    motions = info.get("motions") or None
+    if motions is None:
+        shared = Path(__file__).resolve().parents[2] / "shared" / "motions"
+        motions = [str(shared)] if shared.is_dir() else None
+    library, report = MotionLibrary.load(motions, mirrored=info.get("mirrored", True), jobs=args.jobs)
+    names = [n for n in library.names() if split.get(n) == args.split]
+    if not names:
+        raise ValueError(f"no clips of the {args.split} split found (the checkpoint's library: "
+                         f"{motions or 'built-in'})")
+    if not args.mirrored:
+        names = [n for n in names if not library[n].mirrored]
+    return [library[n] for n in names]
+
+
+def cmd_controller_eval(args: argparse.Namespace) -> int:
+    from controller.checkpoint import Controller
+    from controller.evaluate import evaluate, summarize
+
+    controller = Controller.load(args.checkpoint)
+    design = Design.load(args.design) if args.design else None
+    clips = _eval_clips(args, controller)
+    results = evaluate(str(args.checkpoint), clips, design=design, rfc=args.rfc, jobs=args.jobs)
+    summary = summarize(results)
+    print(f"{'clip':44s} {'category':12s} {'frames':>6s} {'ok':>3s} {'mpjpe':>7s} {'mpjpe_g':>8s} "
+          f"{'accel':>6s} {'resets':>6s}")
+    for r in results:
+        print(f"{r.clip[:44]:44s} {r.category[:12]:12s} {r.frames:6d} {'yes' if r.success else 'no':>3s} "
+              f"{r.mpjpe:7.1f} {r.mpjpe_g:8.1f} {r.accel:6.1f} {r.resets:6d}"
+              + (f"  error: {r.error}" if r.error else ""))
+    print(f"success {summary['success_rate']:.3f} over {summary['clips']} clips, MPJPE "
+          f"{summary['mpjpe']:.1f} mm, MPJPE-g {summary['mpjpe_g']:.1f} mm, accel "
+          f"{summary['accel']:.1f} mm/frame^2")
+    if args.json:
+        print(json.dumps(summary))
+    return 0
+
+
+def cmd_controller_play(args: argparse.Namespace) -> int:
+    from controller.checkpoint import Controller
+    from controller.evaluate import rollout
+    from controller.metrics import imitation_metrics
+    from controller.render import save_side_by_side
+
+    controller = Controller.load(args.checkpoint)
+    clip = resolve_clip(args.clip, library_dir=args.library)
+    design = Design.load(args.design) if args.design else Design.default()
+    r = rollout(controller, clip, design=design, rfc=args.rfc)
+    model = build_humanoid(design).model
+    path = save_side_by_side(model, r.qpos, r.ref_qpos, clip.fps, args.out)
+    metrics = imitation_metrics(r.pred, r.ref, fell=bool(r.resets))
+    print(json.dumps({"clip": clip.name, "out": str(path), "resets": r.resets, **metrics}))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="evo-design", formatter_class=_Formatter,
@@ -201,6 +272,40 @@ def build_parser() -> argparse.ArgumentParser:
     prev.add_argument("--library", default=None, metavar="DIR",
                       help="where to look CLIP up by name (default: the built-in clips)")
     prev.set_defaults(func=cmd_motion_preview)
+
+    from controller.checkpoint import SHIPPED
+    ctrl = sub.add_parser("controller", formatter_class=_Formatter,
+                          help="evaluate or watch the imitation controller",
+                          description="The frozen, body-conditioned imitation controller.")
+    csub = ctrl.add_subparsers(dest="controller_command", required=True, metavar="ACTION")
+    ev = csub.add_parser("eval", formatter_class=_Formatter, help="score the controller on clips",
+                         description="Roll the controller over whole clips (the body is put back "
+                                     "on the reference where it fails, and the clip counts as "
+                                     "failed) and print success, MPJPE, MPJPE-g and acceleration "
+                                     "error per clip and overall.")
+    group = ev.add_mutually_exclusive_group()
+    group.add_argument("--clips", nargs="+", metavar="PATH",
+                       help="motion files, folders of them, or folders of imported clips")
+    group.add_argument("--split", choices=("train", "test"), default="test",
+                       help="a split of the library the checkpoint was trained on")
+    ev.add_argument("--mirrored", action="store_true", help="with --split: include mirrored copies")
+    ev.add_argument("--design", default=None, metavar="FILE", help="design JSON (default: base body)")
+    ev.add_argument("--rfc", default=None, choices=("none", "root", "foot", "all"),
+                    help="residual forces (default: the checkpoint's)")
+    ev.add_argument("--checkpoint", default=str(SHIPPED), metavar="FILE")
+    ev.add_argument("--jobs", type=int, default=2, help="processes")
+    ev.add_argument("--json", action="store_true", help="end with one JSON line of the results")
+    ev.set_defaults(func=cmd_controller_eval)
+    play = csub.add_parser("play", formatter_class=_Formatter, help="render a rollout",
+                           description="Render the controller's rollout of CLIP (left) beside "
+                                       "the reference (right): an MP4, or a PNG strip.")
+    play.add_argument("clip", metavar="CLIP")
+    play.add_argument("--out", required=True, metavar="FILE.mp4|FILE.png")
+    play.add_argument("--library", default=None, metavar="DIR")
+    play.add_argument("--design", default=None, metavar="FILE")
+    play.add_argument("--rfc", default=None, choices=("none", "root", "foot", "all"))
+    play.add_argument("--checkpoint", default=str(SHIPPED), metavar="FILE")
+    play.set_defaults(func=cmd_controller_play)
     return parser
 
 
@@ -210,6 +315,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     errors: tuple = (DesignError, BodyBuildError)
     if args.command == "motion":
         errors += _motion_errors()
+    elif args.command == "controller":
+        errors += _controller_errors()
     try:
         return args.func(args)
     except errors as err:

@@ -1,0 +1,99 @@
+"""The shipped controller: the policy's weights (actor only), its observation statistics, and
+what it needs to run (environment config, the motion library and split it was trained on,
+samples and hours per stage). ``export_controller`` writes one from a training checkpoint;
+``Controller.load`` reads it and acts with the policy's mean action.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from controller.env import EnvConfig
+from controller.policy import ActorCritic, ObsNormalizer
+from controller.rewards import RewardWeights
+
+SHIPPED = Path(__file__).resolve().parents[1] / "data" / "controller" / "controller.pt"
+"""The checkpoint the project ships (see ``docs/results.md`` for how it was trained)."""
+
+
+class CheckpointError(ValueError):
+    """A file that is not a controller checkpoint, or one this code cannot run."""
+
+
+@dataclass
+class Controller:
+    net: ActorCritic
+    norm: ObsNormalizer
+    env: EnvConfig
+    info: dict                          # motions, split, samples per stage, hours, config
+
+    @property
+    def rfc(self) -> str:
+        return self.env.rfc
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Mean actions for (N, obs_dim) or (obs_dim,) observations."""
+        x = np.asarray(obs, dtype=np.float64)
+        with torch.no_grad():
+            out = self.net.actor(torch.as_tensor(self.norm.normalize(x), dtype=torch.float32))
+        return out.numpy().astype(np.float64)
+
+    def save(self, path: str | Path) -> None:
+        actor = {k: v.clone() for k, v in self.net.state_dict().items() if not k.startswith("critic.")}
+        torch.save({"kind": "evo-design controller", "describe": self.net.describe(), "actor": actor,
+                    "obs_norm": self.norm.state_dict(), "env": asdict(self.env), "info": self.info},
+                   path)
+
+    @classmethod
+    def load(cls, path: str | Path = SHIPPED) -> "Controller":
+        path = Path(path)
+        if not path.is_file():
+            raise CheckpointError(f"{path}: no such controller checkpoint")
+        try:
+            st = torch.load(path, weights_only=False, map_location="cpu")
+        except Exception as err:  # noqa: BLE001 - torch raises many kinds for a bad file
+            raise CheckpointError(f"{path}: not a readable checkpoint ({err})") from None
+        if isinstance(st, dict) and "net" in st and "describe" in st and "config" in st:
+            return from_training_state(st, source=str(path))
+        if not isinstance(st, dict) or st.get("kind") != "evo-design controller":
+            raise CheckpointError(f"{path}: not an evo-design controller checkpoint")
+        net = ActorCritic.from_description(st["describe"])
+        missing = net.load_state_dict(st["actor"], strict=False).missing_keys
+        if any(not k.startswith("critic.") for k in missing):
+            raise CheckpointError(f"{path}: actor weights missing: {missing[:3]}")
+        norm = ObsNormalizer(net.obs_dim)
+        norm.load_state_dict(st["obs_norm"])
+        env = dict(st["env"])
+        env["weights"] = RewardWeights(**env.get("weights", {}))
+        return cls(net=net, norm=norm, env=EnvConfig(**env), info=dict(st["info"]))
+
+
+def from_training_state(st: dict, *, source: str = "") -> Controller:
+    """The controller of a training checkpoint (``controller.ppo.Trainer.state_dict``)."""
+    from controller.ppo import TrainConfig
+    net = ActorCritic.from_description(st["describe"])
+    net.load_state_dict(st["net"])
+    norm = ObsNormalizer(net.obs_dim)
+    norm.load_state_dict(st["obs_norm"])
+    config = TrainConfig(**st["config"])
+    stages = config.stage_list()
+    rfc = stages[min(st["stage"], len(stages) - 1)].rfc
+    info = {"source": source, "motions": list(config.motions), "mirrored": config.mirrored,
+            "split": st["split"], "train_clips": st["names"], "samples": st["samples"],
+            "samples_per_stage": {f"{i}:{s.rfc}": n for i, (s, n) in
+                                  enumerate(zip(stages, st["samples_per_stage"]))},
+            "hours": st["wall_seconds"] / 3600.0, "iteration": st["iteration"],
+            "config": st["config"]}
+    return Controller(net=net, norm=norm, env=config.env_config(rfc), info=info)
+
+
+def export_controller(training_checkpoint: str | Path, out: str | Path = SHIPPED) -> Path:
+    """Write the small shipped checkpoint (actor, statistics, config) from a training one."""
+    ctrl = Controller.load(training_checkpoint)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    ctrl.save(out)
+    return out

@@ -1,0 +1,137 @@
+"""Residual force control (RFC): external forces the policy may add to help the body, by mode.
+
+- ``none``: no residual forces.
+- ``root``: one wrench on the pelvis (force and torque, 6 numbers, heading frame).
+- ``foot`` (the paper's): 5 forces on each foot geom (L/R ankle and toe), each = a contact
+  point in the geom's frame (3, scaled to the geom's bounding box), a direction in the geom's
+  frame (3, normalised) and a magnitude (1, body weights, negative = 0); applied only while
+  that geom touches the ground, which is checked at every physics substep.
+- ``all``: a wrench on every one of the 24 bodies (the paper's oracle, RFC-All), each scaled
+  by its segment's weight (``ALL_FORCE_SCALE`` times m_i*g, torque arm ``ALL_TORQUE_ARM_M``):
+  a hand must not get the pelvis's force.
+
+Root and foot magnitudes are in units of the body's weight M*g (root torque: M*g times one
+metre), so one action means the same help on a light body and a heavy one; the reward's
+residual term ``exp(-||e||^2)`` takes every magnitude in body weights.
+"""
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from bodies.skeleton import JOINTS
+from controller.vecmath import cross
+
+RFC_MODES = ("none", "root", "foot", "all")
+FOOT_GEOMS = ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe")
+FORCES_PER_GEOM = 5
+FOOT_FORCE_DIM = 7
+ALL_FORCE_SCALE = 3.0
+ALL_TORQUE_ARM_M = 0.3
+
+
+def rfc_action_dim(mode: str) -> int:
+    """Action numbers the RFC mode adds."""
+    check_mode(mode)
+    return {"none": 0, "root": 6, "foot": len(FOOT_GEOMS) * FORCES_PER_GEOM * FOOT_FORCE_DIM,
+            "all": 6 * len(JOINTS)}[mode]
+
+
+def check_mode(mode: str) -> None:
+    if mode not in RFC_MODES:
+        raise ValueError(f"rfc mode must be one of {RFC_MODES}, got {mode!r}")
+
+
+class ResidualForces:
+    """Turns the RFC part of an action into ``xfrc_applied`` on one model's data."""
+
+    def __init__(self, model: mujoco.MjModel, mode: str) -> None:
+        check_mode(mode)
+        self.model, self.mode = model, mode
+        self.weight_n = float(model.body_mass.sum() * -model.opt.gravity[2])
+        self.body_ids = np.array([model.body(n).id for n in JOINTS])
+        self.floor = model.geom("floor").id
+        self.foot_geoms = np.array([model.geom(n).id for n in FOOT_GEOMS])
+        self.foot_bodies = model.geom_bodyid[self.foot_geoms]
+        aabb = model.geom_aabb[self.foot_geoms]          # (4, 6): center, half sizes, geom frame
+        self.aabb_center, self.aabb_half = aabb[:, :3], aabb[:, 3:]
+        self.dim = rfc_action_dim(mode)
+        self._slot_of = {int(g): k for k, g in enumerate(self.foot_geoms)}
+        self._last_touching: tuple[bool, ...] | None = None
+        self._foot_wrench = np.zeros((len(self.foot_geoms), 6))
+        self._wrench = np.zeros((model.nbody, 6))
+        self.base = np.zeros((model.nbody, 6))
+        """Wrenches (world frame, at each body's COM) added under the residual forces every
+        substep: the environment's training assist (``controller.assist``); zero otherwise."""
+        if mode == "all":
+            seg = model.body_mass[self.body_ids] / model.body_mass.sum()
+            self._scale = ALL_FORCE_SCALE * seg[:, None] * np.array([1.0, 1.0, 1.0] + [ALL_TORQUE_ARM_M] * 3)
+        else:
+            self._scale = np.ones((1, 6))
+        self.magnitudes = np.zeros(0)
+
+    def set_action(self, action: np.ndarray, data: mujoco.MjData, heading: np.ndarray) -> np.ndarray:
+        """Take the RFC part of an action (``dim`` numbers in [-1, 1], as the environment
+        clips them) for this control step; ``heading``
+        (3, 3) is the character's heading frame (root and all-body wrenches are given in it).
+        Foot forces are placed in the world from the geoms' poses at the start of the step
+        (a foot in contact hardly moves within one 1/30 s step). Returns the magnitudes (body
+        weights) the reward's residual term penalises."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (self.dim,):
+            raise ValueError(f"rfc {self.mode!r} expects {self.dim} action numbers, got {a.shape}")
+        if self.mode == "none":
+            self.magnitudes = np.zeros(0)
+            self._wrench[:] = self.base
+        elif self.mode in ("root", "all"):
+            w = a.reshape(-1, 6) * self._scale          # body weights (torques: x 1 m)
+            ids = self.body_ids[:1] if self.mode == "root" else self.body_ids
+            self._wrench[:] = self.base
+            self._wrench[ids, :3] += (w[:, :3] @ heading.T) * self.weight_n
+            self._wrench[ids, 3:] += (w[:, 3:] @ heading.T) * self.weight_n
+            self.magnitudes = w.ravel()
+        else:
+            f = a.reshape(len(FOOT_GEOMS), FORCES_PER_GEOM, FOOT_FORCE_DIM)
+            point = self.aabb_center[:, None] + f[..., :3] * self.aabb_half[:, None]   # a in [-1, 1]
+            d = f[..., 3:6]
+            magnitude = np.maximum(f[..., 6], 0.0)
+            scale = magnitude * self.weight_n / np.maximum(np.sqrt((d * d).sum(axis=-1)), 1e-6)
+            force = d * scale[..., None]                       # (4, 5, 3) N, geom frames
+            # sum in each geom's frame, then rotate once: R p x R f = R (p x f)
+            local = np.concatenate([force.sum(axis=1), cross(point, force).sum(axis=1)], axis=1)
+            R = data.geom_xmat[self.foot_geoms].reshape(-1, 3, 3)
+            world = (R @ local.reshape(-1, 2, 3).transpose(0, 2, 1)).transpose(0, 2, 1)  # (4, 2, 3)
+            offset = data.geom_xpos[self.foot_geoms] - data.xipos[self.foot_bodies]
+            self._foot_wrench[:, :3] = world[:, 0]
+            self._foot_wrench[:, 3:] = world[:, 1] + cross(offset, world[:, 0])
+            self.magnitudes = magnitude.ravel()
+            self._last_touching = None          # new forces: write them at the next substep
+        return self.magnitudes
+
+    def apply(self, data: mujoco.MjData) -> None:
+        """Write this substep's ``xfrc_applied``. Foot forces are gated by ``data``'s contacts,
+        i.e. those MuJoCo found at the start of the previous substep (``mj_step`` keeps them):
+        one substep (1/180 s) late, which spares splitting every step into ``mj_step1`` and
+        ``mj_step2``."""
+        if self.mode == "foot":
+            touching = self.touching(data)
+            if touching != self._last_touching:
+                if self._last_touching is None:
+                    data.xfrc_applied[:] = self.base
+                feet = self.foot_bodies
+                data.xfrc_applied[feet] = self.base[feet] + self._foot_wrench * np.array(touching)[:, None]
+                self._last_touching = touching
+        else:
+            data.xfrc_applied[:] = self._wrench
+
+    def touching(self, data: mujoco.MjData) -> tuple[bool, ...]:
+        """Which of the four foot geoms touch the floor in ``data``'s contacts."""
+        out = [False] * len(self.foot_geoms)
+        n = data.ncon
+        if n:
+            floor, slot = self.floor, self._slot_of
+            for g1, g2 in data.contact.geom[:n].tolist():
+                k = slot.get(g2) if g1 == floor else slot.get(g1) if g2 == floor else None
+                if k is not None:
+                    out[k] = True
+        return tuple(out)

@@ -1,0 +1,110 @@
+"""How much the imitation environment costs beyond its physics, measured side by side.
+
+For each RFC mode: step the environment (random policy-like actions, resetting on failure) and
+record every control step's physics input (state, controls, applied forces, servo gains); then
+replay exactly those inputs with bare ``mj_step`` calls (``substeps`` each) and time only them.
+Both are timed in alternating blocks (this machine is noisy) and the ratio
+
+    env control steps/s  /  raw control steps/s (same simulated time, same model, same states)
+
+is printed; the issue's bar is >= 0.75.
+
+    python scripts/bench_env.py [--steps 600] [--repeats 3] [--clip humanoid3d_walk]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from controller.env import EnvConfig, ImitationEnv  # noqa: E402
+from controller.library import MotionLibrary  # noqa: E402
+
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+def run_env(env: ImitationEnv, steps: int, rng: np.random.Generator) -> float:
+    """Seconds spent in ``env.step`` over ``steps`` steps (resets not counted)."""
+    spent = 0.0
+    env.reset(seed=int(rng.integers(2**31)), options={"start": 0})
+    for _ in range(steps):
+        a = rng.normal(0.0, 0.1, env.action_dim)
+        t0 = time.perf_counter()
+        _, _, term, trunc, _ = env.step(a)
+        spent += time.perf_counter() - t0
+        if term or trunc:
+            env.reset(seed=int(rng.integers(2**31)), options={"start": 0})
+    return spent
+
+
+def record_inputs(env: ImitationEnv, steps: int, rng: np.random.Generator) -> list:
+    """Each control step's starting state and inputs (ctrl, servo gains, and the applied
+    forces of its last substep: foot forces are gated per substep, which costs the replay
+    nothing extra)."""
+    m, d = env.body.model, env.body.data
+    size = mujoco.mj_stateSize(m, _STATE)
+    out = []
+    env.reset(seed=int(rng.integers(2**31)), options={"start": 0})
+    for _ in range(steps):
+        state = np.empty(size)
+        mujoco.mj_getState(m, d, state, _STATE)
+        a = rng.normal(0.0, 0.1, env.action_dim)
+        _, _, term, trunc, _ = env.step(a)
+        out.append((state, d.ctrl.copy(), m.actuator_gainprm[:, 0].copy(),
+                    m.actuator_biasprm[:, 1:3].copy(), d.xfrc_applied.copy()))
+        if term or trunc:
+            env.reset(seed=int(rng.integers(2**31)), options={"start": 0})
+    return out
+
+
+def replay(env: ImitationEnv, inputs: list) -> float:
+    """Seconds of bare ``mj_step`` (``substeps`` per control step) over the recorded inputs."""
+    m = env.body.model
+    d = mujoco.MjData(m)
+    n = env.config.substeps
+    spent = 0.0
+    for state, ctrl, gain, bias, xfrc in inputs:
+        mujoco.mj_setState(m, d, state, _STATE)
+        d.ctrl[:] = ctrl
+        m.actuator_gainprm[:, 0] = gain
+        m.actuator_biasprm[:, 1:3] = bias
+        d.xfrc_applied[:] = xfrc
+        t0 = time.perf_counter()
+        mujoco.mj_step(m, d, n)
+        spent += time.perf_counter() - t0
+    return spent
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=600)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--clip", default="humanoid3d_walk")
+    p.add_argument("--substeps", type=int, default=EnvConfig.substeps)
+    args = p.parse_args()
+    lib, _ = MotionLibrary.load()
+    print(f"{'rfc':5s} {'env steps/s':>12s} {'raw steps/s':>12s} {'ratio':>6s}   "
+          f"(clip {args.clip}, {args.substeps} substeps, {args.steps} steps x {args.repeats})")
+    for mode in ("none", "root", "foot", "all"):
+        env = ImitationEnv([lib[args.clip]], config=EnvConfig(rfc=mode, substeps=args.substeps))
+        env.reset(seed=0)
+        env_s = raw_s = 0.0
+        for r in range(args.repeats):
+            rng = np.random.default_rng(r)
+            inputs = record_inputs(env, args.steps, np.random.default_rng(r))
+            env_s += run_env(env, args.steps, rng)
+            raw_s += replay(env, inputs)
+        n = args.steps * args.repeats
+        env_rate, raw_rate = n / env_s, n / raw_s
+        print(f"{mode:5s} {env_rate:12.0f} {raw_rate:12.0f} {env_rate / raw_rate:6.2f}")
+
+
+if __name__ == "__main__":
+    main()

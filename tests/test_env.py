@@ -1,0 +1,269 @@
+"""The imitation environment: layouts, stable PD against its numpy reference, foot-force
+gating, reward terms on known states, termination, and Gymnasium's checker."""
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from scipy.spatial.transform import Rotation
+
+from bodies import Design, build_humanoid
+from controller.clip import CONTROL_FPS
+from controller.env import BASE_ACTION_DIM, EnvConfig, ImitationEnv, action_dim
+from controller.features import OBS_DIM, OBS_LAYOUT, obs_slices
+from controller.library import MotionLibrary
+from controller.pd import PDServos, spd_reference
+from controller.reference import heading_yaw, yaw_matrix
+from controller.rewards import RewardWeights, get_reward, imitation_reward
+from controller.rfc import FOOT_GEOMS, ResidualForces, rfc_action_dim
+
+
+@pytest.fixture(scope="module")
+def library():
+    lib, _ = MotionLibrary.load()
+    return lib
+
+
+@pytest.fixture(scope="module")
+def walk_env(library):
+    return ImitationEnv([library["humanoid3d_walk"], library["humanoid3d_run"]],
+                        config=EnvConfig(rfc="foot"))
+
+
+def test_layouts():
+    assert OBS_DIM == sum(n for _, n in OBS_LAYOUT) == 843
+    s = obs_slices()
+    assert s["design"].stop == OBS_DIM and s["design"].stop - s["design"].start == 121
+    assert [action_dim(m) for m in ("none", "root", "foot", "all")] == [115, 121, 255, 259]
+    assert rfc_action_dim("foot") == 4 * 5 * 7
+    with pytest.raises(ValueError, match="rfc mode must be one of"):
+        EnvConfig(rfc="hands")
+
+
+def test_reset_on_reference_gives_known_features(walk_env):
+    obs, info = walk_env.reset(seed=3, options={"clip": "humanoid3d_walk", "start": 5})
+    assert obs.shape == (OBS_DIM,) and info["frame"] == 5
+    s = obs_slices()
+    ref = walk_env.ref
+    d = walk_env.body.data
+    assert obs[s["root_height"]][0] == pytest.approx(d.qpos[2])
+    np.testing.assert_allclose(walk_env.xpos, ref.xpos[0], atol=1e-9)   # starts on the reference
+    heading = yaw_matrix(heading_yaw(ref.xmat[0, 0]))
+    np.testing.assert_allclose(obs[s["ref_pos_diff"]].reshape(24, 3),
+                               (ref.xpos[1] - ref.xpos[0]) @ heading, atol=1e-9)
+    np.testing.assert_allclose(obs[s["design"]], Design.default().normalized())
+    np.testing.assert_allclose(obs[s["ref_hinges"]], ref.qpos[1, walk_env.body.pd.qpos_adr])
+
+
+def test_heading_frame_removes_yaw_only():
+    for yaw in (-2.5, -0.3, 0.0, 1.2, 3.0):
+        R = Rotation.from_euler("ZX", [yaw, 0.4]).as_matrix()   # yaw, then pitch about the body x
+        assert heading_yaw(R) == pytest.approx(yaw)
+        np.testing.assert_allclose(yaw_matrix(yaw), Rotation.from_euler("z", yaw).as_matrix(), atol=1e-12)
+
+
+def test_wrong_action_shape_is_a_clear_error(walk_env):
+    walk_env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must have shape \(255,\)"):
+        walk_env.step(np.zeros(10))
+
+
+def test_stable_pd_matches_numpy_reference():
+    """In the air (no contacts, no limits hit) one MuJoCo substep's velocity change equals
+    the servo equation solved in numpy: (M + dt D) qdd = tau - c."""
+    h = build_humanoid(Design.default())
+    m = h.model
+    m.opt.timestep = 1.0 / 180.0
+    pd = PDServos(m)
+    rng = np.random.default_rng(0)
+    kp_s, kd_s = rng.uniform(0.5, 2.0, 23), rng.uniform(0.5, 2.0, 23)
+    pd.set_gains(kp_s, kd_s)
+    kp, kd = pd.gains(kp_s, kd_s)
+    d = mujoco.MjData(m)
+    d.qpos[2] += 2.0                                    # 2 m up: nothing touches
+    d.qvel[pd.dof_adr] = rng.normal(0, 0.3, 69)
+    targets = rng.normal(0, 0.05, 69)
+    d.ctrl[:] = targets
+    mujoco.mj_forward(m, d)
+    assert d.ncon == 0 and not np.any(d.efc_type == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT)
+    want = spd_reference(m, d, targets, kp, kd, pd.gear)
+    v0 = d.qvel.copy()
+    mujoco.mj_step(m, d)
+    got = (d.qvel - v0) / m.opt.timestep
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
+
+
+def test_stable_pd_holds_a_pose_in_the_air_without_oscillating():
+    h = build_humanoid(Design.default())
+    m = h.model
+    m.opt.gravity[:] = 0.0
+    m.opt.timestep = 1.0 / 180.0
+    pd = PDServos(m)
+    d = mujoco.MjData(m)
+    d.qpos[2] += 2.0
+    target = np.zeros(69)
+    target[list(pd.joint_of_hinge).index(ACT_KNEE)] = 1.0     # bend the left knee 1 rad
+    d.ctrl[:] = target
+    err = []
+    for _ in range(360):
+        mujoco.mj_step(m, d)
+        err.append(abs(d.qpos[pd.qpos_adr[list(pd.joint_of_hinge).index(ACT_KNEE)]] - 1.0))
+    assert err[-1] < 0.05                      # settles near the target within 2 s
+    assert max(err[180:]) < 0.05               # and stays there
+
+
+ACT_KNEE = 3  # index of L_Knee among the 23 actuated joints (SMPL order minus the pelvis)
+
+
+def test_foot_forces_only_while_the_foot_touches():
+    h = build_humanoid(Design.default())
+    m = h.model
+    rfc = ResidualForces(m, "foot")
+    d = mujoco.MjData(m)
+    action = np.zeros(rfc.dim).reshape(4, 5, 7)
+    action[..., 5] = 1.0        # straight along each geom's +z
+    action[..., 6] = 0.1        # 0.1 body weight each
+    mujoco.mj_forward(m, d)     # standing in the T-pose: all four foot geoms on the floor?
+    touching = rfc.touching(d)
+    rfc.set_action(action.ravel(), d, np.eye(3))
+    rfc.apply(d)
+    for g, name in enumerate(FOOT_GEOMS):
+        b = m.body(name).id
+        force = np.linalg.norm(d.xfrc_applied[b, :3])
+        if touching[g]:
+            assert force == pytest.approx(5 * 0.1 * rfc.weight_n)
+        else:
+            assert force == 0.0
+    assert any(touching)
+    # a slanted force off the geom's centre: torque about the segment's COM, done by hand
+    one = np.zeros((4, 5, 7))
+    one[2, 0] = [0.5, -0.3, 0.2, 0.3, 0.1, 1.0, 0.2]
+    rfc.set_action(one.ravel(), d, np.eye(3))
+    rfc.apply(d)
+    g = m.geom(FOOT_GEOMS[2]).id
+    R = d.geom_xmat[g].reshape(3, 3)
+    p = d.geom_xpos[g] + R @ (rfc.aabb_center[2] + one[2, 0, :3] * rfc.aabb_half[2])
+    f = R @ (one[2, 0, 3:6] / np.linalg.norm(one[2, 0, 3:6])) * 0.2 * rfc.weight_n
+    b = m.geom_bodyid[g]
+    np.testing.assert_allclose(d.xfrc_applied[b, :3], f, atol=1e-9)
+    np.testing.assert_allclose(d.xfrc_applied[b, 3:], np.cross(p - d.xipos[b], f), atol=1e-9)
+    d.qpos[2] += 0.3            # lift the body: no contact, no force
+    mujoco.mj_forward(m, d)
+    assert not any(rfc.touching(d))
+    rfc.set_action(action.ravel(), d, np.eye(3))
+    rfc.apply(d)
+    assert np.all(d.xfrc_applied == 0.0)
+    assert rfc.magnitudes.sum() == pytest.approx(20 * 0.1)
+
+
+def test_rfc_all_scales_each_wrench_by_its_segment():
+    h = build_humanoid(Design.default())
+    m = h.model
+    rfc = ResidualForces(m, "all")
+    d = mujoco.MjData(m)
+    a = np.zeros(rfc.dim).reshape(24, 6)
+    a[:, 2] = 1.0
+    rfc.set_action(a.ravel(), d, np.eye(3))
+    rfc.apply(d)
+    up = d.xfrc_applied[h.body_ids, 2]
+    np.testing.assert_allclose(up, 3.0 * m.body_mass[h.body_ids] * 9.81, rtol=1e-6)
+
+
+def test_reward_terms_on_known_states():
+    rng = np.random.default_rng(1)
+    xmat = Rotation.random(24, random_state=2).as_matrix()
+    xpos = rng.normal(size=(24, 3))
+    qvel = rng.normal(size=75)
+    total, terms = imitation_reward(xmat=xmat, xmat_ref=xmat, qvel=qvel, qvel_ref=qvel, xpos=xpos,
+                                    xpos_ref=xpos, residual=np.zeros(20))
+    assert terms == pytest.approx({"pose": 1.0, "vel": 1.0, "pos": 1.0, "rfc": 1.0}, abs=1e-12)
+    assert total == pytest.approx(1.0)
+    turned = xmat.copy()
+    turned[4] = xmat[4] @ Rotation.from_rotvec([0.0, 0.3, 0.0]).as_matrix()
+    w = RewardWeights()
+    total, terms = imitation_reward(xmat=turned, xmat_ref=xmat, qvel=qvel, qvel_ref=qvel + 2.0,
+                                    xpos=xpos + 0.1, xpos_ref=xpos, residual=np.full(4, 0.5))
+    assert terms["pose"] == pytest.approx(math.exp(-2.0 * 0.09))
+    assert terms["vel"] == pytest.approx(math.exp(-0.005 * 75 * 4.0))
+    assert terms["pos"] == pytest.approx(math.exp(-5.0 * 24 * 3 * 0.01))
+    assert terms["rfc"] == pytest.approx(math.exp(-1.0))
+    assert total == pytest.approx(w.w_pose * terms["pose"] + w.w_vel * terms["vel"]
+                                  + w.w_pos * terms["pos"] + w.w_rfc * terms["rfc"])
+    with pytest.raises(ValueError, match="unknown reward"):
+        get_reward("nope")
+
+
+def test_termination_when_the_body_strays(walk_env):
+    walk_env.reset(seed=0, options={"clip": "humanoid3d_walk", "start": 0})
+    d = walk_env.body.data
+    d.qpos[0] += 1.0                                  # a metre off the reference
+    _, _, terminated, truncated, info = walk_env.step(np.zeros(walk_env.action_dim))
+    assert terminated and not truncated and info["failed"] and info["distance_m"] > 0.5
+
+
+def test_divergence_is_reported_not_raised(walk_env):
+    walk_env.reset(seed=0, options={"clip": "humanoid3d_walk", "start": 0})
+    walk_env.body.data.qvel[:] = 1e12
+    _, reward, terminated, _, info = walk_env.step(np.zeros(walk_env.action_dim))
+    assert terminated and info["diverged"] and reward == 0.0
+
+
+def test_window_truncates(library):
+    env = ImitationEnv([library["humanoid3d_walk"]], config=EnvConfig(rfc="all", window=5))
+    env.reset(seed=0, options={"start": 0})
+    big_help = np.zeros(env.action_dim)
+    flags = []
+    for _ in range(4):
+        _, _, term, trunc, _ = env.step(big_help)
+        flags.append((term, trunc))
+    assert flags[-1] == (False, True) and not any(t for t, _ in flags)
+    assert env.ref.n_frames == 5 and env.start == 0
+
+
+def test_residual_force_reward_sees_magnitudes(library):
+    env = ImitationEnv([library["humanoid3d_walk"]], config=EnvConfig(rfc="root"))
+    env.reset(seed=0, options={"start": 0})
+    a = np.zeros(env.action_dim)
+    a[BASE_ACTION_DIM + 2] = 0.5                      # half a body weight up
+    _, _, _, _, info = env.step(a)
+    assert info["reward_terms"]["rfc"] == pytest.approx(math.exp(-0.25))
+
+
+def test_guide_forces_hold_the_body_on_the_reference(library):
+    """At full strength the training guide forces keep an unactuated-by-policy body on the
+    reference through a whole cartwheel; without them it falls within a second."""
+    env = ImitationEnv([library["humanoid3d_cartwheel"]], config=EnvConfig(rfc="foot"))
+    lengths = {}
+    for strength in (0.0, 1.0):
+        env.assist = strength
+        env.reset(seed=0, options={"start": 0})
+        n, done = 0, False
+        while not done:
+            _, _, term, trunc, info = env.step(np.zeros(env.action_dim))
+            n, done = n + 1, term or trunc
+        lengths[strength] = (n, term)
+    assert lengths[1.0] == (env.ref.n_frames - 1, False)
+    assert lengths[0.0][1] and lengths[0.0][0] < 30
+    assert info["reward_terms"]["rfc"] == 1.0        # guide forces are not residual forces
+    env.assist = 0.0
+
+
+def test_guide_wrench_is_a_weight_and_spring():
+    from controller.assist import guide_wrench
+    g = np.array([0.0, 0.0, -9.81])
+    x = np.zeros((2, 3))
+    w = guide_wrench(strength=0.5, mass=np.array([2.0, 4.0]), xpos=x, xvel=x,
+                     xpos_target=np.array([[0.1, 0, 0], [0, 0, 0]]), xvel_target=x,
+                     xipos=np.array([[0, 0, -0.1], [0, 0, 0]]), gravity=g)
+    np.testing.assert_allclose(w[0, :3], 0.5 * 2.0 * np.array([100 * 0.1, 0, 9.81]))
+    np.testing.assert_allclose(w[1, :3], 0.5 * 4.0 * np.array([0, 0, 9.81]))
+    np.testing.assert_allclose(w[0, 3:], np.cross([0, 0, 0.1], w[0, :3]))
+
+
+def test_gymnasium_env_checker(library):
+    env = ImitationEnv([library["humanoid3d_walk"]], config=EnvConfig(rfc="foot"))
+    check_env(env, skip_render_check=True)
+    assert CONTROL_FPS == 30.0

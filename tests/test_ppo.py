@@ -1,0 +1,172 @@
+"""PPO, its sampler and checkpoints: GAE on hand-computed numbers, hard-negative mining, the
+same batch from in-process, loky and Dask workers, a short run that improves the return,
+exact resume, and the shipped-checkpoint round trip."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from controller.checkpoint import CheckpointError, Controller, export_controller
+from controller.design_sampler import DesignDistribution
+from controller.env import BASE_ACTION_DIM, EnvConfig, action_dim
+from controller.evaluate import evaluate_clip, summarize
+from controller.features import OBS_DIM
+from controller.library import MotionLibrary, builtin_motion_files
+from controller.policy import ActorCritic, NetConfig, ObsNormalizer
+from controller.ppo import HardNegatives, TrainConfig, Trainer, parse_stages, swap_rfc_head
+from controller.sampler import CollectTask, LibrarySpec, collect, collect_parallel, gae
+
+WALK = [str(p) for p in builtin_motion_files() if p.name == "humanoid3d_walk.txt"]
+
+
+def test_gae_on_hand_computed_numbers():
+    r = np.array([1.0, 1.0, 1.0])
+    v = np.array([0.5, 0.4, 0.3])
+    nv = np.array([0.4, 0.3, 0.2])
+    ends = np.array([False, True, False])
+    term = np.array([False, False, False])
+    g, lam = 0.9, 0.8
+    adv = gae(r, v, nv, ends, term, gamma=g, lam=lam)
+    d2 = 1.0 + g * 0.2 - 0.3
+    d1 = 1.0 + g * 0.3 - 0.4            # episode ends at t=1 (truncated: bootstrapped)
+    d0 = 1.0 + g * 0.4 - 0.5
+    np.testing.assert_allclose(adv, [d0 + g * lam * d1, d1, d2])
+    adv_t = gae(r, v, nv, ends, np.array([False, True, False]), gamma=g, lam=lam)
+    assert adv_t[1] == pytest.approx(1.0 - 0.4)          # a failure has no future value
+
+
+def test_hard_negatives_prefer_failing_clips():
+    h = HardNegatives(3, tau=0.1, alpha=0.05, history=50, p_hard=0.5)
+    for _ in range(40):
+        h.record(0, False)
+        h.record(1, True)
+        h.record(2, True)
+    p = h.probs()
+    assert p.sum() == pytest.approx(1.0)
+    assert p[0] > 0.5 and p[1] == pytest.approx(p[2]) and p[1] >= 0.5 / 3
+    h2 = HardNegatives(3, tau=0.1, alpha=0.05, history=50, p_hard=0.5)
+    h2.load_state_dict(h.state_dict())
+    np.testing.assert_allclose(h2.probs(), p)
+    assert list(h2.hist[0]) == [False] * 40
+
+
+def test_stages_and_head_swap():
+    assert [(s.rfc, s.samples) for s in parse_stages("all:1e6, foot:2.5e6")] == \
+        [("all", 1_000_000), ("foot", 2_500_000)]
+    with pytest.raises(ValueError):
+        parse_stages("all")
+    st = parse_stages("foot:100:1>0,foot:50:0.25")
+    assert (st[0].assist(0), st[0].assist(50), st[0].assist(100)) == (1.0, 0.5, 0.0)
+    assert st[1].assist(10) == 0.25
+    with pytest.raises(ValueError, match="assist strengths"):
+        parse_stages("foot:100:2")
+    net = ActorCritic(OBS_DIM, action_dim("all"), NetConfig(hidden=[32, 16]))
+    new = swap_rfc_head(net, action_dim("foot"))
+    x = torch.randn(4, OBS_DIM)
+    torch.testing.assert_close(new.actor(x)[:, :BASE_ACTION_DIM], net.actor(x)[:, :BASE_ACTION_DIM])
+    torch.testing.assert_close(new.value(x), net.value(x))
+    assert new.act_dim == 255
+
+
+def test_obs_normalizer_matches_numpy():
+    rng = np.random.default_rng(0)
+    x = rng.normal(3.0, 2.0, (1000, 5))
+    n = ObsNormalizer(5)
+    for part in np.array_split(x, 7):
+        n.update(part)
+    np.testing.assert_allclose(n.mean, x.mean(axis=0), rtol=1e-6)
+    np.testing.assert_allclose(n.var, x.var(axis=0), rtol=1e-5)
+
+
+def _tiny_task(seed: int = 0) -> CollectTask:
+    torch.manual_seed(0)
+    net = ActorCritic(OBS_DIM, action_dim("root"), NetConfig(hidden=[32, 32]))
+    return CollectTask(library=LibrarySpec(paths=tuple(WALK), mirrored=False),
+                       env=EnvConfig(rfc="root"), policy=net.describe(),
+                       weights={k: v.numpy() for k, v in net.state_dict().items()},
+                       obs_norm=ObsNormalizer(OBS_DIM).state_dict(), clip_probs=np.ones(1),
+                       designs=DesignDistribution(1.0, 0.0, 0.0, 0.0), n_envs=2, n_steps=12,
+                       seed=seed)
+
+
+def _same_batches(a, b) -> None:
+    for k in ("obs", "actions", "logp", "values", "advantages", "returns", "rewards"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+    assert [e["length"] for e in a.episodes] == [e["length"] for e in b.episodes]
+
+
+def test_collect_is_seeded_and_shaped():
+    a, b = collect(_tiny_task()), collect(_tiny_task())
+    _same_batches(a, b)
+    assert a.obs.shape == (24, OBS_DIM) and a.actions.shape == (24, action_dim("root"))
+    assert np.all(np.isfinite(a.advantages)) and set(a.terms) == {"pose", "vel", "pos", "rfc"}
+    assert not np.array_equal(collect(_tiny_task(seed=1)).actions, a.actions)
+
+
+def test_loky_and_dask_workers_give_the_in_process_batch():
+    from distributed import LocalCluster
+    want = [collect(_tiny_task(s)) for s in (0, 1)]
+    loky = collect_parallel([_tiny_task(0), _tiny_task(1)], n_jobs=2)
+    for w, g in zip(want, loky):
+        _same_batches(w, g)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        dask = collect_parallel([_tiny_task(0), _tiny_task(1)], scheduler=cluster.scheduler_address)
+    for w, g in zip(want, dask):
+        _same_batches(w, g)
+
+
+def _short_config(out, **kw) -> TrainConfig:
+    base = dict(out=str(out), motions=WALK, mirrored=False, n_workers=1, envs_per_worker=8,
+                steps_per_env=64, stages="root:1e6", hidden=[256, 256], policy_lr=2e-4,
+                value_lr=1e-3, design_mix=[1.0, 0.0, 0.0, 0.0], minibatch=256,
+                checkpoint_minutes=1e9, torch_threads=1, target_kl=1.0)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_short_training_improves_the_return_on_one_clip(tmp_path):
+    trainer = Trainer(_short_config(tmp_path))
+    trainer.run(max_iterations=40)
+    rows = [json.loads(line) for line in open(tmp_path / "progress.jsonl")]
+    first = np.mean([r["reward"] for r in rows[:5]])
+    last = np.mean([r["reward"] for r in rows[-5:]])
+    assert len(rows) == 40 and last > first + 0.02, (first, last)
+
+
+def test_resume_continues_exactly(tmp_path):
+    straight = Trainer(_short_config(tmp_path / "a", stages="all:1024,root:1e6"))
+    straight.run(max_iterations=3)
+    part = Trainer(_short_config(tmp_path / "b", stages="all:1024,root:1e6"))
+    part.run(max_iterations=1)
+    resumed = Trainer(_short_config(tmp_path / "b", stages="all:1024,root:1e6"), resume=True)
+    assert resumed.samples == 512
+    resumed.run(max_iterations=2)
+    assert resumed.samples == straight.samples == 1536
+    assert resumed.net.act_dim == action_dim("root")        # the curriculum switched the head
+    for k, v in straight.net.state_dict().items():
+        torch.testing.assert_close(resumed.net.state_dict()[k], v, rtol=0, atol=0)
+    np.testing.assert_array_equal(resumed.norm.mean, straight.norm.mean)
+
+
+def test_shipped_checkpoint_round_trip_and_evaluation(tmp_path):
+    trainer = Trainer(_short_config(tmp_path, stages="foot:1e6", hidden=[32, 32]))
+    trainer.run(max_iterations=1)
+    out = export_controller(trainer.ckpt_path, tmp_path / "controller.pt")
+    ctrl = Controller.load(out)
+    assert ctrl.rfc == "foot" and ctrl.net.act_dim == 255
+    assert ctrl.info["samples"] == 512 and ctrl.info["split"]
+    x = np.random.default_rng(0).normal(size=(3, OBS_DIM))
+    np.testing.assert_allclose(ctrl.act(x), Controller.load(trainer.ckpt_path).act(x), rtol=1e-6)
+    lib, _ = MotionLibrary.load(WALK)
+    result = evaluate_clip(ctrl, lib["humanoid3d_walk"])
+    assert result.frames == 38 and np.isfinite(result.mpjpe) and result.mpjpe > 0
+    assert result.success == (result.resets == 0)
+    s = summarize([result])
+    assert s["clips"] == 1 and s["mpjpe"] == pytest.approx(result.mpjpe)
+    bad = tmp_path / "bad.pt"
+    bad.write_text("not a checkpoint")
+    with pytest.raises(CheckpointError, match="bad.pt"):
+        Controller.load(bad)
