@@ -253,6 +253,24 @@ class ImitationEnv(gym.Env):
                 "design": self.body.humanoid.design, **extra}
 
     def step(self, action: np.ndarray):
+        residual = self.physics_step(action)
+        if residual is None:
+            return self.diverged_result()
+        mujoco.mj_kinematics(self.body.model, self.body.data)
+        self._read_state()
+        ref, t = self.ref, self.t
+        reward, terms = self.reward_fn(xmat=self.xmat, xmat_ref=ref.xmat[t], qvel=self.body.data.qvel,
+                                       qvel_ref=ref.qvel[t], xpos=self.xpos, xpos_ref=ref.xpos[t],
+                                       residual=residual, weights=self.config.weights)
+        dx = self.xpos - ref.xpos[t]
+        distance = float(np.sqrt((dx * dx).sum(axis=1)).mean())
+        return self._outcome(float(reward), {k: float(v) for k, v in terms.items()}, distance,
+                             self._obs())
+
+    def physics_step(self, action: np.ndarray) -> np.ndarray | None:
+        """Apply ``action`` and advance one control step; the residual force magnitudes
+        (body weights), or ``None`` when the simulation diverged. (``step`` is this plus the
+        features and reward; ``controller.vec_env`` does those for many environments at once.)"""
         if self.ref is None:
             raise RuntimeError("call reset() before step()")
         a = np.asarray(action, dtype=np.float64)
@@ -283,17 +301,16 @@ class ImitationEnv(gym.Env):
             mujoco.mj_step(m, d, self.config.substeps)
         self.t = target
         if d.warning.number[_DIVERGED].any():   # NaN/huge qpos, qvel or qacc: MuJoCo reset it
-            return (np.zeros(OBS_DIM), 0.0, True, False,
-                    self._info(failed=True, diverged=True, reward_terms={}))
-        mujoco.mj_kinematics(m, d)
-        self._read_state()
-        reward, terms = self.reward_fn(xmat=self.xmat, xmat_ref=ref.xmat[target], qvel=d.qvel,
-                                       qvel_ref=ref.qvel[target], xpos=self.xpos,
-                                       xpos_ref=ref.xpos[target], residual=residual,
-                                       weights=self.config.weights)
-        dx = self.xpos - ref.xpos[target]
-        distance = float(np.sqrt((dx * dx).sum(axis=1)).mean())
+            return None
+        return residual
+
+    def diverged_result(self):
+        """The step result of a diverged simulation: terminated, zero reward."""
+        return (np.zeros(OBS_DIM), 0.0, True, False,
+                self._info(failed=True, diverged=True, reward_terms={}))
+
+    def _outcome(self, reward: float, terms: dict, distance: float, obs: np.ndarray):
         failed = distance > self.config.fail_distance_m
         truncated = (not failed) and self.t >= self.end
         info = self._info(failed=failed, diverged=False, reward_terms=terms, distance_m=distance)
-        return self._obs(), float(reward), failed, truncated, info
+        return obs, reward, failed, truncated, info

@@ -37,28 +37,31 @@ def obs_slices() -> dict[str, slice]:
     return out
 
 
-def _six_d(R: np.ndarray) -> np.ndarray:
-    return R[..., :, :2].reshape(*R.shape[:-2], 6)
-
-
 def observation(*, heading: np.ndarray, xpos: np.ndarray, xmat: np.ndarray, xvel: np.ndarray,
                 root_ang_vel: np.ndarray, hinges: np.ndarray, hinge_vel: np.ndarray,
                 ref_xpos: np.ndarray, ref_xmat: np.ndarray, ref_xvel: np.ndarray,
                 ref_hinges: np.ndarray, design: np.ndarray) -> np.ndarray:
-    """(OBS_DIM,) features from the current state and the next reference frame. ``heading``
-    (3, 3) is the yaw rotation of the current root; positions (24, 3) m, rotations
-    (24, 3, 3), body velocities (24, 3) m/s, hinge angles/velocities (69,) rad, rad/s.
-    (Vectors and rotations are turned into the heading frame in one product each: this runs
-    every control step.)"""
+    """(..., OBS_DIM) features from the current state and the next reference frame, for one
+    state or a batch (leading dimensions). ``heading`` (..., 3, 3) is the yaw rotation of the
+    current root; positions (..., 24, 3) m, rotations (..., 24, 3, 3), body velocities
+    (..., 24, 3) m/s, hinge angles/velocities (..., 69) rad, rad/s, design (..., 121).
+    (Vectors and rotations go into the heading frame in one product each: this runs every
+    control step.)"""
     n = N_BODIES
-    vectors = np.concatenate([xpos[1:] - xpos[0], xvel[:1], ref_xpos - xpos, ref_xvel - xvel])
+    lead = xpos.shape[:-2]
+    flat = lambda x: x.reshape(*lead, -1)
+    vectors = np.concatenate([xpos[..., 1:, :] - xpos[..., :1, :], xvel[..., :1, :],
+                              ref_xpos - xpos, ref_xvel - xvel], axis=-2)
     v = vectors @ heading                                   # rows: heading^T @ vector
-    rots = heading.T @ np.concatenate([xmat, ref_xmat[:1]])  # (25, 3, 3)
-    rot_diff = xmat.transpose(0, 2, 1) @ ref_xmat
-    dh = ref_hinges - hinges
+    Ht = np.swapaxes(heading, -1, -2)[..., None, :, :]
+    rots = Ht @ np.concatenate([xmat, ref_xmat[..., :1, :, :]], axis=-3)   # (..., 25, 3, 3)
+    six = flat(rots[..., :, :2])                            # (..., 25 * 6)
+    rot_diff = np.swapaxes(xmat, -1, -2) @ ref_xmat
     return np.concatenate([
-        xpos[0, 2:3], _six_d(rots[0]), v[:n - 1].ravel(), _six_d(rots[1:n]).ravel(),
-        v[n - 1], root_ang_vel, hinge_vel,
-        ref_xpos[0, 2:3], _six_d(rots[n]), v[n:2 * n].ravel(), _six_d(rot_diff).ravel(),
-        v[2 * n:].ravel(), ref_hinges, wrap_angle(dh), design,
-    ])
+        xpos[..., 0, 2:3], six[..., :6], flat(v[..., :n - 1, :]), six[..., 6:6 * n],
+        flat(v[..., n - 1, :]),
+        root_ang_vel, hinge_vel,
+        ref_xpos[..., 0, 2:3], six[..., 6 * n:], flat(v[..., n:2 * n, :]),
+        flat(rot_diff[..., :, :2]), flat(v[..., 2 * n:, :]), ref_hinges,
+        wrap_angle(ref_hinges - hinges), design,
+    ], axis=-1)

@@ -170,7 +170,8 @@ def _library(config: TrainConfig):
 class Trainer:
     """State of one training run (see the module docstring)."""
 
-    def __init__(self, config: TrainConfig, *, resume: bool = False) -> None:
+    def __init__(self, config: TrainConfig, *, resume: bool = False,
+                 init: str | Path | None = None) -> None:
         self.config = config
         torch.manual_seed(config.seed)
         self.out = Path(config.out)
@@ -196,6 +197,8 @@ class Trainer:
         self._make_optimizers()
         if resume and self.ckpt_path.exists():
             self._load(torch.load(self.ckpt_path, weights_only=False))
+        elif init is not None:
+            self._warm_start(init)
         from torch.utils.tensorboard import SummaryWriter
         self.writer = SummaryWriter(str(self.out / "tb"))
 
@@ -229,8 +232,27 @@ class Trainer:
         self.samples_per_stage = list(st["samples_per_stage"])
         self.iteration, self.wall = st["iteration"], st["wall_seconds"]
         torch.set_rng_state(st["torch_rng"])
+        progress = self.out / "progress.jsonl"
+        if progress.exists():   # drop the lines of iterations after the checkpoint
+            keep = [line for line in progress.read_text().splitlines()
+                    if line and json.loads(line)["iter"] <= self.iteration]
+            progress.write_text("".join(line + "\n" for line in keep))
         print(f"resumed {self.ckpt_path}: iteration {self.iteration}, {self.samples} samples, "
               f"stage {self.stage} ({self.stages[min(self.stage, len(self.stages) - 1)].rfc})", flush=True)
+
+    def _warm_start(self, path: str | Path) -> None:
+        """Start from a shipped controller's actor and observation statistics (the value
+        function and optimiser start afresh): a new run that continues an earlier one."""
+        from controller.checkpoint import Controller
+        ctrl = Controller.load(path)
+        if ctrl.net.obs_dim != OBS_DIM:
+            raise ValueError(f"{path}: observations of {ctrl.net.obs_dim} numbers, this code has {OBS_DIM}")
+        net = ctrl.net if ctrl.net.act_dim == self.net.act_dim else swap_rfc_head(ctrl.net, self.net.act_dim)
+        state = self.net.state_dict()
+        state.update({k: v for k, v in net.state_dict().items() if k.startswith("actor.")})
+        self.net.load_state_dict(state)
+        self.norm = ctrl.norm
+        print(f"warm start from {path} ({ctrl.info.get('samples', 0)} samples)", flush=True)
 
     def save(self) -> None:
         tmp = self.ckpt_path.with_suffix(".tmp")

@@ -9,7 +9,6 @@ The paper's reward r = w_p r_p + w_v r_v + w_e r_e + w_vf r_vf:
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -36,25 +35,25 @@ def rotation_angles(R: np.ndarray, R_ref: np.ndarray) -> np.ndarray:
 
 def imitation_reward(*, xmat: np.ndarray, xmat_ref: np.ndarray, qvel: np.ndarray,
                      qvel_ref: np.ndarray, xpos: np.ndarray, xpos_ref: np.ndarray,
-                     residual: np.ndarray, weights: RewardWeights = RewardWeights()
-                     ) -> tuple[float, dict[str, float]]:
-    """The paper's four-term reward for one state (arrays as in the module docstring);
-    ``residual`` holds the residual force magnitudes (body weights; empty without RFC)."""
+                     residual: np.ndarray, weights: RewardWeights = RewardWeights()):
+    """The paper's four-term reward (arrays as in the module docstring) for one state, or a
+    batch along leading dimensions (then each term is an array); ``residual`` holds the
+    residual force magnitudes (body weights; a last dimension of 0 without RFC)."""
     w = weights
     angles = rotation_angles(xmat, xmat_ref)
     dv, dx, e = qvel - qvel_ref, xpos - xpos_ref, np.asarray(residual)
     terms = {
-        "pose": math.exp(-w.k_pose * float(angles @ angles)),
-        "vel": math.exp(-w.k_vel * float(dv @ dv)),
-        "pos": math.exp(-w.k_pos * float((dx * dx).sum())),
-        "rfc": math.exp(-w.k_rfc * float(e @ e)) if e.size else 1.0,
+        "pose": np.exp(-w.k_pose * (angles * angles).sum(axis=-1)),
+        "vel": np.exp(-w.k_vel * (dv * dv).sum(axis=-1)),
+        "pos": np.exp(-w.k_pos * (dx * dx).sum(axis=(-2, -1))),
+        "rfc": np.exp(-w.k_rfc * (e * e).sum(axis=-1)),
     }
     total = (w.w_pose * terms["pose"] + w.w_vel * terms["vel"] + w.w_pos * terms["pos"]
              + w.w_rfc * terms["rfc"])
     return total, terms
 
 
-def imitation_reward_no_rfc_term(**kw) -> tuple[float, dict[str, float]]:
+def imitation_reward_no_rfc_term(**kw) -> tuple:
     """The same without the residual-force term (its weight spread over the other three), for
     controllers that have no residual forces."""
     w = RewardWeights()
@@ -64,13 +63,13 @@ def imitation_reward_no_rfc_term(**kw) -> tuple[float, dict[str, float]]:
     return imitation_reward(weights=weights, **kw)
 
 
-REWARDS: dict[str, Callable[..., tuple[float, dict[str, float]]]] = {
+REWARDS: dict[str, Callable[..., tuple]] = {
     "imitation": imitation_reward,
     "imitation_no_rfc": imitation_reward_no_rfc_term,
 }
 
 
-def get_reward(name: str) -> Callable[..., tuple[float, dict[str, float]]]:
+def get_reward(name: str) -> Callable[..., tuple]:
     if name not in REWARDS:
         raise ValueError(f"unknown reward {name!r}; expected one of {sorted(REWARDS)}")
     return REWARDS[name]

@@ -17,6 +17,7 @@ import numpy as np
 
 from controller.design_sampler import DesignDistribution
 from controller.env import EnvConfig, ImitationEnv
+from controller.vec_env import step_all
 
 
 @dataclass(frozen=True)
@@ -192,8 +193,7 @@ def collect(task: CollectTask) -> Batch:
         logp_buf[t] = -0.5 * (noise ** 2).sum(axis=1) - A * (np.log(std) + 0.5 * np.log(2 * np.pi))
         val_buf[t] = value
         finals = {}
-        for i, env in enumerate(envs):
-            o, r, failed, truncated, info = env.step(action[i])
+        for i, (env, (o, r, failed, truncated, info)) in enumerate(zip(envs, step_all(envs, action))):
             rew_buf[t, i] = r
             for k in term_names:
                 terms[k][t, i] = info["reward_terms"].get(k, 0.0)
@@ -245,3 +245,10 @@ def collect_parallel(tasks: Sequence[CollectTask], *, n_jobs: int | None = None,
 
 
 _CLIENTS: dict = {}
+
+
+def close_clients() -> None:
+    """Disconnect from every Dask scheduler ``collect_parallel`` connected to."""
+    while _CLIENTS:
+        _, client = _CLIENTS.popitem()
+        client.close()

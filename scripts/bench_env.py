@@ -7,7 +7,8 @@ Both are timed in alternating blocks (this machine is noisy) and the ratio
 
     env control steps/s  /  raw control steps/s (same simulated time, same model, same states)
 
-is printed; the issue's bar is >= 0.75.
+is printed; the issue's bar is >= 0.75. The training sampler steps its environments with
+``controller.vec_env.step_all`` (features and rewards batched), also timed here per environment.
 
     python scripts/bench_env.py [--steps 600] [--repeats 3] [--clip humanoid3d_walk]
 """
@@ -26,6 +27,7 @@ sys.path.insert(0, str(ROOT))
 
 from controller.env import EnvConfig, ImitationEnv  # noqa: E402
 from controller.library import MotionLibrary  # noqa: E402
+from controller.vec_env import step_all  # noqa: E402
 
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
@@ -42,6 +44,33 @@ def run_env(env: ImitationEnv, steps: int, rng: np.random.Generator) -> float:
         if term or trunc:
             env.reset(seed=int(rng.integers(2**31)), options={"start": 0})
     return spent
+
+
+def run_vec(envs: list[ImitationEnv], steps: int, rng: np.random.Generator) -> tuple[float, list]:
+    """Seconds per environment in ``vec_env.step_all`` over ``steps`` steps of every env, and
+    the physics inputs of every environment's steps (for the raw replay)."""
+    spent = 0.0
+    inputs = []
+    for e in envs:
+        e.reset(seed=int(rng.integers(2**31)), options={"start": 0})
+    size = mujoco.mj_stateSize(envs[0].body.model, _STATE)
+    for _ in range(steps):
+        states = []
+        for e in envs:
+            st = np.empty(size)
+            mujoco.mj_getState(e.body.model, e.body.data, st, _STATE)
+            states.append(st)
+        acts = rng.normal(0.0, 0.1, (len(envs), envs[0].action_dim))
+        t0 = time.perf_counter()
+        results = step_all(envs, acts)
+        spent += time.perf_counter() - t0
+        for e, st, (_, _, term, trunc, _) in zip(envs, states, results):
+            m, d = e.body.model, e.body.data
+            inputs.append((e, st, d.ctrl.copy(), m.actuator_gainprm[:, 0].copy(),
+                           m.actuator_biasprm[:, 1:3].copy(), d.xfrc_applied.copy()))
+            if term or trunc:
+                e.reset(seed=int(rng.integers(2**31)), options={"start": 0})
+    return spent / len(envs), inputs
 
 
 def record_inputs(env: ImitationEnv, steps: int, rng: np.random.Generator) -> list:
@@ -65,12 +94,16 @@ def record_inputs(env: ImitationEnv, steps: int, rng: np.random.Generator) -> li
 
 
 def replay(env: ImitationEnv, inputs: list) -> float:
-    """Seconds of bare ``mj_step`` (``substeps`` per control step) over the recorded inputs."""
-    m = env.body.model
-    d = mujoco.MjData(m)
-    n = env.config.substeps
+    """Seconds of bare ``mj_step`` (``substeps`` per control step) over the recorded inputs
+    (each may name its own environment first)."""
     spent = 0.0
-    for state, ctrl, gain, bias, xfrc in inputs:
+    datas: dict = {}
+    for item in inputs:
+        if isinstance(item[0], ImitationEnv):
+            env, item = item[0], item[1:]
+        state, ctrl, gain, bias, xfrc = item
+        m, n = env.body.model, env.config.substeps
+        d = datas.setdefault(id(m), mujoco.MjData(m))
         mujoco.mj_setState(m, d, state, _STATE)
         d.ctrl[:] = ctrl
         m.actuator_gainprm[:, 0] = gain
@@ -88,22 +121,34 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--clip", default="humanoid3d_walk")
     p.add_argument("--substeps", type=int, default=EnvConfig.substeps)
+    p.add_argument("--batch", type=int, default=16, help="environments per batched step")
     args = p.parse_args()
     lib, _ = MotionLibrary.load()
-    print(f"{'rfc':5s} {'env steps/s':>12s} {'raw steps/s':>12s} {'ratio':>6s}   "
-          f"(clip {args.clip}, {args.substeps} substeps, {args.steps} steps x {args.repeats})")
+    print(f"one environment ({args.steps} steps x {args.repeats}) | batched: {args.batch} "
+          f"environments stepped together (per environment); clip {args.clip}, "
+          f"{args.substeps} substeps")
+    print(f"{'rfc':5s} {'env steps/s':>12s} {'raw steps/s':>12s} {'ratio':>6s} "
+          f"{'batched/s':>12s} {'raw steps/s':>12s} {'ratio':>6s}")
     for mode in ("none", "root", "foot", "all"):
         env = ImitationEnv([lib[args.clip]], config=EnvConfig(rfc=mode, substeps=args.substeps))
         env.reset(seed=0)
-        env_s = raw_s = 0.0
+        envs = [ImitationEnv([lib[args.clip]], config=EnvConfig(rfc=mode, substeps=args.substeps))
+                for _ in range(args.batch)]
+        env_s = raw_s = vec_s = raw_vec_s = 0.0
         for r in range(args.repeats):
             rng = np.random.default_rng(r)
             inputs = record_inputs(env, args.steps, np.random.default_rng(r))
             env_s += run_env(env, args.steps, rng)
             raw_s += replay(env, inputs)
+            t_vec, vec_inputs = run_vec(envs, args.steps // args.batch * 4, np.random.default_rng(r))
+            vec_s += t_vec
+            raw_vec_s += replay(envs[0], vec_inputs) / len(envs)
         n = args.steps * args.repeats
         env_rate, raw_rate = n / env_s, n / raw_s
-        print(f"{mode:5s} {env_rate:12.0f} {raw_rate:12.0f} {env_rate / raw_rate:6.2f}")
+        n_vec = (args.steps // args.batch * 4) * args.repeats
+        vec_rate, raw_vec_rate = n_vec / vec_s, n_vec / raw_vec_s
+        print(f"{mode:5s} {env_rate:12.0f} {raw_rate:12.0f} {env_rate / raw_rate:6.2f} "
+              f"{vec_rate:12.0f} {raw_vec_rate:12.0f} {vec_rate / raw_vec_rate:6.2f}")
 
 
 if __name__ == "__main__":

@@ -31,6 +31,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-minutes", type=float, default=None, help="stop (and checkpoint) after this")
     p.add_argument("--max-iterations", type=int, default=None)
     p.add_argument("--export", default=None, help="write the shipped controller here at the end")
+    p.add_argument("--init", default=None, metavar="FILE",
+                   help="a new run starting from this controller's policy (e.g. the shipped one)")
     for f in dataclasses.fields(TrainConfig):
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
         flag = "--" + f.name.replace("_", "-")
@@ -69,7 +71,7 @@ def main(argv: list[str] | None = None) -> None:
         config = TrainConfig(**{**saved, **{k: getattr(config, k) for k in given}})
     Path(config.out).mkdir(parents=True, exist_ok=True)
     (Path(config.out) / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=2))
-    trainer = Trainer(config, resume=args.resume)
+    trainer = Trainer(config, resume=args.resume, init=args.init)
     trainer.run(max_iterations=args.max_iterations, max_minutes=args.max_minutes)
     if args.export:
         print(f"wrote {export_controller(trainer.ckpt_path, args.export)}")

@@ -95,3 +95,50 @@ def test_motion_commands_report_missing_inputs(tmp_path):
     assert proc.returncode == 2 and "gone.bvh: no such file" in proc.stderr
     proc = run("motion", "preview", "humanoid3d_walk", "--out", str(tmp_path / "x.gif"), check=False)
     assert proc.returncode == 2 and "must be a .png or an .mp4" in proc.stderr
+
+
+@pytest.fixture(scope="module")
+def tiny_controller(tmp_path_factory):
+    """A one-iteration controller (small net) on the built-in walk: real, if untrained."""
+    from controller.checkpoint import export_controller
+    from controller.library import builtin_motion_files
+    from controller.ppo import TrainConfig, Trainer
+    out = tmp_path_factory.mktemp("ctrl")
+    walk = [str(p) for p in builtin_motion_files() if p.name in ("humanoid3d_walk.txt", "humanoid3d_run.txt")]
+    trainer = Trainer(TrainConfig(out=str(out), motions=walk, mirrored=False, n_workers=1,
+                                  envs_per_worker=4, steps_per_env=32, stages="foot:1e6",
+                                  hidden=[32, 32], torch_threads=1))
+    trainer.run(max_iterations=1)
+    return export_controller(trainer.ckpt_path, out / "controller.pt")
+
+
+def test_controller_eval_and_play(tiny_controller, tmp_path):
+    from controller.library import builtin_motion_files
+    walk = next(p for p in builtin_motion_files() if p.name == "humanoid3d_walk.txt")
+    proc = run("controller", "eval", "--checkpoint", str(tiny_controller), "--clips", str(walk),
+               "--json", "--jobs", "1")
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert set(summary) >= {"success_rate", "mpjpe", "mpjpe_g", "accel", "per_clip"}
+    assert summary["clips"] == 1 and summary["per_clip"][0]["clip"] == "humanoid3d_walk"
+    assert summary["mpjpe"] > 0 and 0.0 <= summary["success_rate"] <= 1.0
+    # the split the checkpoint recorded (built-in walk and run, mirrored: one test clip or none)
+    proc = run("controller", "eval", "--checkpoint", str(tiny_controller), "--split", "train",
+               "--json", "--jobs", "2", "--mirrored")
+    assert json.loads(proc.stdout.strip().splitlines()[-1])["clips"] >= 1
+    png = tmp_path / "walk.png"
+    proc = run("controller", "play", "humanoid3d_walk", "--checkpoint", str(tiny_controller),
+               "--out", str(png))
+    assert png.stat().st_size > 10_000 and "mpjpe" in json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_controller_commands_report_bad_input(tiny_controller, tmp_path):
+    from controller.library import builtin_motion_files
+    bad = tmp_path / "bad.pt"
+    bad.write_text("nope")
+    proc = run("controller", "eval", "--checkpoint", str(bad), "--clips", "x.bvh", check=False)
+    assert proc.returncode == 2 and "bad.pt" in proc.stderr
+    proc = run("controller", "eval", "--checkpoint", str(tiny_controller), "--rfc", "root",
+               "--clips", str(builtin_motion_files()[0]),
+               "--json", "--jobs", "1", check=False)
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["errors"] == 1 and "needs 121" in summary["per_clip"][0]["error"]

@@ -267,3 +267,30 @@ def test_gymnasium_env_checker(library):
     env = ImitationEnv([library["humanoid3d_walk"]], config=EnvConfig(rfc="foot"))
     check_env(env, skip_render_check=True)
     assert CONTROL_FPS == 30.0
+
+
+def test_batched_steps_equal_single_steps(library):
+    """controller.vec_env.step_all (features and rewards batched) against ImitationEnv.step."""
+    from controller.vec_env import step_all
+    clips = [library["humanoid3d_walk"], library["humanoid3d_cartwheel"], library["humanoid3d_run"]]
+    for mode in ("foot", "all"):
+        single = [ImitationEnv(clips, config=EnvConfig(rfc=mode)) for _ in range(3)]
+        batch = [ImitationEnv(clips, config=EnvConfig(rfc=mode)) for _ in range(3)]
+        for k, (a, b) in enumerate(zip(single, batch)):
+            a.assist = b.assist = 0.5 * k
+            oa, _ = a.reset(seed=k)
+            ob, _ = b.reset(seed=k)
+            np.testing.assert_array_equal(oa, ob)
+        rng = np.random.default_rng(0)
+        for _ in range(25):
+            acts = rng.normal(0.0, 0.3, (3, single[0].action_dim))
+            want = [e.step(x) for e, x in zip(single, acts)]
+            got = step_all(batch, acts)
+            for (o1, r1, t1, u1, i1), (o2, r2, t2, u2, i2) in zip(want, got):
+                np.testing.assert_allclose(o2, o1, rtol=1e-12, atol=1e-12)
+                assert r2 == pytest.approx(r1, abs=1e-12) and (t1, u1) == (t2, u2)
+                assert i2["reward_terms"] == pytest.approx(i1["reward_terms"], abs=1e-12)
+            for i, (a, b) in enumerate(zip(single, batch)):
+                if want[i][2] or want[i][3]:
+                    a.reset(seed=100 + i)
+                    b.reset(seed=100 + i)

@@ -17,7 +17,8 @@ from controller.features import OBS_DIM
 from controller.library import MotionLibrary, builtin_motion_files
 from controller.policy import ActorCritic, NetConfig, ObsNormalizer
 from controller.ppo import HardNegatives, TrainConfig, Trainer, parse_stages, swap_rfc_head
-from controller.sampler import CollectTask, LibrarySpec, collect, collect_parallel, gae
+from controller.sampler import (CollectTask, LibrarySpec, close_clients, collect,
+                                collect_parallel, gae)
 
 WALK = [str(p) for p in builtin_motion_files() if p.name == "humanoid3d_walk.txt"]
 
@@ -114,6 +115,7 @@ def test_loky_and_dask_workers_give_the_in_process_batch():
         _same_batches(w, g)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         dask = collect_parallel([_tiny_task(0), _tiny_task(1)], scheduler=cluster.scheduler_address)
+        close_clients()
     for w, g in zip(want, dask):
         _same_batches(w, g)
 
@@ -166,6 +168,9 @@ def test_shipped_checkpoint_round_trip_and_evaluation(tmp_path):
     assert result.success == (result.resets == 0)
     s = summarize([result])
     assert s["clips"] == 1 and s["mpjpe"] == pytest.approx(result.mpjpe)
+    warm = Trainer(_short_config(tmp_path / "warm", stages="foot:1e6", hidden=[32, 32]), init=out)
+    torch.testing.assert_close(warm.net.actor(torch.ones(2, OBS_DIM)), ctrl.net.actor(torch.ones(2, OBS_DIM)))
+    np.testing.assert_array_equal(warm.norm.mean, ctrl.norm.mean)
     bad = tmp_path / "bad.pt"
     bad.write_text("not a checkpoint")
     with pytest.raises(CheckpointError, match="bad.pt"):

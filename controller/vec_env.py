@@ -1,0 +1,76 @@
+"""Many imitation environments stepped together: physics one by one (each body is its own
+MuJoCo model), then features, rewards and termination for all of them in one batch of numpy
+operations, which costs a fraction of doing it per environment. ``ImitationEnv.step`` is the
+reference this is tested against (same observations, rewards and flags).
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import mujoco
+import numpy as np
+
+from controller.clip import CONTROL_FPS
+from controller.env import ImitationEnv
+from controller.features import observation
+
+
+def _headings(root_xmat: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) yaw rotations of root orientations (N, 3, 3) (see ``reference.heading_yaw``)."""
+    c, s = root_xmat[:, 1, 1], -root_xmat[:, 0, 1]
+    n = np.hypot(c, s)
+    n[n == 0.0] = 1.0
+    c, s = c / n, s / n
+    H = np.zeros((len(c), 3, 3))
+    H[:, 0, 0], H[:, 0, 1], H[:, 1, 0], H[:, 1, 1], H[:, 2, 2] = c, -s, s, c, 1.0
+    return H
+
+
+def step_all(envs: Sequence[ImitationEnv], actions: np.ndarray) -> list[tuple]:
+    """``env.step(action)`` for every environment (all of one RFC mode and reward); returns
+    their (obs, reward, terminated, truncated, info) in order."""
+    if len(envs) != len(actions):
+        raise ValueError(f"{len(envs)} environments but {len(actions)} actions")
+    residuals = [env.physics_step(a) for env, a in zip(envs, actions)]
+    out: list = [None] * len(envs)
+    live = []
+    for i, (env, r) in enumerate(zip(envs, residuals)):
+        if r is None:
+            out[i] = env.diverged_result()
+        else:
+            mujoco.mj_kinematics(env.body.model, env.body.data)
+            live.append(i)
+    if not live:
+        return out
+    E = [envs[i] for i in live]
+    D = [e.body.data for e in E]
+    X = np.stack([d.xpos[e.body.body_ids] for d, e in zip(D, E)])
+    R = np.stack([d.xmat[e.body.body_ids] for d, e in zip(D, E)]).reshape(len(E), -1, 3, 3)
+    V = (X - np.stack([e._prev_xpos for e in E])) * CONTROL_FPS
+    qvel = np.stack([d.qvel for d in D])
+    hinges = np.stack([d.qpos[e.body.pd.qpos_adr] for d, e in zip(D, E)])
+    hinge_vel = np.stack([d.qvel[e.body.pd.dof_adr] for d, e in zip(D, E)])
+    H = _headings(R[:, 0])
+    t = [e.t for e in E]
+    nxt = [min(e.t + 1, e.ref.n_frames - 1) for e in E]
+    ref_x = np.stack([e.ref.xpos[k] for e, k in zip(E, t)])
+    reward, terms = E[0].reward_fn(
+        xmat=R, xmat_ref=np.stack([e.ref.xmat[k] for e, k in zip(E, t)]), qvel=qvel,
+        qvel_ref=np.stack([e.ref.qvel[k] for e, k in zip(E, t)]), xpos=X, xpos_ref=ref_x,
+        residual=np.stack([residuals[i] for i in live]), weights=E[0].config.weights)
+    dx = X - ref_x
+    distance = np.sqrt((dx * dx).sum(axis=-1)).mean(axis=-1)
+    obs = observation(
+        heading=H, xpos=X, xmat=R, xvel=V, root_ang_vel=qvel[:, 3:6], hinges=hinges,
+        hinge_vel=hinge_vel, ref_xpos=np.stack([e.ref.xpos[k] for e, k in zip(E, nxt)]),
+        ref_xmat=np.stack([e.ref.xmat[k] for e, k in zip(E, nxt)]),
+        ref_xvel=np.stack([e.ref.xvel[k] for e, k in zip(E, nxt)]),
+        ref_hinges=np.stack([e.ref.qpos[k, e.body.pd.qpos_adr] for e, k in zip(E, nxt)]),
+        design=np.stack([e.body.design_vec for e in E]))
+    for k, (i, e) in enumerate(zip(live, E)):
+        e.xpos, e.xmat, e.xvel, e.heading = X[k], R[k], V[k], H[k]
+        e.hinges, e.hinge_vel = hinges[k], hinge_vel[k]
+        e._prev_xpos = X[k].copy()
+        out[i] = e._outcome(float(reward[k]), {n: float(v[k]) for n, v in terms.items()},
+                            float(distance[k]), obs[k])
+    return out
