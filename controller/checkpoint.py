@@ -80,12 +80,14 @@ def from_training_state(st: dict, *, source: str = "") -> Controller:
     norm.load_state_dict(st["obs_norm"])
     config = TrainConfig(**st["config"])
     stages = config.stage_list()
-    rfc = stages[min(st["stage"], len(stages) - 1)].rfc
+    stage = stages[min(st["stage"], len(stages) - 1)]
+    rfc = stage.rfc
     info = {"source": source, "motions": list(config.motions), "mirrored": config.mirrored,
             "split": st["split"], "train_clips": st["names"], "samples": st["samples"],
             "samples_per_stage": {f"{i}:{s.rfc}": n for i, (s, n) in
                                   enumerate(zip(stages, st["samples_per_stage"]))},
             "hours": st["wall_seconds"] / 3600.0, "iteration": st["iteration"],
+            "stage": st["stage"], "assist_at_export": stage.assist(st["stage_samples"]),
             "config": st["config"]}
     return Controller(net=net, norm=norm, env=config.env_config(rfc), info=info)
 

@@ -31,6 +31,7 @@ class ClipResult:
     resets: int           # times the body was put back on the reference
     first_failure: int    # frame of the first failure, -1 if none
     residual_bw: float    # mean total residual force magnitude per step, body weights
+    ret: float = 0.0      # imitation return: the sum of the per-step rewards over the clip
     error: str = ""       # why the clip could not be run at all (then success is False)
 
     def row(self) -> dict:
@@ -45,6 +46,7 @@ class Rollout:
     ref_qpos: np.ndarray  # (T, nq)
     resets: list[int]     # frames where the body was put back on the reference
     residual: np.ndarray  # (T-1,) total residual magnitude per step, body weights
+    rewards: np.ndarray   # (T-1,) the environment's reward per step (0 on a diverged step)
 
 
 def rollout(controller: Controller, clip: Clip, *, design: Design | None = None,
@@ -62,16 +64,16 @@ def rollout(controller: Controller, clip: Clip, *, design: Design | None = None,
     pred = np.zeros((T, 24, 3))
     qpos = np.zeros((T, env.body.model.nq))
     pred[0], qpos[0] = env.xpos, env.body.data.qpos
-    resets, residual = [], np.zeros(T - 1)
+    resets, residual, rewards = [], np.zeros(T - 1), np.zeros(T - 1)
     for t in range(1, T):
-        obs, _r, failed, _trunc, info = env.step(controller.act(obs))
+        obs, rewards[t - 1], failed, _trunc, info = env.step(controller.act(obs))
         residual[t - 1] = float(np.abs(env.body.rfc.magnitudes).sum())
         if failed:
             resets.append(t)
             obs = env.set_state_to_reference(t)
         pred[t], qpos[t] = env.xpos, env.body.data.qpos
     return Rollout(pred=pred, ref=env.ref.xpos.copy(), qpos=qpos, ref_qpos=env.ref.qpos.copy(),
-                   resets=resets, residual=residual)
+                   resets=resets, residual=residual, rewards=rewards)
 
 
 def evaluate_clip(controller: Controller, clip: Clip, *, design: Design | None = None,
@@ -88,7 +90,8 @@ def evaluate_clip(controller: Controller, clip: Clip, *, design: Design | None =
                       success=bool(m["success"]), mpjpe=m["mpjpe"], mpjpe_g=m["mpjpe_g"],
                       accel=m["accel"], resets=len(r.resets),
                       first_failure=r.resets[0] if r.resets else -1,
-                      residual_bw=float(r.residual.mean()) if r.residual.size else 0.0)
+                      residual_bw=float(r.residual.mean()) if r.residual.size else 0.0,
+                      ret=float(r.rewards.sum()))
 
 
 def _evaluate_many(controller_path: str, clips: list[Clip], design: Design | None,
