@@ -19,7 +19,6 @@ end of the window (truncated).
 from __future__ import annotations
 
 import copy
-import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
@@ -35,7 +34,7 @@ from controller.clip import CONTROL_FPS, Clip
 from controller.features import N_HINGES, OBS_DIM, observation
 from controller.metrics import FAIL_DISTANCE_M
 from controller.pd import ACTUATED, PDServos
-from controller.reference import Reference, fitted_root, heading_yaw, make_reference, yaw_matrix
+from controller.reference import Reference, fitted_root, heading_frames, make_reference
 from controller.rewards import RewardWeights, get_reward
 from controller.rfc import ResidualForces, check_mode, rfc_action_dim
 
@@ -231,11 +230,7 @@ class ImitationEnv(gym.Env):
         self.xmat = d.xmat[ids].reshape(-1, 3, 3)
         self.xvel = (self.xpos - self._prev_xpos) * CONTROL_FPS
         self._prev_xpos = self.xpos.copy()
-        R = self.xmat[0]                    # heading: yaw of the forward (-Y) axis, in floats
-        c, s = R[1, 1], -R[0, 1]            # cos, sin of atan2(fwd_x, -fwd_y), unnormalised
-        n = math.hypot(c, s) or 1.0
-        c, s = c / n, s / n
-        self.heading = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        self.heading = heading_frames(self.xmat[0])
         self.hinges = d.qpos[b.pd.qpos_adr]
         self.hinge_vel = d.qvel[b.pd.dof_adr]
 

@@ -15,7 +15,7 @@ import numpy as np
 from bodies.design import Design
 from controller.checkpoint import Controller
 from controller.clip import Clip
-from controller.env import EnvConfig, ImitationEnv
+from controller.env import ImitationEnv
 from controller.metrics import imitation_metrics, success_rate
 
 

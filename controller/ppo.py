@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import copy
 import json
-import math
 import time
 from collections import defaultdict, deque
 from dataclasses import asdict, dataclass, field

@@ -138,6 +138,18 @@ def heading_yaw(root_xmat: np.ndarray) -> np.ndarray:
     return np.arctan2(fwd_x, -fwd_y)
 
 
+def heading_frames(root_xmat: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) heading frames of root orientations (..., 3, 3): ``yaw_matrix(heading_yaw)``
+    without trigonometry (this runs every control step)."""
+    c, s = root_xmat[..., 1, 1], -root_xmat[..., 0, 1]
+    n = np.hypot(c, s)
+    n = np.where(n == 0.0, 1.0, n)
+    c, s = c / n, s / n
+    H = np.zeros(np.shape(c) + (3, 3))
+    H[..., 0, 0], H[..., 0, 1], H[..., 1, 0], H[..., 1, 1], H[..., 2, 2] = c, -s, s, c, 1.0
+    return H
+
+
 def yaw_matrix(yaw: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotations about +Z by ``yaw`` rad."""
     c, s = np.cos(yaw), np.sin(yaw)

@@ -13,17 +13,7 @@ import numpy as np
 from controller.clip import CONTROL_FPS
 from controller.env import ImitationEnv
 from controller.features import observation
-
-
-def _headings(root_xmat: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) yaw rotations of root orientations (N, 3, 3) (see ``reference.heading_yaw``)."""
-    c, s = root_xmat[:, 1, 1], -root_xmat[:, 0, 1]
-    n = np.hypot(c, s)
-    n[n == 0.0] = 1.0
-    c, s = c / n, s / n
-    H = np.zeros((len(c), 3, 3))
-    H[:, 0, 0], H[:, 0, 1], H[:, 1, 0], H[:, 1, 1], H[:, 2, 2] = c, -s, s, c, 1.0
-    return H
+from controller.reference import heading_frames
 
 
 def step_all(envs: Sequence[ImitationEnv], actions: np.ndarray) -> list[tuple]:
@@ -50,7 +40,7 @@ def step_all(envs: Sequence[ImitationEnv], actions: np.ndarray) -> list[tuple]:
     qvel = np.stack([d.qvel for d in D])
     hinges = np.stack([d.qpos[e.body.pd.qpos_adr] for d, e in zip(D, E)])
     hinge_vel = np.stack([d.qvel[e.body.pd.dof_adr] for d, e in zip(D, E)])
-    H = _headings(R[:, 0])
+    H = heading_frames(R[:, 0])
     t = [e.t for e in E]
     nxt = [min(e.t + 1, e.ref.n_frames - 1) for e in E]
     ref_x = np.stack([e.ref.xpos[k] for e, k in zip(E, t)])

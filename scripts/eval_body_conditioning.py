@@ -3,7 +3,8 @@
 Designs are drawn from the training distribution (``controller.design_sampler``) and kept when
 the body is an adult of 1.5-2.0 m and 50-110 kg (rejection sampling, seeded), until ``--designs``
 of them; the draws are forced to span that range (the shortest, tallest, lightest and heaviest
-kept must lie within 5 cm / 10 kg of its ends, else more are drawn). Every locomotion clip of the
+kept must lie within 5 cm / 10 kg of its ends, else more are drawn; fewer than 8 bodies are
+taken as drawn). Every locomotion clip of the
 checkpoint's library (categories walk, jog, run) is played on every body.
 
     python scripts/eval_body_conditioning.py [--checkpoint FILE] [--designs 20] [--json]
@@ -42,6 +43,8 @@ def adult_designs(n: int, seed: int) -> list[tuple]:
         h = build_humanoid(d)
         if HEIGHT_M[0] <= h.height_m <= HEIGHT_M[1] and MASS_KG[0] <= h.mass_kg <= MASS_KG[1]:
             kept.append((d, h.height_m, h.mass_kg))
+        if len(kept) >= n and n < 8:      # too few to span the range: take them as drawn
+            return kept
         if len(kept) >= n:
             heights, masses = [k[1] for k in kept], [k[2] for k in kept]
             spans = (min(heights) <= HEIGHT_M[0] + 0.05 and max(heights) >= HEIGHT_M[1] - 0.05
@@ -60,6 +63,7 @@ def main() -> None:
     p.add_argument("--designs", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--max-clips", type=int, default=None, help="only the first N locomotion clips")
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
     ctrl = Controller.load(args.checkpoint)
@@ -67,6 +71,7 @@ def main() -> None:
     motions = ctrl.info.get("motions") or ([str(shared)] if shared.is_dir() else None)
     lib, _ = MotionLibrary.load(motions, mirrored=False, jobs=args.jobs)
     clips = [c for cat in LOCOMOTION if cat in lib.categories() for c in lib.category(cat)]
+    clips = clips[:args.max_clips] if args.max_clips else clips
     rows, outcomes = [], []
     for k, (design, height, mass) in enumerate(adult_designs(args.designs, args.seed)):
         s = summarize(evaluate(args.checkpoint, clips, design=design, jobs=args.jobs))

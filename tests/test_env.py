@@ -16,7 +16,7 @@ from controller.env import BASE_ACTION_DIM, EnvConfig, ImitationEnv, action_dim
 from controller.features import OBS_DIM, OBS_LAYOUT, obs_slices
 from controller.library import MotionLibrary
 from controller.pd import PDServos, spd_reference
-from controller.reference import heading_yaw, yaw_matrix
+from controller.reference import heading_frames, heading_yaw, yaw_matrix
 from controller.rewards import RewardWeights, get_reward, imitation_reward
 from controller.rfc import FOOT_GEOMS, ResidualForces, rfc_action_dim
 
@@ -63,6 +63,7 @@ def test_heading_frame_removes_yaw_only():
         R = Rotation.from_euler("ZX", [yaw, 0.4]).as_matrix()   # yaw, then pitch about the body x
         assert heading_yaw(R) == pytest.approx(yaw)
         np.testing.assert_allclose(yaw_matrix(yaw), Rotation.from_euler("z", yaw).as_matrix(), atol=1e-12)
+        np.testing.assert_allclose(heading_frames(R), yaw_matrix(yaw), atol=1e-12)
 
 
 def test_wrong_action_shape_is_a_clear_error(walk_env):
