@@ -197,6 +197,307 @@ def cmd_controller_play(args: argparse.Namespace) -> int:
     return 0
 
 
+
+# ---- design search ------------------------------------------------------------------------
+def _finite(obj):
+    """``obj`` with NaN and infinities as None (strict JSON)."""
+    if isinstance(obj, float):
+        return obj if np.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def _search_library(info: dict, library_dir: str | None):
+    """The library clip names and categories are looked up in: ``library_dir``, else the one
+    the checkpoint was trained on (``../shared/motions`` when it records none), else the
+    built-in clips; mirrored copies included (``NAME_mirror``)."""
+    from controller.library import MotionLibrary
+    if library_dir is not None:
+        paths = [library_dir]
+    else:
+        paths = info.get("motions") or None
+        if paths is None:
+            shared = Path(__file__).resolve().parents[2] / "shared" / "motions"
+            paths = [str(shared)] if shared.is_dir() else None
+    library, report = MotionLibrary.load(paths, mirrored=True, jobs=2)
+    for _, message in report.failed:
+        print(f"failed: {message}", file=sys.stderr)
+    return library
+
+
+def _test_split(info: dict, limit: int | None) -> list:
+    """The checkpoint's test split (unmirrored clips, by name), the first ``limit`` of them."""
+    split = info.get("split") or {}
+    if not split or limit == 0:
+        return []
+    library = _search_library(info, None)
+    names = [n for n in library.names() if split.get(n) == "test" and not library[n].mirrored]
+    return [library[n] for n in names[:limit]]
+
+
+def _clip_specs(specs: Sequence[str], library_getter) -> list:
+    """Clips from names (looked up in the library) and paths (files or folders, imported)."""
+    from controller.library import import_paths
+    from controller.source import MotionFormatError
+    clips = []
+    for spec in specs:
+        if Path(spec).exists():
+            report = import_paths([spec], jobs=2)
+            for _path, message in report.failed:
+                print(f"failed: {message}", file=sys.stderr)
+            if not report.clips:
+                raise MotionFormatError(spec, "no motion clips found there")
+            clips += report.clips
+        elif "/" in spec or Path(spec).suffix in (".bvh", ".amc", ".npz", ".txt", ".json", ".list"):
+            raise MotionFormatError(spec, "no such file or folder (and not a clip name)")
+        else:
+            clips.append(library_getter()[spec])
+    seen: dict[str, object] = {}
+    for c in clips:
+        seen.setdefault(c.name, c)
+    return list(seen.values())
+
+
+def _target_clips(args: argparse.Namespace, info: dict) -> list:
+    cache: dict = {}
+
+    def library():
+        if "lib" not in cache:
+            cache["lib"] = _search_library(info, args.library)
+        return cache["lib"]
+
+    if args.category:
+        clips = library().category(args.category)
+        if not args.mirrored:
+            clips = [c for c in clips if not c.mirrored]
+        return clips
+    return _clip_specs(args.clip or args.clips, library)
+
+
+def _evaluator_config(args: argparse.Namespace):
+    from evo_design.evaluator import EvaluatorConfig
+    if args.backend == "dask" and not args.scheduler:
+        raise ValueError("--backend dask needs --scheduler ADDRESS (a Dask scheduler)")
+    if args.scheduler and args.backend != "dask":
+        raise ValueError("--scheduler is for --backend dask")
+    if args.jobs < 1:
+        raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
+    return EvaluatorConfig(checkpoint=str(args.checkpoint), jobs=args.jobs,
+                           scheduler=args.scheduler if args.backend == "dask" else None)
+
+
+_METRICS = ("success_rate", "mpjpe", "mpjpe_g", "accel")
+
+
+def _before_after_table(result: dict) -> str:
+    units = {"success_rate": "", "mpjpe": " mm", "mpjpe_g": " mm", "accel": " mm/fr^2"}
+
+    def fmt(key: str, v: float | None) -> str:
+        if v is None or not np.isfinite(v):
+            return "-"
+        return f"{v:.3f}" if key == "success_rate" else f"{v:.1f}"
+
+    lines = [f"{'':22s} {'target: base -> found':>26s}   {'test split: base -> found':>26s}"]
+    for key in _METRICS + ("return",):
+        cells = []
+        for part in ("target", "test_split"):
+            a, b = result["base"][part].get(key), result["best"][part].get(key)
+            cells.append(f"{fmt(key, a):>11s} -> {fmt(key, b):<11s}")
+        lines.append(f"{key + units.get(key, ''):22s} {cells[0]:>26s}   {cells[1]:>26s}")
+    n_t, n_s = result["base"]["target"]["clips"], result["base"]["test_split"]["clips"]
+    lines.append(f"({n_t} target clip{'s' if n_t != 1 else ''}, {n_s} test-split clips)")
+    return "\n".join(lines)
+
+
+def cmd_search(args: argparse.Namespace) -> int:
+    import time
+    from tqdm import tqdm
+    from evo_design.cma_search import CmaConfig, cma_search, write_history_csv
+    from evo_design.evaluator import Evaluator, ResultStore, summarize_pairs
+
+    if args.method == "ppo":
+        raise ValueError("--method ppo: the PPO design policy is not implemented yet; use "
+                         "--method cma")
+    if args.test_clips is not None and args.test_clips < 0:
+        raise ValueError(f"--test-clips must be >= 0, got {args.test_clips}")
+    config = CmaConfig(budget=args.budget, sigma0=args.sigma0, popsize=args.popsize,
+                       symmetric=args.symmetric, seed=args.seed, objective=args.objective)
+    out = Path(args.out)
+    state_path = out / "cma_state.pkl"
+    if state_path.exists() and not args.resume:
+        raise ValueError(f"{out} holds a search already (cma_state.pkl); pass --resume to go on "
+                         "with it, or choose another --out")
+    if args.resume and not state_path.exists():
+        print(f"nothing saved in {out} yet: starting a new search", file=sys.stderr)
+    t0 = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    with Evaluator(_evaluator_config(args), store=ResultStore(out / "evaluations.jsonl")) as ev:
+        info = ev.controller_info
+        targets = _target_clips(args, info)
+        if not targets:
+            raise ValueError("no target clips")
+        tests = _test_split(info, args.test_clips)
+        print(f"searching for a body for {len(targets)} clip(s): "
+              f"{', '.join(c.name for c in targets[:6])}{' ...' if len(targets) > 6 else ''}; "
+              f"budget {config.budget} control steps", file=sys.stderr)
+        bar = tqdm(total=config.budget, unit="step", file=sys.stderr, dynamic_ncols=True,
+                   disable=args.no_progress, desc="cma")
+
+        def on_result(r):
+            bar.update(r.steps)
+
+        def on_generation(history):
+            bar.set_postfix(gen=history[-1].generation + 1,
+                            best=f"{max(e.objective for e in history):.2f}")
+            if (history[-1].generation + 1) % 10 == 0:
+                write_history_csv(out / "history.csv", history, symmetric=config.symmetric)
+
+        result = cma_search(targets, evaluator=ev, config=config, state_path=state_path,
+                            resume=args.resume, on_start=bar.update, on_result=on_result,
+                            on_generation=on_generation)
+        bar.close()
+        write_history_csv(out / "history.csv", result.history, symmetric=config.symmetric)
+        print(f"search done: {result.stop}; {result.steps} control steps, {len(result.history)} "
+              f"designs, {result.generations} generations; return {result.base_objective:.3f} "
+              f"(base) -> {result.best_objective:.3f} (found)", file=sys.stderr)
+
+        base = Design.default()
+        names = {c.name for c in targets}
+        extra = [c for c in tests if c.name not in names]
+        grid = ev.evaluate([base, result.best], targets + extra)
+        by_name = lambda row: {r.clip: r for r in row}
+        report: dict = {}
+        for label, row in zip(("base", "best"), grid):
+            rows = by_name(row)
+            report[label] = {
+                "target": summarize_pairs([rows[c.name] for c in targets], objective=config.objective),
+                "test_split": summarize_pairs([rows[c.name] for c in tests], objective=config.objective),
+            }
+    result.best.save(out / "best_design.json")
+    humanoid = build_humanoid(result.best)
+    humanoid.export(out)
+    steps, best = result.best_curve()
+    from evo_design.plots import save_bodies, save_curves
+    title = (f"CMA-ES, {len(targets)} clip{'s' if len(targets) != 1 else ''}: "
+             f"{', '.join(c.name for c in targets[:3])}{' ...' if len(targets) > 3 else ''}")
+    save_curves(out / "curve.png", [(f"cma (seed {config.seed})", steps, best)], title=title)
+    pictures = {"curve": str(out / "curve.png")}
+    try:
+        save_bodies(out / "bodies.png", [("base", build_humanoid(base)), ("found", humanoid)],
+                    clip=targets[0])
+        pictures["bodies"] = str(out / "bodies.png")
+    except Exception as err:  # noqa: BLE001 - no OpenGL must not lose a finished search
+        print(f"warning: bodies.png not rendered ({err})", file=sys.stderr)
+    document = {
+        **report,
+        "search": {"method": "cma", "clips": [c.name for c in targets], "budget": config.budget,
+                   "steps": result.steps, "evaluations": len(result.history),
+                   "generations": result.generations, "popsize": result.popsize,
+                   "dimension": result.dimension, "symmetric": config.symmetric,
+                   "sigma0": config.sigma0, "seed": config.seed, "objective": config.objective,
+                   "stop": result.stop, "search_seconds": result.seconds,
+                   "base_objective": result.base_objective, "best_objective": result.best_objective,
+                   "checkpoint": str(args.checkpoint),
+                   "test_clips": [c.name for c in tests]},
+        "best_design": result.best.as_flat(),
+    }
+    (out / "result.json").write_text(json.dumps(_finite(document), indent=2) + "\n")
+    print(_before_after_table(report))
+    seconds = time.perf_counter() - t0
+    print(json.dumps(_finite({"out": str(out), "steps": result.steps,
+                              "evaluations": len(result.history),
+                              "base_objective": result.base_objective,
+                              "best_objective": result.best_objective, "seconds": seconds,
+                              "base": {p: {k: report["base"][p][k] for k in _METRICS}
+                                       for p in ("target", "test_split")},
+                              "best": {p: {k: report["best"][p][k] for k in _METRICS}
+                                       for p in ("target", "test_split")},
+                              **pictures})))
+    return 0
+
+
+_PAIR_COLUMNS = ("line", "clip", "category", "frames", "success", "mpjpe", "mpjpe_g", "accel",
+                 "resets", "first_failure", "ret", "episode_return", "diverged", "error")
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    import csv
+    from bodies import read_designs_csv
+    from evo_design.evaluator import Evaluator, summarize_pairs
+
+    rows = list(read_designs_csv(args.designs))          # a bad header raises, naming the file
+    if not rows:
+        raise DesignError(f"{args.designs}: no design rows")
+    with Evaluator(_evaluator_config(args)) as ev:
+        info = ev.controller_info
+        cache: dict = {}
+
+        def library():
+            if "lib" not in cache:
+                cache["lib"] = _search_library(info, args.library)
+            return cache["lib"]
+
+        clips = _clip_specs(args.clips, library) if args.clips else _test_split(info, None)
+        if not clips:
+            raise ValueError("no clips to evaluate on (the checkpoint records no test split: "
+                             "give --clips)")
+        good = [r for r in rows if r.design is not None]
+        grid = ev.evaluate([r.design for r in good], clips)
+    results = dict(zip((r.line for r in good), grid))
+    table, summary_rows = [], []
+    for r in rows:
+        if r.design is None:
+            print(f"line {r.line}: error: {r.error}", file=sys.stderr)
+            table.append({"line": r.line, "error": r.error})
+            summary_rows.append({"line": r.line, "error": r.error})
+            continue
+        pairs = results[r.line]
+        s = summarize_pairs(pairs)
+        summary_rows.append({"line": r.line, **{k: s[k] for k in _METRICS + ("return",)},
+                             "errors": s["errors"] + s["diverged"]})
+        for p in pairs:
+            table.append({"line": r.line, **{k: getattr(p, k) for k in _PAIR_COLUMNS[1:]}})
+    print(f"{'line':>5s} {'success':>8s} {'mpjpe':>7s} {'mpjpe_g':>8s} {'accel':>6s} {'return':>8s}")
+    for s in summary_rows:
+        if "error" in s:
+            print(f"{s['line']:5d}  error: {s['error']}")
+        else:
+            print(f"{s['line']:5d} {s['success_rate']:8.3f} {s['mpjpe']:7.1f} {s['mpjpe_g']:8.1f} "
+                  f"{s['accel']:6.1f} {s['return']:8.2f}" + (f"  ({s['errors']} failed pairs)"
+                                                             if s["errors"] else ""))
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        with open(args.out, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=_PAIR_COLUMNS)
+            w.writeheader()
+            for row in table:
+                w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
+        print(f"wrote {args.out}", file=sys.stderr)
+    print(json.dumps(_finite({"designs": len(rows), "bad_rows": len(rows) - len(good),
+                              "clips": [c.name for c in clips], "pairs": len(good) * len(clips),
+                              "out": args.out, "rows": summary_rows})))
+    return 0
+
+
+def cmd_categories(args: argparse.Namespace) -> int:
+    from controller.checkpoint import Controller
+    info = Controller.load(args.checkpoint).info if args.library is None else {}
+    library = _search_library(info, args.library)
+    cats = {}
+    for name, members in library.categories().items():
+        members = [n for n in members if args.mirrored or not library[n].mirrored]
+        if members:
+            cats[name] = members
+    for name, members in cats.items():
+        shown = ", ".join(members[:8]) + (f" ... (+{len(members) - 8})" if len(members) > 8 else "")
+        print(f"{name:12s} {len(members):4d}  {shown}")
+    print(json.dumps(cats))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="evo-design", formatter_class=_Formatter,
@@ -306,6 +607,86 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument("--rfc", default=None, choices=("none", "root", "foot", "all"))
     play.add_argument("--checkpoint", default=str(SHIPPED), metavar="FILE")
     play.set_defaults(func=cmd_controller_play)
+
+    def _compute_options(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--checkpoint", default=str(SHIPPED), metavar="FILE",
+                       help="the frozen controller")
+        p.add_argument("--jobs", type=int, default=2, help="worker processes (loky)")
+        p.add_argument("--backend", choices=("loky", "dask"), default="loky",
+                       help="where the rollouts run: local processes, or a Dask cluster")
+        p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="with --backend dask: the scheduler, e.g. tcp://10.0.0.5:8786")
+        p.add_argument("--library", default=None, metavar="DIR",
+                       help="where clip names and categories are looked up (default: the "
+                            "checkpoint's training library, else the built-in clips)")
+
+    from evo_design.cma_search import DEFAULT_BUDGET
+    search = sub.add_parser(
+        "search", formatter_class=_Formatter, help="find a body for a clip or a category",
+        description="Search the design space (CMA-ES over the normalised design vector, from "
+                    "the base body) for the body the frozen controller imitates the target "
+                    "clips best with: the imitation return summed over them. Writes "
+                    "DIR/best_design.json, DIR/humanoid.xml (+ meshes), DIR/history.csv (every "
+                    "evaluated design), DIR/result.json (base and found body on the target "
+                    "clips and on the checkpoint's test split), DIR/curve.png and "
+                    "DIR/bodies.png; DIR/evaluations.jsonl and DIR/cma_state.pkl let --resume "
+                    "go on after a kill without repeating an evaluation.")
+    target = search.add_mutually_exclusive_group(required=True)
+    target.add_argument("--clip", action="append", metavar="NAME",
+                        help="a clip name as `motion list` shows it (repeatable), or a file")
+    target.add_argument("--category", metavar="NAME", help="every clip of a category "
+                        "(`evo-design categories` lists them)")
+    target.add_argument("--clips", nargs="+", metavar="PATH",
+                        help="motion files or folders of them")
+    search.add_argument("--mirrored", action="store_true",
+                        help="with --category: include the mirrored copies")
+    search.add_argument("--method", choices=("cma", "ppo"), default="cma")
+    search.add_argument("--budget", type=int, default=DEFAULT_BUDGET, metavar="STEPS",
+                        help="simulated control steps (a design on a clip costs its frames - 1)")
+    search.add_argument("--seed", type=int, default=0)
+    search.add_argument("--out", default="out/search", metavar="DIR")
+    search.add_argument("--resume", action="store_true",
+                        help="go on with the search saved in DIR")
+    search.add_argument("--sigma0", type=float, default=0.3,
+                        help="CMA-ES initial step size (each field spans [-1, 1])")
+    search.add_argument("--popsize", type=int, default=None,
+                        help="candidates per generation; unset: 4 + 3 ln(dimension), cma's default")
+    search.add_argument("--symmetric", action="store_true",
+                        help="search the symmetric half: right-side fields tied to the left")
+    search.add_argument("--objective", choices=("episode", "clip"), default="episode",
+                        help="a clip's return: until its first failure (the episode's), or "
+                             "over the whole clip with the body put back where it failed")
+    search.add_argument("--test-clips", type=int, default=None, metavar="N",
+                        help="evaluate base and found body on only the first N clips of the "
+                             "test split (unset: all; 0: none)")
+    search.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _compute_options(search)
+    search.set_defaults(func=cmd_search)
+
+    evaluate = sub.add_parser(
+        "evaluate", formatter_class=_Formatter, help="score a CSV of designs on clips",
+        description="Evaluate every design of a CSV (one per row; columns are the KEYs "
+                    "`body --set` takes; missing columns and empty cells take the base value) "
+                    "on the clips with the frozen controller. A bad row gets its error in the "
+                    "output and the rest go on. The last stdout line is a JSON object.")
+    evaluate.add_argument("designs", metavar="designs.csv")
+    evaluate.add_argument("--clips", nargs="+", metavar="NAME|PATH",
+                          help="clip names, motion files or folders (default: the checkpoint's "
+                               "test split)")
+    evaluate.add_argument("--out", default=None, metavar="results.csv",
+                          help="one row per (design, clip); bad rows with their error")
+    _compute_options(evaluate)
+    evaluate.set_defaults(func=cmd_evaluate)
+
+    categories = sub.add_parser(
+        "categories", formatter_class=_Formatter, help="list categories with their clips",
+        description="The categories of the library `search --category` looks in, with their "
+                    "clips; the last stdout line is a JSON object {category: [clips]}.")
+    categories.add_argument("--library", default=None, metavar="DIR",
+                            help="a motion folder (default: the checkpoint's training library)")
+    categories.add_argument("--checkpoint", default=str(SHIPPED), metavar="FILE")
+    categories.add_argument("--mirrored", action="store_true", help="include mirrored copies")
+    categories.set_defaults(func=cmd_categories)
     return parser
 
 
@@ -315,7 +696,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     errors: tuple = (DesignError, BodyBuildError)
     if args.command == "motion":
         errors += _motion_errors()
-    elif args.command == "controller":
+    elif args.command in ("controller", "search", "evaluate", "categories"):
         errors += _controller_errors()
     try:
         return args.func(args)

@@ -97,21 +97,6 @@ def test_motion_commands_report_missing_inputs(tmp_path):
     assert proc.returncode == 2 and "must be a .png or an .mp4" in proc.stderr
 
 
-@pytest.fixture(scope="module")
-def tiny_controller(tmp_path_factory):
-    """A one-iteration controller (small net) on the built-in walk: real, if untrained."""
-    from controller.checkpoint import export_controller
-    from controller.library import builtin_motion_files
-    from controller.ppo import TrainConfig, Trainer
-    out = tmp_path_factory.mktemp("ctrl")
-    walk = [str(p) for p in builtin_motion_files() if p.name in ("humanoid3d_walk.txt", "humanoid3d_run.txt")]
-    trainer = Trainer(TrainConfig(out=str(out), motions=walk, mirrored=False, n_workers=1,
-                                  envs_per_worker=4, steps_per_env=32, stages="foot:1e6",
-                                  hidden=[32, 32], torch_threads=1))
-    trainer.run(max_iterations=1)
-    return export_controller(trainer.ckpt_path, out / "controller.pt")
-
-
 def test_controller_eval_and_play(tiny_controller, tmp_path):
     from controller.library import builtin_motion_files
     walk = next(p for p in builtin_motion_files() if p.name == "humanoid3d_walk.txt")

@@ -1,0 +1,246 @@
+"""CMA-ES over the normalised design vector: the baseline design search.
+
+The search starts from the base body (x0 = ``Design.default().normalized()``), samples each
+generation with ``cma`` (bounds [-1, 1], so every candidate is a valid design), scores every
+candidate with the frozen controller on the target clips (``evo_design.evaluator``) and
+maximises the imitation return summed over them (``cma`` minimises its negative). The budget
+is counted in simulated control steps (a pair costs the clip's frames - 1; the base design's
+evaluation counts too); the search stops before a generation that would pass it.
+
+Resumable: after every ``ask`` and every ``tell`` the strategy, the pending candidates, numpy's
+global random state (``cma`` samples from it) and the history are pickled to ``state_path``;
+with the evaluator's ``ResultStore`` a resumed search repeats no finished evaluation and ends
+exactly where an uninterrupted one would.
+"""
+from __future__ import annotations
+
+import math
+import os
+import pickle
+import time
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from bodies import Design
+from controller.clip import Clip
+from evo_design.evaluator import OBJECTIVES, Evaluator, PairResult, summarize_pairs
+
+DEFAULT_BUDGET = 200_000
+"""Control steps of a default search (see the README for what it takes on two cores)."""
+STATE_FORMAT = "evo-design cma state 1"
+
+
+class SearchStateError(ValueError):
+    """A saved search that cannot be resumed with these settings (the message names the field)."""
+
+
+@dataclass
+class CmaConfig:
+    budget: int = DEFAULT_BUDGET   # control steps (a pair costs the clip's frames - 1)
+    sigma0: float = 0.3            # initial step size, normalised units (a field spans [-1, 1])
+    popsize: int | None = None     # candidates per generation (default: cma's 4 + 3 ln(dimension))
+    symmetric: bool = False        # search the symmetric half (every R_ field tied to its L_ twin)
+    seed: int = 0                  # seeds cma's sampling (cma seeds numpy's global generator)
+    objective: str = "episode"     # a pair's return: evaluator.OBJECTIVES
+
+    def __post_init__(self) -> None:
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
+        if not self.sigma0 > 0:
+            raise ValueError(f"sigma0 must be > 0, got {self.sigma0}")
+        if self.popsize is not None and self.popsize < 2:
+            raise ValueError(f"popsize must be >= 2, got {self.popsize}")
+        if self.budget < 1:
+            raise ValueError(f"budget must be >= 1 control step, got {self.budget}")
+
+
+@dataclass
+class Evaluation:
+    """One design's score on all target clips (a row of ``history.csv``)."""
+
+    index: int             # 0: the base design, then in order of evaluation
+    generation: int        # -1 for the base design
+    steps: int             # control steps spent so far, this evaluation included
+    objective: float       # imitation return summed over the target clips
+    success_rate: float    # fraction of target clips imitated successfully
+    mpjpe: float           # mm, mean over the clips that ran
+    mpjpe_g: float         # mm
+    accel: float           # mm/frame^2
+    errors: int            # pairs that could not run or diverged
+    error: str             # the first pair's reason, if any
+    x: list[float]         # the design in the search space (normalised, maybe the symmetric half)
+
+
+@dataclass
+class SearchResult:
+    best: Design
+    best_objective: float
+    base_objective: float
+    history: list[Evaluation]
+    steps: int             # control steps spent
+    generations: int
+    stop: str              # why the search ended: "budget" or cma's own criteria
+    seconds: float         # wall-clock over every session of the search
+    popsize: int
+    dimension: int
+
+    def best_curve(self) -> tuple[np.ndarray, np.ndarray]:
+        """(steps, best objective so far) after every evaluation."""
+        steps = np.array([e.steps for e in self.history])
+        best = np.maximum.accumulate(np.array([e.objective for e in self.history]))
+        return steps, best
+
+
+def _design(x: np.ndarray, symmetric: bool) -> Design:
+    return Design.from_normalized(np.asarray(x, dtype=float), symmetric=symmetric, clip=True)
+
+
+def _score(index: int, generation: int, steps: int, x: np.ndarray, row: Sequence[PairResult],
+           objective: str) -> Evaluation:
+    s = summarize_pairs(row, objective=objective)
+    errors = [r.error for r in row if r.error]
+    return Evaluation(index=index, generation=generation, steps=steps, objective=s["return"],
+                      success_rate=s["success_rate"], mpjpe=s["mpjpe"], mpjpe_g=s["mpjpe_g"],
+                      accel=s["accel"], errors=len(errors), error=errors[0] if errors else "",
+                      x=[float(v) for v in x])
+
+
+def _save(path: Path, state: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        pickle.dump(state, fh)
+    os.replace(tmp, path)
+
+
+def _load(path: Path, *, config: CmaConfig, clips: Sequence[Clip], checkpoint: str) -> dict:
+    try:
+        with open(path, "rb") as fh:
+            state = pickle.load(fh)
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError) as err:
+        raise SearchStateError(f"{path}: not a readable search state ({err})") from None
+    if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+        raise SearchStateError(f"{path}: not an evo-design CMA-ES search state")
+    saved = state["config"]
+    for key, value in asdict(config).items():
+        if key != "budget" and saved.get(key) != value:
+            raise SearchStateError(f"{path}: the saved search has {key} = {saved.get(key)!r}, "
+                                   f"this one {value!r}; resume with the same settings")
+    names = [c.name for c in clips]
+    if state["clips"] != names:
+        raise SearchStateError(f"{path}: the saved search targets clips {state['clips'][:5]}, "
+                               f"this one {names[:5]}")
+    if state["checkpoint"] != str(checkpoint):
+        raise SearchStateError(f"{path}: the saved search used controller {state['checkpoint']}, "
+                               f"this one {checkpoint}")
+    return state
+
+
+def cma_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: CmaConfig | None = None,
+               state_path: str | Path, resume: bool = False,
+               on_start: Callable[[int], None] | None = None,
+               on_result: Callable[[PairResult], None] | None = None,
+               on_generation: Callable[[list[Evaluation]], None] | None = None) -> SearchResult:
+    """Run (or, with ``resume``, continue) a CMA-ES search for ``clips``. ``on_start`` gets
+    the control steps a resumed search had spent, ``on_result`` every pair as it finishes (a
+    resumed generation's stored pairs too), ``on_generation`` the history after a generation."""
+    with warnings.catch_warnings():          # cma warns that matplotlib (its plots) is missing
+        warnings.simplefilter("ignore")
+        import cma
+
+    config = config or CmaConfig()
+    clips = list(clips)
+    if not clips:
+        raise ValueError("a search needs at least one target clip")
+    state_path = Path(state_path)
+    cost = sum(c.n_frames - 1 for c in clips)     # control steps per design
+    t_start = time.perf_counter()
+
+    if resume and state_path.exists():
+        state = _load(state_path, config=config, clips=clips, checkpoint=evaluator.config.checkpoint)
+    else:
+        if state_path.exists():
+            raise SearchStateError(f"{state_path}: a search is saved here; resume it or start "
+                                   "in another folder")
+        x0 = Design.default().normalized(symmetric=config.symmetric)
+        opts = {"bounds": [-1.0, 1.0], "seed": config.seed + 1, "verbose": -9}  # cma: seed 0 = time
+        if config.popsize:
+            opts["popsize"] = config.popsize
+        es = cma.CMAEvolutionStrategy(x0, config.sigma0, opts)
+        state = {"format": STATE_FORMAT, "config": asdict(config), "clips": [c.name for c in clips],
+                 "checkpoint": str(evaluator.config.checkpoint), "es": es, "pending": None,
+                 "generation": 0, "history": [], "random_state": np.random.get_state(),
+                 "seconds": 0.0, "x0": x0}
+        _save(state_path, state)
+    es = state["es"]
+    history: list[Evaluation] = state["history"]
+    popsize = int(es.popsize)
+    if cost + popsize * cost > config.budget and not history:
+        raise ValueError(f"budget {config.budget} control steps is too small: the base design "
+                         f"and one generation of {popsize} cost {cost * (1 + popsize)} on these clips")
+
+    if on_start:
+        on_start(history[-1].steps if history else 0)
+
+    def seconds() -> float:
+        return state["seconds"] + time.perf_counter() - t_start
+
+    if not history:                                      # the base design, evaluated first
+        x0 = state["x0"]
+        row = evaluator.evaluate([_design(x0, config.symmetric)], clips, on_result=on_result)[0]
+        history.append(_score(0, -1, cost, x0, row, config.objective))
+        _save(state_path, {**state, "seconds": seconds()})
+
+    stop = "budget"
+    while True:
+        if state["pending"] is None:
+            reasons = {k: v for k, v in es.stop().items() if k not in ("maxfevals", "maxiter")}
+            if reasons:
+                stop = "cma: " + ", ".join(f"{k}={v}" for k, v in reasons.items())
+                break
+            if history[-1].steps + popsize * cost > config.budget:
+                break
+            np.random.set_state(state["random_state"])   # cma's stream, untouched by the rest
+            pending = [np.asarray(x, dtype=float) for x in es.ask()]
+            state.update(pending=pending, random_state=np.random.get_state())
+            _save(state_path, {**state, "seconds": seconds()})
+        pending = state["pending"]
+        designs = [_design(x, config.symmetric) for x in pending]
+        grid = evaluator.evaluate(designs, clips, on_result=on_result)
+        generation = state["generation"]
+        for x, row in zip(pending, grid):
+            history.append(_score(len(history), generation, history[-1].steps + cost, x, row,
+                                  config.objective))
+        es.tell(pending, [-e.objective for e in history[-len(pending):]])
+        state.update(pending=None, generation=generation + 1)
+        _save(state_path, {**state, "seconds": seconds()})
+        if on_generation:
+            on_generation(history)
+
+    best = max(history, key=lambda e: (e.objective, -e.index))
+    return SearchResult(best=_design(np.array(best.x), config.symmetric),
+                        best_objective=best.objective, base_objective=history[0].objective,
+                        history=history, steps=history[-1].steps, generations=state["generation"],
+                        stop=stop, seconds=seconds(), popsize=popsize, dimension=len(state["x0"]))
+
+
+def write_history_csv(path: str | Path, history: Sequence[Evaluation], *, symmetric: bool) -> None:
+    """One row per evaluated design: its scores, the best objective so far, and every design
+    field's value (``FIELDS`` keys, as ``evo-design body --set`` takes them)."""
+    import csv
+    from bodies import FIELDS
+
+    best = -math.inf
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["index", "generation", "steps", "objective", "best_objective", "success_rate",
+                    "mpjpe", "mpjpe_g", "accel", "errors", "error"] + [f.key for f in FIELDS])
+        for e in history:
+            best = max(best, e.objective)
+            values = _design(np.array(e.x), symmetric).array()
+            w.writerow([e.index, e.generation, e.steps, f"{e.objective:.6g}", f"{best:.6g}",
+                        f"{e.success_rate:.4g}", f"{e.mpjpe:.4g}", f"{e.mpjpe_g:.4g}",
+                        f"{e.accel:.4g}", e.errors, e.error] + [f"{v:.6g}" for v in values])

@@ -1,0 +1,384 @@
+"""Score designs on clips with the frozen controller: (designs x clips) -> per-pair metrics and
+the imitation return.
+
+Every (design, clip) pair is one rollout of the whole clip with the controller's mean action
+(``controller.evaluate.rollout``: where the body strays past the termination distance it is
+put back on the reference and the clip counts as failed). Pairs run in parallel through joblib:
+loky processes on this machine (``jobs``), or the workers of a Dask cluster through joblib's
+dask backend (``scheduler``), the same code either way. A worker loads the checkpoint once (a
+Dask cluster gets the file's bytes, so its machines need not share this one's files) and keeps
+it, and the humanoids it built, for every later task; a design's clips go to one task so its
+humanoid is built once.
+
+A design that is invalid (``DesignError``) or does not compile (``BodyBuildError``) scores as
+a failure with zero return and its reason in ``error``; one whose simulation diverges too
+(``diverged``); the batch goes on. With a ``ResultStore`` every result is appended to a JSONL
+file as it comes, keyed by the design's JSON and the clip's name, so a killed run resumes
+without redoing a finished pair.
+
+Budget: a pair costs the clip's ``frames - 1`` simulated control steps.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from bodies import BodyBuildError, Design, DesignError
+from controller.checkpoint import SHIPPED, Controller
+from controller.clip import Clip
+from controller.metrics import imitation_metrics, success_rate
+
+DesignSpec = Design | Mapping[str, float]
+"""A design, or a flat ``{key: value}`` mapping (``--set`` keys) checked when it is scored."""
+
+OBJECTIVES = ("episode", "clip")
+"""What a pair's return means to a search: ``episode``, the return until the first failure (the
+episode's return: the paper's episodes end there); ``clip``, the whole clip's, resets included."""
+
+
+@dataclass
+class EvaluatorConfig:
+    checkpoint: str = str(SHIPPED)   # controller checkpoint (frozen; each worker reads it once)
+    rfc: str | None = None           # residual-force mode (default: the checkpoint's)
+    jobs: int = 2                    # loky worker processes; 1 runs in this process
+    scheduler: str | None = None     # Dask scheduler address: run on that cluster instead
+    task_steps: int = 600            # control steps per task: one design's clips grouped up to this
+
+
+@dataclass
+class PairResult:
+    design: str            # the design's key: compact JSON of every field (``design_key``)
+    clip: str
+    category: str
+    frames: int
+    steps: int             # control steps charged to the budget: frames - 1
+    success: bool
+    mpjpe: float           # mm, root-relative (NaN when the pair could not run)
+    mpjpe_g: float         # mm, global
+    accel: float           # mm/frame^2
+    resets: int            # times the body was put back on the reference
+    first_failure: int     # frame of the first failure, -1 if none
+    ret: float             # imitation return over the whole clip, resets included
+    episode_return: float  # imitation return until the first failure (0 when it could not run)
+    diverged: bool = False  # the simulation blew up (MuJoCo's bad qpos/qvel/qacc) at least once
+    error: str = ""        # why the pair failed to run or diverged ("" when it ran cleanly)
+    seconds: float = 0.0   # wall-clock of the rollout in its worker
+
+    def objective(self, kind: str = "episode") -> float:
+        """The pair's return as a search sees it (see ``OBJECTIVES``); non-finite -> 0."""
+        value = self.episode_return if kind == "episode" else self.ret
+        return value if math.isfinite(value) else 0.0
+
+    def row(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_row(cls, row: Mapping) -> "PairResult":
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in row.items() if k in names})
+
+
+def design_key(design: Design) -> str:
+    """Compact JSON of every field's value (exact: floats in ``repr``), sorted by key."""
+    return json.dumps(design.as_flat(), sort_keys=True, separators=(",", ":"))
+
+
+def spec_key(spec: DesignSpec) -> str:
+    """The key of a design or a mapping: the design's JSON when the mapping is a valid design,
+    else the mapping's own JSON (so an invalid one is still keyed and skipped on resume)."""
+    if isinstance(spec, Design):
+        return design_key(spec)
+    try:
+        return design_key(Design(dict(spec)))
+    except DesignError:
+        return json.dumps({str(k): v for k, v in spec.items()}, sort_keys=True,
+                          separators=(",", ":"), default=str)
+
+
+def failed_result(key: str, clip: Clip, error: str) -> PairResult:
+    """A pair that could not run: failed, zero return, the reason in ``error``."""
+    nan = float("nan")
+    return PairResult(design=key, clip=clip.name, category=clip.category, frames=clip.n_frames,
+                      steps=clip.n_frames - 1, success=False, mpjpe=nan, mpjpe_g=nan, accel=nan,
+                      resets=0, first_failure=0, ret=0.0, episode_return=0.0, error=error)
+
+
+# ---- the worker side ------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class CheckpointBlob:
+    """A checkpoint's bytes, sent once to the workers of a Dask cluster (which need not see
+    this machine's files)."""
+
+    name: str      # the file it was read from
+    digest: str    # sha256 of ``data``
+    data: bytes
+
+    @classmethod
+    def read(cls, path: str | Path) -> "CheckpointBlob":
+        data = Path(path).read_bytes()
+        return cls(str(path), hashlib.sha256(data).hexdigest(), data)
+
+
+_WORKER: dict = {}
+"""This process's controller, by checkpoint (path, size and modification time, or the digest
+of a blob): loky and Dask keep their worker processes, so a worker loads it once."""
+
+
+def worker_controller(source: str | CheckpointBlob) -> Controller:
+    """The process's frozen controller for a checkpoint path or blob (loaded once; gradients
+    off)."""
+    import torch
+    if isinstance(source, CheckpointBlob):
+        key = ("controller", "sha256", source.digest)
+    else:
+        st = os.stat(source)
+        key = ("controller", str(Path(source).resolve()), st.st_size, st.st_mtime_ns)
+    if key not in _WORKER:
+        torch.set_num_threads(1)
+        for k in [k for k in _WORKER if k[0] == "controller"]:
+            del _WORKER[k]
+        if isinstance(source, CheckpointBlob):
+            with tempfile.TemporaryDirectory() as tmp:
+                path = Path(tmp) / "controller.pt"
+                path.write_bytes(source.data)
+                controller = Controller.load(path)
+        else:
+            controller = Controller.load(source)
+        controller.net.eval()
+        controller.net.requires_grad_(False)
+        _WORKER[key] = controller
+    return _WORKER[key]
+
+
+def evaluate_pair(controller: Controller, design: Design, clip: Clip, *, key: str | None = None,
+                  rfc: str | None = None) -> PairResult:
+    """Roll ``clip`` on ``design``; failures to build or to simulate become failed results."""
+    from controller.evaluate import rollout
+
+    key = key or design_key(design)
+    t0 = time.perf_counter()
+    try:
+        r = rollout(controller, clip, design=design, rfc=rfc)
+    except BodyBuildError as err:
+        return failed_result(key, clip, f"design does not compile: {err}")
+    except (ValueError, RuntimeError, FloatingPointError) as err:
+        return failed_result(key, clip, f"rollout failed: {err}")
+    # A diverged step is a reset whose reward is exactly 0 (``ImitationEnv.diverged_result``;
+    # every other step's reward is a sum of exponentials, > 0); non-finite numbers count too.
+    bad = ~np.isfinite(r.rewards) | ~np.isfinite(r.pred[1:]).all(axis=(1, 2))
+    diverged = sorted({int(t) for t in r.resets if r.rewards[t - 1] == 0.0}
+                      | {int(t) + 1 for t in np.flatnonzero(bad)})
+    rewards = np.where(np.isfinite(r.rewards), r.rewards, 0.0)
+    pred = np.where(np.isfinite(r.pred), r.pred, r.ref)
+    m = imitation_metrics(pred, r.ref, fell=bool(r.resets) or bool(diverged))
+    first = min(r.resets + diverged) if (r.resets or diverged) else -1
+    error = ""
+    if diverged:
+        error = (f"simulation diverged at frame {diverged[0]}"
+                 + (f" (and {len(diverged) - 1} more)" if len(diverged) > 1 else ""))
+    return PairResult(design=key, clip=clip.name, category=clip.category, frames=clip.n_frames,
+                      steps=clip.n_frames - 1, success=bool(m["success"]), mpjpe=m["mpjpe"],
+                      mpjpe_g=m["mpjpe_g"], accel=m["accel"], resets=len(r.resets),
+                      first_failure=first, ret=float(rewards.sum()),
+                      episode_return=float(rewards[:first].sum() if first > 0 else rewards.sum()),
+                      diverged=bool(diverged), error=error,
+                      seconds=time.perf_counter() - t0)
+
+
+def run_task(checkpoint: str | CheckpointBlob, rfc: str | None, key: str, spec: DesignSpec,
+             clips: Sequence[Clip]) -> list[PairResult]:
+    """One task in a worker: one design on some clips."""
+    try:
+        design = spec if isinstance(spec, Design) else Design(dict(spec))
+    except DesignError as err:
+        return [failed_result(key, c, f"invalid design: {err}") for c in clips]
+    controller = worker_controller(checkpoint)
+    return [evaluate_pair(controller, design, c, key=key, rfc=rfc) for c in clips]
+
+
+# ---- the store ------------------------------------------------------------------------------
+class ResultStore:
+    """Pair results in a JSONL file, one line each, appended (and flushed) as they come.
+    Opening an existing file reads its finished pairs; a line cut short by a kill is dropped."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.results: dict[tuple[str, str], PairResult] = {}
+        if self.path.exists():
+            self._read()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+
+    def _read(self) -> None:
+        raw = self.path.read_bytes()
+        good_until = 0
+        for number, line in enumerate(raw.splitlines(keepends=True), start=1):
+            if not line.endswith(b"\n"):
+                break                       # the last line, cut short: drop it
+            try:
+                r = PairResult.from_row(json.loads(line))
+            except (json.JSONDecodeError, TypeError, UnicodeDecodeError) as err:
+                raise ValueError(f"{self.path}, line {number}: not a pair result ({err})") from None
+            self.results[(r.design, r.clip)] = r
+            good_until += len(line)
+        if good_until < len(raw):
+            with open(self.path, "r+b") as fh:
+                fh.truncate(good_until)
+
+    def __contains__(self, pair: tuple[str, str]) -> bool:
+        return pair in self.results
+
+    def __len__(self) -> int:
+        return len(self.results)
+
+    def get(self, key: str, clip: str) -> PairResult | None:
+        return self.results.get((key, clip))
+
+    def add(self, result: PairResult) -> None:
+        self.results[(result.design, result.clip)] = result
+        with open(self.path, "a") as fh:
+            fh.write(json.dumps(result.row(), allow_nan=True) + "\n")
+
+
+# ---- the evaluator --------------------------------------------------------------------------
+class Evaluator:
+    """(designs x clips) -> ``PairResult`` grid, in parallel; reuse one for a whole search (its
+    workers, and their loaded controller, persist between calls). ``close`` (or ``with``) ends
+    the connection to a Dask cluster."""
+
+    def __init__(self, config: EvaluatorConfig | None = None, *,
+                 store: ResultStore | None = None) -> None:
+        self.config = config or EvaluatorConfig()
+        self.store = store
+        self.evaluations = 0      # pairs run by this evaluator (not those found in the store)
+        self.steps = 0            # their control steps
+        self._client = None
+        self._check_checkpoint()
+
+    def _check_checkpoint(self) -> None:
+        from controller.env import action_dim
+        controller = Controller.load(self.config.checkpoint)  # CheckpointError names the file
+        rfc = self.config.rfc or controller.rfc
+        if action_dim(rfc) != controller.net.act_dim:
+            raise ValueError(f"{self.config.checkpoint}: the controller acts for rfc "
+                             f"{controller.rfc!r}; rfc {rfc!r} needs another action size")
+        self.rfc = rfc
+        self.controller_info = controller.info
+
+    def __enter__(self) -> "Evaluator":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._checkpoint_future = None
+            self._client.close()
+            self._client = None
+
+    def _parallel(self):
+        """(context, Parallel, checkpoint argument): loky reads the checkpoint file; a Dask
+        cluster gets its bytes, scattered to every worker once per evaluator."""
+        import joblib
+        c = self.config
+        if c.scheduler:
+            if self._client is None:
+                from distributed import Client
+                self._client = Client(c.scheduler, set_as_default=False)
+                blob = CheckpointBlob.read(c.checkpoint)
+                self._checkpoint_future = self._client.scatter(blob, broadcast=True, hash=False)
+            return (joblib.parallel_config(backend="dask", client=self._client),
+                    joblib.Parallel(return_as="generator_unordered"), self._checkpoint_future)
+        return (None, joblib.Parallel(n_jobs=c.jobs, backend="loky", return_as="generator_unordered"),
+                c.checkpoint)
+
+    def _tasks(self, keyed: list[tuple[str, DesignSpec]], clips: Sequence[Clip],
+               todo: set[tuple[str, str]]) -> list[tuple[str, DesignSpec, list[Clip]]]:
+        tasks = []
+        for key, spec in keyed:
+            chunk, steps = [], 0
+            for clip in sorted(clips, key=lambda c: -c.n_frames):
+                if (key, clip.name) not in todo:
+                    continue
+                chunk.append(clip)
+                steps += clip.n_frames - 1
+                if steps >= self.config.task_steps:
+                    tasks.append((key, spec, chunk))
+                    chunk, steps = [], 0
+            if chunk:
+                tasks.append((key, spec, chunk))
+        return tasks
+
+    def evaluate(self, designs: Sequence[DesignSpec], clips: Sequence[Clip], *,
+                 on_result: Callable[[PairResult], None] | None = None) -> list[list[PairResult]]:
+        """``out[i][j]``: design ``i`` on clip ``j``. Pairs already in the store are not run
+        again; ``on_result`` is called once per pair as it finishes (stored ones first)."""
+        clips = list(clips)
+        names = [c.name for c in clips]
+        if len(set(names)) != len(names):
+            raise ValueError(f"clip names must be unique; repeated: "
+                             f"{sorted({n for n in names if names.count(n) > 1})}")
+        keyed = [(spec_key(s), s) for s in designs]
+        done: dict[tuple[str, str], PairResult] = {}
+        todo: set[tuple[str, str]] = set()
+        for key, _ in keyed:
+            for c in clips:
+                found = self.store.get(key, c.name) if self.store is not None else None
+                if found is not None:
+                    if (key, c.name) not in done and on_result:
+                        on_result(found)
+                    done[(key, c.name)] = found
+                else:
+                    todo.add((key, c.name))
+        unique = list({k: (k, s) for k, s in keyed}.values())
+        tasks = self._tasks(unique, clips, todo)
+        for result in self._run(tasks):
+            done[(result.design, result.clip)] = result
+            self.evaluations += 1
+            self.steps += result.steps
+            if self.store is not None:
+                self.store.add(result)
+            if on_result:
+                on_result(result)
+        return [[done[(key, c.name)] for c in clips] for key, _ in keyed]
+
+    def _run(self, tasks: list) -> Iterable[PairResult]:
+        import joblib
+        c = self.config
+        if not tasks:
+            return
+        if not c.scheduler and c.jobs <= 1:
+            for key, spec, chunk in tasks:
+                yield from run_task(c.checkpoint, self.rfc, key, spec, chunk)
+            return
+        context, parallel, checkpoint = self._parallel()
+        calls = (joblib.delayed(run_task)(checkpoint, self.rfc, key, spec, chunk)
+                 for key, spec, chunk in tasks)
+        if context is None:
+            for part in parallel(calls):
+                yield from part
+        else:
+            with context:
+                for part in parallel(calls):
+                    yield from part
+
+
+def summarize_pairs(results: Sequence[PairResult], *, objective: str = "episode") -> dict:
+    """Success rate over all pairs; mean MPJPE, MPJPE-g, acceleration error (mm) over the
+    pairs that ran; the summed return (``objective``); counts of errors and divergences."""
+    ran = [r for r in results if math.isfinite(r.mpjpe)]
+    mean = lambda k: float(np.mean([getattr(r, k) for r in ran])) if ran else float("nan")
+    return {"clips": len(results), "success_rate": success_rate(r.success for r in results),
+            "mpjpe": mean("mpjpe"), "mpjpe_g": mean("mpjpe_g"), "accel": mean("accel"),
+            "return": float(sum(r.objective(objective) for r in results)),
+            "errors": sum(1 for r in results if r.error and not r.diverged),
+            "diverged": sum(1 for r in results if r.diverged)}

@@ -1,0 +1,124 @@
+"""The pictures a search leaves behind: the best-return curve (PNG drawn with Pillow; the
+project does not depend on matplotlib) and the base and found bodies side by side (MuJoCo's
+offscreen renderer, ``controller.render``)."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from bodies import Humanoid
+from controller.clip import Clip
+
+_COLOURS = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189), (255, 127, 14)]
+
+
+def _ticks(lo: float, hi: float, n: int = 5) -> list[float]:
+    """Round tick values covering [lo, hi]."""
+    if not hi > lo:
+        return [lo]
+    raw = (hi - lo) / n
+    mag = 10.0 ** math.floor(math.log10(raw))
+    step = min((m * mag for m in (1, 2, 2.5, 5, 10) if m * mag >= raw), default=10 * mag)
+    start = math.ceil(lo / step) * step
+    return [start + k * step for k in range(int((hi - start) / step + 1e-9) + 1)]
+
+
+def _label(v: float) -> str:
+    if v != 0 and (abs(v) >= 1e5 or abs(v) < 1e-2):
+        return f"{v:.1e}"
+    return f"{v:g}" if abs(v) >= 100 or v == int(v) else f"{v:.2f}"
+
+
+def save_curves(out: str | Path, curves: Sequence[tuple[str, np.ndarray, np.ndarray]], *,
+                title: str, xlabel: str = "simulated control steps",
+                ylabel: str = "best imitation return", size: tuple[int, int] = (900, 560)) -> Path:
+    """Step plots of (label, x, y) curves on one set of axes, written as a PNG."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    W, H = size
+    left, right, top, bottom = 90, 30, 50, 70
+    img = Image.new("RGB", (W, H), "white")
+    draw = ImageDraw.Draw(img)
+    font = ImageFont.load_default(size=14)
+    xs = np.concatenate([np.asarray(c[1], float) for c in curves]) if curves else np.zeros(1)
+    ys = np.concatenate([np.asarray(c[2], float) for c in curves]) if curves else np.zeros(1)
+    x0, x1 = 0.0, float(xs.max()) if xs.size and xs.max() > 0 else 1.0
+    y0, y1 = float(np.nanmin(ys)), float(np.nanmax(ys))
+    if not y1 > y0:
+        y0, y1 = y0 - 1.0, y1 + 1.0
+    pad = 0.05 * (y1 - y0)
+    y0, y1 = y0 - pad, y1 + pad
+    px = lambda x: left + (x - x0) / (x1 - x0) * (W - left - right)
+    py = lambda y: H - bottom - (y - y0) / (y1 - y0) * (H - top - bottom)
+    draw.rectangle([left, top, W - right, H - bottom], outline="black")
+    for t in _ticks(x0, x1):
+        draw.line([px(t), H - bottom, px(t), H - bottom + 5], fill="black")
+        draw.line([px(t), top, px(t), H - bottom], fill=(230, 230, 230))
+        draw.text((px(t), H - bottom + 8), _label(t), fill="black", font=font, anchor="mt")
+    for t in _ticks(y0, y1):
+        draw.line([left - 5, py(t), left, py(t)], fill="black")
+        draw.line([left, py(t), W - right, py(t)], fill=(230, 230, 230))
+        draw.text((left - 8, py(t)), _label(t), fill="black", font=font, anchor="rm")
+    draw.rectangle([left, top, W - right, H - bottom], outline="black")
+    for k, (name, x, y) in enumerate(curves):
+        colour = _COLOURS[k % len(_COLOURS)]
+        pts = []
+        for i, (a, b) in enumerate(zip(np.asarray(x, float), np.asarray(y, float))):
+            if i:
+                pts.append((px(a), pts[-1][1]))     # a step: the best so far holds until improved
+            pts.append((px(a), py(b)))
+        if len(pts) > 1:
+            draw.line(pts, fill=colour, width=2)
+        elif pts:
+            draw.ellipse([pts[0][0] - 3, pts[0][1] - 3, pts[0][0] + 3, pts[0][1] + 3], fill=colour)
+        draw.text((left + 10, top + 10 + 18 * k), name, fill=colour, font=font)
+    draw.text((W / 2, 20), title, fill="black", font=ImageFont.load_default(size=16), anchor="mm")
+    draw.text((W / 2, H - 25), xlabel, fill="black", font=font, anchor="mm")
+    label = Image.new("RGB", (H - top - bottom, 20), "white")
+    ImageDraw.Draw(label).text(((H - top - bottom) / 2, 10), ylabel, fill="black", font=font,
+                               anchor="mm")
+    img.paste(label.rotate(90, expand=True), (8, top))
+    img.save(out)
+    return out
+
+
+def save_bodies(out: str | Path, bodies: Sequence[tuple[str, Humanoid]], *, clip: Clip | None = None,
+                height: int = 400, width: int = 320) -> Path:
+    """One column per body (labelled): standing in the T-pose, and, with ``clip``, posed at the
+    clip's middle frame (kinematically, its root path fitted to that body). Every body is filmed
+    by one camera at one distance, so sizes compare."""
+    import imageio.v3 as iio
+    from PIL import Image, ImageDraw, ImageFont
+    from controller.kinematics import clip_qpos
+    from controller.reference import fitted_root
+    from controller.render import render_qpos
+
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    columns = []
+    font = ImageFont.load_default(size=18)
+    for name, humanoid in bodies:
+        m = humanoid.model
+        rest = m.qpos0[None].copy()
+        rest[0, :2] = 0.0
+        rows = [render_qpos(m, rest, np.array([0]), height=height, width=width, azimuth=90.0,
+                            distance=4.8, look_at=np.array([0.0, 0.0, 1.05]))[0]]
+        if clip is not None:
+            q = clip_qpos(clip, humanoid)
+            root = m.joint("root").qposadr[0]
+            q[:, root:root + 3] = fitted_root(clip, humanoid)
+            t = clip.n_frames // 2
+            look = np.array([q[t, root], q[t, root + 1], 0.95])
+            rows.append(render_qpos(m, q, np.array([t]), height=height, width=width,
+                                    azimuth=135.0, distance=4.0, look_at=look)[0])
+        column = Image.fromarray(np.concatenate(rows, axis=0))
+        ImageDraw.Draw(column).text((10, 10), f"{name}: {humanoid.mass_kg:.1f} kg, "
+                                    f"{humanoid.height_m:.2f} m", fill=(0, 0, 0), font=font)
+        columns.append(np.asarray(column))
+    iio.imwrite(out, np.concatenate(columns, axis=1))
+    return out

@@ -1,0 +1,261 @@
+"""The design search: evaluator (loky, in-process and Dask), CMA-ES with resume, and the
+``search``, ``evaluate`` and ``categories`` commands, all with the tiny real controller."""
+import csv
+import hashlib
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from bodies import BodyBuildError, Design
+
+WALK_STEPS = 37          # the built-in walk: 38 frames
+
+
+@pytest.fixture(scope="module")
+def clips():
+    from controller.library import MotionLibrary
+    lib, _ = MotionLibrary.load(None)
+    return [lib["humanoid3d_walk"], lib["humanoid3d_run"]]
+
+
+def _evaluator(ckpt, jobs=1, store=None, scheduler=None):
+    from evo_design.evaluator import Evaluator, EvaluatorConfig
+    return Evaluator(EvaluatorConfig(checkpoint=str(ckpt), jobs=jobs, scheduler=scheduler),
+                     store=store)
+
+
+def _numbers(r):
+    row = r.row()
+    row.pop("seconds")
+    return row
+
+
+def test_evaluator_scores_a_known_design_as_the_controller_evaluation_does(tiny_controller, clips):
+    from controller.checkpoint import Controller
+    from controller.evaluate import evaluate_clip
+    design = Design({"gear.all": 1.5, "height": 1.1})
+    with _evaluator(tiny_controller) as ev:
+        grid = ev.evaluate([design, Design.default()], clips)
+    assert [[r.clip for r in row] for row in grid] == [["humanoid3d_walk", "humanoid3d_run"]] * 2
+    assert ev.evaluations == 4 and ev.steps == 2 * (37 + 23)
+    walk = grid[0][0]
+    assert (walk.frames, walk.steps) == (38, WALK_STEPS)
+    assert Design.from_json(json.dumps(json.loads(walk.design))) == design
+    # the same numbers as the controller's own evaluation of that design
+    ref = evaluate_clip(Controller.load(tiny_controller), clips[0], design=design)
+    assert walk.success == ref.success and walk.resets == ref.resets
+    assert walk.mpjpe == pytest.approx(ref.mpjpe) and walk.ret == pytest.approx(ref.ret)
+    assert 0.0 < walk.episode_return <= walk.ret and walk.mpjpe > 0 and not walk.error
+    if ref.resets:
+        assert walk.first_failure == ref.first_failure and walk.episode_return < walk.ret
+    assert grid[0][0].mpjpe != grid[1][0].mpjpe      # the body matters
+
+
+def test_broken_and_diverging_designs_fail_with_a_reason_and_the_batch_goes_on(
+        tiny_controller, clips, monkeypatch):
+    from controller import env
+    real_build, real_body = env.build_humanoid, env._Body.__init__
+
+    def build(design):                     # a design MuJoCo refuses
+        if design["height"] == 0.85:
+            raise BodyBuildError("MuJoCo cannot compile this design's humanoid: test")
+        return real_build(design)
+
+    def body(self, humanoid, config):      # a design whose physics blows up (dt x 200)
+        real_body(self, humanoid, config)
+        if humanoid.design["height"] == 0.9:
+            self.model.opt.timestep *= 200
+
+    monkeypatch.setattr(env, "build_humanoid", build)
+    monkeypatch.setattr(env._Body, "__init__", body)
+    designs = [{"weight": 9.0}, Design({"height": 0.85}), Design({"height": 0.9}), Design.default()]
+    with _evaluator(tiny_controller) as ev:          # in this process: the patches apply
+        grid = ev.evaluate(designs, clips[:1])
+    invalid, broken, diverged, base = (row[0] for row in grid)
+    assert "invalid design" in invalid.error and "'weight' = 9.0 is outside" in invalid.error
+    assert "does not compile" in broken.error
+    assert diverged.diverged and diverged.error.startswith("simulation diverged at frame")
+    for r in (invalid, broken, diverged):
+        assert not r.success and r.objective() == 0.0 and r.steps == WALK_STEPS
+    assert not base.error and base.episode_return > 0
+
+
+def test_store_resumes_and_drops_a_line_cut_short(tiny_controller, clips, tmp_path):
+    from evo_design.evaluator import ResultStore
+    path = tmp_path / "pairs.jsonl"
+    designs = [Design.default(), Design({"weight": 1.3})]
+    with _evaluator(tiny_controller, store=ResultStore(path)) as ev:
+        first = ev.evaluate(designs, clips)
+    with open(path, "a") as fh:
+        fh.write('{"design": "cut sh')                 # a kill in the middle of a line
+    store = ResultStore(path)
+    assert len(store) == 4
+    with _evaluator(tiny_controller, store=store) as ev:
+        again = ev.evaluate(designs + [Design({"weight": 0.8})], clips)
+    assert ev.evaluations == 2                         # only the new design ran
+    assert [_numbers(r) for r in again[0]] == [_numbers(r) for r in first[0]]
+    lines = path.read_text().splitlines()
+    assert len(lines) == 6 and all(json.loads(line) for line in lines)
+
+
+def test_dask_cluster_gives_the_loky_results(tiny_controller, clips):
+    from distributed import LocalCluster
+    designs = [Design.default(), Design({"beta.muscle": 0.9, "gear.all": 2.0})]
+    with _evaluator(tiny_controller, jobs=2) as ev:
+        loky = ev.evaluate(designs, clips)
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    try:
+        with _evaluator(tiny_controller, scheduler=cluster.scheduler_address) as ev:
+            dask = ev.evaluate(designs, clips)
+            again = ev.evaluate(designs, clips)       # the cluster's workers stay warm
+            # the workers loaded the checkpoint from its scattered bytes, not from the path
+            loaded = ev._client.run(lambda: [k[1] for k in __import__(
+                "evo_design.evaluator", fromlist=["_WORKER"])._WORKER if k[0] == "controller"])
+    finally:
+        cluster.close()
+    assert [[_numbers(r) for r in row] for row in dask] == [[_numbers(r) for r in row] for row in loky]
+    assert [[_numbers(r) for r in row] for row in again] == [[_numbers(r) for r in row] for row in loky]
+    assert loaded and all(keys in ([], ["sha256"]) for keys in loaded.values())
+    assert any(keys == ["sha256"] for keys in loaded.values())
+
+
+class _Kill(Exception):
+    pass
+
+
+def _search(ckpt, clips, out, *, budget, resume=False, kill_after=None):
+    from evo_design.cma_search import CmaConfig, cma_search
+    from evo_design.evaluator import ResultStore
+    seen = []
+
+    def on_result(r):
+        seen.append(r)
+        if kill_after is not None and len(seen) >= kill_after:
+            raise _Kill()
+
+    ev = _evaluator(ckpt, store=ResultStore(out / "pairs.jsonl"))
+    result = cma_search(clips, evaluator=ev, config=CmaConfig(budget=budget, popsize=4, seed=3,
+                                                              symmetric=True),
+                        state_path=out / "state.pkl", resume=resume, on_result=on_result)
+    return result, ev
+
+
+def test_cma_resume_after_a_kill_repeats_no_evaluation_and_ends_where_a_whole_run_does(
+        tiny_controller, clips, tmp_path):
+    from controller.checkpoint import Controller
+    from evo_design.evaluator import _WORKER
+    target = clips[:1]
+    budget = WALK_STEPS * (1 + 4 * 3)                  # the base design and three generations
+    digest = hashlib.sha256(tiny_controller.read_bytes()).hexdigest()
+    whole, ev = _search(tiny_controller, target, tmp_path / "whole", budget=budget)
+    assert ev.evaluations == 13 and whole.steps == budget and whole.generations == 3
+    assert whole.best_objective >= whole.base_objective > 0
+    assert whole.history[0].x == pytest.approx(Design.default().normalized(symmetric=True))
+
+    with pytest.raises(_Kill):                         # killed in the second generation
+        _search(tiny_controller, target, tmp_path / "cut", budget=budget, kill_after=7)
+    resumed, ev = _search(tiny_controller, target, tmp_path / "cut", budget=budget, resume=True)
+    assert ev.evaluations == 13 - 7                    # nothing finished ran again
+    assert [e.objective for e in resumed.history] == [e.objective for e in whole.history]
+    assert resumed.best == whole.best
+    pairs = [json.loads(line) for line in (tmp_path / "cut" / "pairs.jsonl").read_text().splitlines()]
+    assert len(pairs) == 13 == len({(p["design"], p["clip"]) for p in pairs})
+
+    # the controller is frozen: the file is untouched, the worker's copy equals a fresh load
+    assert hashlib.sha256(tiny_controller.read_bytes()).hexdigest() == digest
+    (used,) = [v for k, v in _WORKER.items() if k[0] == "controller"]
+    fresh = Controller.load(tiny_controller)
+    weights = fresh.net.state_dict()
+    actor = [k for k in weights if not k.startswith("critic.")]   # the checkpoint holds no critic
+    assert actor and all(np.array_equal(used.net.state_dict()[k].numpy(), weights[k].numpy())
+                         for k in actor)
+    assert all(np.array_equal(np.asarray(a), np.asarray(fresh.norm.state_dict()[k]))
+               for k, a in used.norm.state_dict().items())
+    assert not any(p.requires_grad for p in used.net.parameters())
+
+    # more budget on resume: the search goes on from where it stopped
+    longer, ev = _search(tiny_controller, target, tmp_path / "cut", budget=budget + 4 * WALK_STEPS,
+                         resume=True)
+    assert ev.evaluations == 4 and longer.generations == 4
+
+
+def run(*args, check=True):
+    proc = subprocess.run([sys.executable, "-m", "evo_design.cli", *args], capture_output=True,
+                          text=True, timeout=300)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+def test_search_command_end_to_end(tiny_controller, tmp_path):
+    import imageio.v3 as iio
+    out = tmp_path / "search"
+    args = ["search", "--clip", "humanoid3d_walk", "--budget", str(WALK_STEPS * 9), "--popsize",
+            "4", "--seed", "1", "--out", str(out), "--checkpoint", str(tiny_controller),
+            "--jobs", "2", "--test-clips", "1"]
+    proc = run(*args)
+    last = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert last["steps"] == WALK_STEPS * 9 and last["evaluations"] == 9
+    assert "target: base -> found" in proc.stdout and "cma" in proc.stderr   # table, progress bar
+    result = json.loads((out / "result.json").read_text())
+    for who in ("base", "best"):
+        for part in ("target", "test_split"):
+            assert set(result[who][part]) >= {"success_rate", "mpjpe", "mpjpe_g", "accel"}
+    assert result["best"]["target"]["return"] == pytest.approx(result["search"]["best_objective"])
+    assert result["best"]["target"]["return"] >= result["base"]["target"]["return"]
+    best = Design.load(out / "best_design.json")
+    assert Design.load(out / "design.json") == best
+    import mujoco
+    assert mujoco.MjModel.from_xml_path(str(out / "humanoid.xml")).nu == 69
+    with open(out / "history.csv") as fh:
+        history = list(csv.DictReader(fh))
+    assert len(history) == 9 and history[0]["generation"] == "-1"
+    assert [int(h["steps"]) for h in history] == [WALK_STEPS * (k + 1) for k in range(9)]
+    assert float(history[-1]["best_objective"]) == pytest.approx(result["search"]["best_objective"], rel=1e-5)
+    assert iio.imread(out / "curve.png").std() > 5 and iio.imread(out / "bodies.png").std() > 10
+
+    again = run(*args, check=False)                         # the folder holds a search
+    assert again.returncode == 2 and "--resume" in again.stderr
+    more = run(*[a if a != str(WALK_STEPS * 9) else str(WALK_STEPS * 13) for a in args], "--resume")
+    assert json.loads(more.stdout.strip().splitlines()[-1])["evaluations"] == 13
+
+    ppo = run("search", "--clip", "humanoid3d_walk", "--method", "ppo", "--out", str(tmp_path / "p"),
+              "--checkpoint", str(tiny_controller), check=False)
+    assert ppo.returncode == 2 and "not implemented yet" in ppo.stderr
+    bad = run("search", "--clip", "humanoid3d_nothing", "--out", str(tmp_path / "n"),
+              "--checkpoint", str(tiny_controller), check=False)
+    assert bad.returncode == 2 and "humanoid3d_nothing" in bad.stderr
+
+
+def test_evaluate_command_reports_a_malformed_row_and_goes_on(tiny_controller, tmp_path):
+    designs = tmp_path / "designs.csv"
+    designs.write_text("weight,height,gear.all,beta.muscle\n"
+                       "1.0,,,\n"                      # the base body
+                       "9,1.0,1.0,0.5\n"               # out of bounds
+                       "1.2,abc,,\n"                   # not a number
+                       "1.1,1.0,2.0,0.5,7\n"           # a cell too many
+                       "1.3,1.1,2.0,0.7\n")
+    out = tmp_path / "results.csv"
+    proc = run("evaluate", str(designs), "--clips", "humanoid3d_walk", "--out", str(out),
+               "--checkpoint", str(tiny_controller), "--jobs", "2")
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert (summary["designs"], summary["bad_rows"], summary["pairs"]) == (5, 3, 2)
+    with open(out) as fh:
+        rows = {int(r["line"]): r for r in csv.DictReader(fh)}
+    assert sorted(rows) == [2, 3, 4, 5, 6]
+    assert "line 3" in rows[3]["error"] and "'weight' = 9.0 is outside" in rows[3]["error"]
+    assert "'abc' is not a number" in rows[4]["error"]
+    assert "more cells than" in rows[5]["error"]
+    assert rows[2]["clip"] == rows[6]["clip"] == "humanoid3d_walk"
+    assert float(rows[2]["mpjpe"]) > 0 and not rows[2]["error"]
+    assert rows[2]["mpjpe"] != rows[6]["mpjpe"]
+    assert "designs.csv, line 4" in proc.stderr
+
+
+def test_categories_command(tiny_controller):
+    proc = run("categories", "--checkpoint", str(tiny_controller))
+    cats = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert cats == {"run": ["humanoid3d_run"], "walk": ["humanoid3d_walk"]}
