@@ -536,18 +536,19 @@ def find_joint_map(names: list[str], parents: list[int]) -> dict[str, int]:
             kids = tree.children[j]
             return kids[0] if len(kids) == 1 else None
 
+        def named_below(j: int, *keys: str) -> int | None:  # shallowest named descendant, else the only child
+            found = _first(tree.descendants(j), lambda k: any(key in base[k] for key in keys))
+            return only_child(j) if found is None else found
+
         knee = _first(order, lambda j: _is_knee(base[j]))
         if knee is not None:
             out[f"{side}_Knee"] = knee
             if chain := upper(knee):
                 out[f"{side}_Hip"] = chain[0]
-            below = tree.descendants(knee)
-            ankle = _first(below, lambda j: "foot" in base[j] or "ankle" in base[j])
-            ankle = only_child(knee) if ankle is None else ankle
+            ankle = named_below(knee, "foot", "ankle")
             if ankle is not None:
                 out[f"{side}_Ankle"] = ankle
-                toe = _first(tree.descendants(ankle), lambda j: "toe" in base[j] or "ball" in base[j])
-                toe = only_child(ankle) if toe is None else toe
+                toe = named_below(ankle, "toe", "ball")
                 if toe is not None:
                     out[f"{side}_Toe"] = toe
         elbow = _first(order, lambda j: _is_elbow(base[j]))
@@ -558,9 +559,7 @@ def find_joint_map(names: list[str], parents: list[int]) -> dict[str, int]:
                 out[f"{side}_Shoulder"] = chain[0]
             if len(chain) > 1:
                 out[f"{side}_Collar"] = chain[1]
-            below = tree.descendants(elbow)
-            wrist = _first(below, lambda j: "hand" in base[j] or "wrist" in base[j])
-            wrist = only_child(elbow) if wrist is None else wrist
+            wrist = named_below(elbow, "hand", "wrist")
             if wrist is not None:
                 out[f"{side}_Wrist"] = wrist
                 fingers = [j for j in tree.descendants(wrist) if "thumb" not in base[j]]

@@ -1,20 +1,11 @@
 """The evo-design command line, called the way a user calls it."""
 import json
-import subprocess
-import sys
 
 import mujoco
 import pytest
 
 from bodies import Design
-
-
-def run(*args, check=True):
-    proc = subprocess.run([sys.executable, "-m", "evo_design.cli", *args], capture_output=True,
-                          text=True, timeout=300)
-    if check and proc.returncode != 0:
-        raise AssertionError(f"exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}")
-    return proc
+from cli_runner import run
 
 
 def test_body_writes_model_meshes_design_and_summary(tmp_path):

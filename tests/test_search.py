@@ -3,13 +3,12 @@
 import csv
 import hashlib
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 from bodies import BodyBuildError, Design
+from cli_runner import run
 
 WALK_STEPS = 37          # the built-in walk: 38 frames
 
@@ -182,12 +181,6 @@ def test_cma_resume_after_a_kill_repeats_no_evaluation_and_ends_where_a_whole_ru
     assert ev.evaluations == 4 and longer.generations == 4
 
 
-def run(*args, check=True):
-    proc = subprocess.run([sys.executable, "-m", "evo_design.cli", *args], capture_output=True,
-                          text=True, timeout=300)
-    if check and proc.returncode != 0:
-        raise AssertionError(f"exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}")
-    return proc
 
 
 def test_search_command_end_to_end(tiny_controller, tmp_path):
