@@ -27,8 +27,10 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
+# Every benchmark, each beside a reference measured in the same run: docs/benchmarks.md and
+# docs/benchmarks.json (about half an hour on two free cores; BENCH_FLAGS=--quick: minutes).
 bench: $(STAMP)
-	$(PY) scripts/bench_build.py
+	$(PY) scripts/bench_all.py $(BENCH_FLAGS)
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

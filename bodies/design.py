@@ -30,6 +30,7 @@ import csv
 import io
 import json
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator, Mapping
@@ -134,15 +135,27 @@ def expand_key(key: str) -> list[str]:
     )
 
 
+def _short(value: object, limit: int = 40) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a 5000-digit number in a message helps no one)."""
+    try:
+        text = repr(value)
+    except ValueError:           # an int past Python's digit limit for str()
+        return f"<an integer of more than {sys.get_int_max_str_digits()} digits>"
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
 def _check_value(key: str, value: float) -> float:
     field = FIELDS[FIELD_INDEX[key]]
     try:
         value = float(value)
     except (TypeError, ValueError):
-        raise DesignError(f"design field {key!r}: {value!r} is not a number") from None
+        raise DesignError(f"design field {key!r}: {_short(value)} is not a number") from None
+    except OverflowError:        # an integer too large for a float (JSON allows any length)
+        raise DesignError(f"design field {key!r} = {_short(value)} is outside its bounds "
+                          f"[{field.low:g}, {field.high:g}]") from None
     if not math.isfinite(value) or not field.low <= value <= field.high:
         raise DesignError(
-            f"design field {key!r} = {value!r} is outside its bounds [{field.low:g}, {field.high:g}]"
+            f"design field {key!r} = {_short(value)} is outside its bounds [{field.low:g}, {field.high:g}]"
             + (f" {field.unit}" if field.unit else "")
         )
     return value
@@ -297,6 +310,10 @@ class Design:
             data = json.loads(text)
         except json.JSONDecodeError as err:
             raise DesignError(f"{source}: not valid JSON ({err})") from None
+        except ValueError as err:    # an integer past Python's digit limit
+            raise DesignError(f"{source}: not valid JSON ({err})") from None
+        except RecursionError:
+            raise DesignError(f"{source}: not valid JSON (nested too deeply)") from None
         return cls.from_dict(data, source=source)
 
     @classmethod
@@ -356,9 +373,13 @@ def read_designs_csv(path: str | Path) -> Iterator[CsvRow]:
     except (OSError, UnicodeDecodeError) as err:
         raise DesignError(f"{path}: cannot read design CSV ({err})") from None
     reader = csv.DictReader(io.StringIO(text))
-    if not reader.fieldnames:
+    try:
+        header = reader.fieldnames
+    except csv.Error as err:
+        raise DesignError(f"{path}: not a readable CSV header ({err})") from None
+    if not header:
         raise DesignError(f"{path}: empty design CSV (no header row)")
-    columns = [c.strip() for c in reader.fieldnames if c is not None]
+    columns = [c.strip() for c in header if c is not None]
     bad = []
     for column in columns:
         if column in ("", "id", "name"):
@@ -368,8 +389,17 @@ def read_designs_csv(path: str | Path) -> Iterator[CsvRow]:
         except DesignError:
             bad.append(column)
     if bad:
-        raise DesignError(f"{path}: unknown design column(s) {bad}")
-    for row in reader:
+        raise DesignError(f"{path}: unknown design column(s) {[c[:40] for c in bad]}")
+    rows = iter(reader)
+    while True:
+        before = reader.line_num
+        try:
+            row = next(rows)
+        except StopIteration:
+            return
+        except csv.Error as err:     # e.g. a field past csv's size limit: the reader goes on after it
+            yield CsvRow(before + 1, None, f"{path}, line {before + 1}: not a readable CSV row ({err})")
+            continue
         line = reader.line_num
         values = {}
         try:

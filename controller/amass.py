@@ -9,14 +9,13 @@ base body's T-pose scaled to SMPL's mean leg length; ``betas`` are not used.
 """
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from bodies.skeleton import JOINTS, PARENTS
-from controller.source import MotionFormatError, SourceMotion, chain_globals
+from controller.source import MotionFormatError, SourceMotion, chain_globals, read_npz
 
 SMPL_MEAN_LEG_M = 0.78
 """Hip-to-knee plus knee-to-ankle of SMPL's mean body (approximate), metres."""
@@ -33,9 +32,9 @@ def _rest_positions() -> np.ndarray:
     return _CANONICAL_FROM_OURS.apply(ours)
 
 
-def _key(z, *names: str):
+def _key(z: dict, *names: str):
     for n in names:
-        if n in z.files:
+        if n in z:
             return z[n]
     return None
 
@@ -43,29 +42,30 @@ def _key(z, *names: str):
 def read_amass(path: str | Path) -> SourceMotion:
     """Parse an AMASS ``.npz`` into a ``SourceMotion`` on the 24 SMPL joints."""
     path = Path(path)
+    z = read_npz(path)
     try:
-        z = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
-        raise MotionFormatError(path, f"not a readable .npz ({err})") from None
-    with z:
-        try:
-            poses = _key(z, "poses")
-            if poses is None:
-                root, body = _key(z, "root_orient"), _key(z, "pose_body")
-                if root is None or body is None:
-                    raise MotionFormatError(path, f"no 'poses' (or 'root_orient' + 'pose_body') array; has {sorted(z.files)}")
-                poses = np.concatenate([np.asarray(root, float), np.asarray(body, float)], axis=1)
-            trans = _key(z, "trans")
-            fps = _key(z, "mocap_framerate", "mocap_frame_rate")
-            if trans is None:
-                raise MotionFormatError(path, "no 'trans' array")
-            if fps is None:
-                raise MotionFormatError(path, "no 'mocap_framerate' (frames per second)")
-            poses = np.asarray(poses, dtype=np.float64)
-            trans = np.asarray(trans, dtype=np.float64)
-            fps = float(np.asarray(fps, dtype=np.float64).reshape(-1)[0])
-        except (ValueError, TypeError, zipfile.BadZipFile, OSError) as err:
-            raise MotionFormatError(path, f"unreadable array ({err})") from None
+        poses = _key(z, "poses")
+        if poses is None:
+            root, body = _key(z, "root_orient"), _key(z, "pose_body")
+            if root is None or body is None:
+                raise MotionFormatError(path, f"no 'poses' (or 'root_orient' + 'pose_body') array; has {sorted(z)}")
+            poses = np.concatenate([np.asarray(root, float), np.asarray(body, float)], axis=1)
+        trans = _key(z, "trans")
+        fps = _key(z, "mocap_framerate", "mocap_frame_rate")
+        if trans is None:
+            raise MotionFormatError(path, "no 'trans' array")
+        if fps is None:
+            raise MotionFormatError(path, "no 'mocap_framerate' (frames per second)")
+        poses = np.asarray(poses, dtype=np.float64)
+        trans = np.asarray(trans, dtype=np.float64)
+        fps = np.asarray(fps, dtype=np.float64)
+        if fps.size != 1:
+            raise MotionFormatError(path, f"'mocap_framerate' holds {fps.size} numbers, expected one")
+        fps = float(fps.reshape(-1)[0])
+    except MotionFormatError:
+        raise
+    except (ValueError, TypeError) as err:
+        raise MotionFormatError(path, f"unreadable array ({err})") from None
     if poses.ndim != 2 or poses.shape[1] < 66 or poses.shape[1] % 3:
         raise MotionFormatError(path, f"'poses' has shape {poses.shape}, expected (T, 72), (T, 156) or (T, 165)")
     if trans.shape != (poses.shape[0], 3):
@@ -77,7 +77,13 @@ def read_amass(path: str | Path) -> SourceMotion:
     bad = np.flatnonzero(~np.isfinite(aa).all(axis=(1, 2)) | ~np.isfinite(trans).all(axis=1))
     if bad.size:
         raise MotionFormatError(path, "non-finite pose or translation", frame=int(bad[0]))
-    local[:, :n_body] = Rotation.from_rotvec(aa.reshape(-1, 3)).as_quat().reshape(T, n_body, 4)
+    with np.errstate(over="ignore", invalid="ignore"):
+        quats = Rotation.from_rotvec(aa.reshape(-1, 3)).as_quat().reshape(T, n_body, 4)
+    bad = np.flatnonzero(~np.isfinite(quats).all(axis=(1, 2)))
+    if bad.size:           # an axis-angle too long to have a length (e.g. 1e300 rad)
+        raise MotionFormatError(path, "a pose axis-angle is too large to be a rotation",
+                                frame=int(bad[0]))
+    local[:, :n_body] = quats
     rest = _rest_positions()
     joint_map = {n: n for n in JOINTS[:n_body]}
     return SourceMotion(

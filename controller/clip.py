@@ -39,7 +39,7 @@ class Clip:
     def __post_init__(self) -> None:
         self.root_pos = np.asarray(self.root_pos, dtype=np.float64)
         self.rot = np.asarray(self.rot, dtype=np.float64)
-        T = self.root_pos.shape[0]
+        T = self.root_pos.shape[0] if self.root_pos.ndim else 0
         if self.root_pos.shape != (T, 3) or self.rot.shape != (T, len(JOINTS), 4):
             raise ValueError(f"clip {self.name!r}: root_pos {self.root_pos.shape} and rot "
                              f"{self.rot.shape} must be (T, 3) and (T, 24, 4)")
@@ -71,15 +71,26 @@ class Clip:
 
     @classmethod
     def load(cls, path: str | Path) -> "Clip":
+        """A clip ``save`` wrote. One that is not (a missing array: KeyError; wrong shapes or
+        types, non-finite numbers, rotations that are not unit quaternions, a frame rate that
+        is not positive: ValueError or TypeError) raises, naming the file."""
         with np.load(path, allow_pickle=False) as z:
-            if "joints" in z and list(z["joints"]) != list(JOINTS):
+            if "joints" in z and np.asarray(z["joints"]).reshape(-1).tolist() != list(JOINTS):
                 raise ValueError(f"{path}: joints are not the 24 SMPL joints in SMPL order")
-            return cls(name=str(z["name"]), category=str(z["category"]), fps=float(z["fps"]),
+            clip = cls(name=str(z["name"]), category=str(z["category"]), fps=float(z["fps"]),
                        root_pos=z["root_pos"], rot=z["rot"],
                        source=str(z["source"]) if "source" in z else "",
                        source_fps=float(z["source_fps"]) if "source_fps" in z else float(z["fps"]),
                        leg_length=float(z["leg_length"]) if "leg_length" in z else 0.0,
                        mirrored=bool(z["mirrored"]) if "mirrored" in z else False)
+        if not (np.isfinite(clip.fps) and clip.fps > 0):
+            raise ValueError(f"{path}: frame rate {clip.fps!r} is not positive")
+        if not (np.isfinite(clip.root_pos).all() and np.isfinite(clip.rot).all()):
+            raise ValueError(f"{path}: root positions or rotations are not finite")
+        error = float(np.abs(np.linalg.norm(clip.rot, axis=-1) - 1.0).max())
+        if error > 1e-3:
+            raise ValueError(f"{path}: rotations are not unit quaternions (a length is off by {error:.3g})")
+        return clip
 
 
 def mirror(clip: Clip) -> Clip:

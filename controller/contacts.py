@@ -18,12 +18,15 @@ import numpy as np
 from bodies import Humanoid
 from bodies.skeleton import JOINTS
 from controller.clip import Clip
+from controller.foot_ik import lower_foot
 from controller.kinematics import joint_positions, lowest_points
 
 STANCE_SPEED_M_S = 0.3
 STANCE_MIN_FRAMES = 3
 SMOOTH_FRAMES = 5
 _BODY_WITHOUT_HANDS = tuple(n for n in JOINTS if not n.endswith(("_Wrist", "_Hand")))
+IK_MIN_GAP_M = 0.005
+"""A standing foot left higher than this once the clip is lowered gets its leg bent down."""
 MAX_PLANT_M = 0.15
 """A standing foot higher than this above the floor stands on something else (a platform, a
 step): those frames keep their height."""
@@ -63,15 +66,33 @@ def foot_heights(clip: Clip, humanoid: Humanoid) -> dict[str, np.ndarray]:
 
 def standing_frames(clip: Clip, humanoid: Humanoid) -> tuple[np.ndarray, np.ndarray]:
     """(T,) mask of frames in which the lower foot stands, and (T,) the lower foot's height."""
+    standing, low, _ = _lower_foot_stance(clip, humanoid)
+    return standing, low
+
+
+def _lower_foot_stance(clip: Clip, humanoid: Humanoid) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``standing_frames`` and (T,) the frames in which the left foot is the lower one."""
     feet, stance = foot_heights(clip, humanoid), stance_masks(clip, humanoid)
     left_lower = feet["L"] <= feet["R"]
-    return np.where(left_lower, stance["L"], stance["R"]), np.minimum(feet["L"], feet["R"])
+    return np.where(left_lower, stance["L"], stance["R"]), np.minimum(feet["L"], feet["R"]), left_lower
+
+
+PLANT_PASSES = 3
+"""Planting moves feet, which can bring a standing foot that was above ``MAX_PLANT_M`` (a
+rising mocap floor) under it; a second pass plants those too."""
 
 
 def plant_feet(clip: Clip, humanoid: Humanoid) -> Clip:
-    """The clip with its root height corrected so that standing feet touch the floor (see the
-    module docstring); a clip in which no foot ever stands is returned unchanged."""
-    standing, low = standing_frames(clip, humanoid)
+    """The clip with its root height corrected, and where that is not enough the standing leg
+    bent (``controller.foot_ik``), so that standing feet touch the floor (see the module
+    docstring); a clip in which no foot ever stands is returned unchanged."""
+    for _ in range(PLANT_PASSES):
+        clip = _plant_once(clip, humanoid)
+    return clip
+
+
+def _plant_once(clip: Clip, humanoid: Humanoid) -> Clip:
+    standing, low, left_lower = _lower_foot_stance(clip, humanoid)
     standing &= low <= MAX_PLANT_M
     if not standing.any():
         return clip
@@ -87,4 +108,24 @@ def plant_feet(clip: Clip, humanoid: Humanoid) -> Clip:
     offset = np.minimum(offset, np.minimum(low, body))
     root = clip.root_pos.copy()
     root[:, 2] -= offset
-    return replace(clip, root_pos=root, meta=dict(clip.meta))
+    planted = replace(clip, root_pos=root, meta=dict(clip.meta))
+    # where the body reached the floor first, the standing leg bends down the rest of the way
+    gap = np.where(standing, low - offset, 0.0)
+    if gap.max() <= IK_MIN_GAP_M:
+        return planted
+    for side, lower in (("L", left_lower), ("R", ~left_lower)):
+        drop = np.where(lower & (gap > IK_MIN_GAP_M), gap, 0.0)
+        if drop.any():
+            planted = lower_foot(planted, humanoid, side=side, drop_m=_taper(drop))
+    return planted
+
+
+def _taper(drop: np.ndarray) -> np.ndarray:
+    """``drop`` (m, >= 0) eased in and out over ``SMOOTH_FRAMES`` around its runs, exact inside
+    them, so a bent leg does not snap back in one frame."""
+    if drop.size < SMOOTH_FRAMES:
+        return drop
+    pad = SMOOTH_FRAMES // 2
+    smooth = np.convolve(np.pad(drop, pad, mode="edge"), np.ones(SMOOTH_FRAMES) / SMOOTH_FRAMES,
+                         mode="valid")
+    return np.where(drop > 0, drop, smooth)

@@ -59,6 +59,10 @@ def read_deepmimic(path: str | Path) -> SourceMotion:
         raise MotionFormatError(path, "not a text file") from None
     except json.JSONDecodeError as err:
         raise MotionFormatError(path, f"not valid JSON ({err.msg})", line=err.lineno) from None
+    except ValueError as err:            # an integer past Python's digit limit
+        raise MotionFormatError(path, f"not valid JSON ({err})") from None
+    except RecursionError:
+        raise MotionFormatError(path, "not valid JSON (nested too deeply)") from None
     except OSError as err:
         raise MotionFormatError(path, f"cannot read ({err})") from None
     if isinstance(data, dict) and "Skeleton" in data and "Frames" not in data:
@@ -76,6 +80,8 @@ def read_deepmimic(path: str | Path) -> SourceMotion:
         arr = np.array(frames, dtype=np.float64)
     except (TypeError, ValueError):
         raise MotionFormatError(path, "frames hold values that are not numbers") from None
+    except OverflowError:                # an integer too large for a float
+        raise MotionFormatError(path, "a value is not finite (too large for a float)") from None
     bad = np.flatnonzero(~np.isfinite(arr).all(axis=1))
     if bad.size:
         raise MotionFormatError(path, "a value is not finite", frame=int(bad[0]))
@@ -93,9 +99,12 @@ def read_deepmimic(path: str | Path) -> SourceMotion:
         j = _JOINTS.index(joint)
         if n == 4:
             q = arr[:, col:col + 4]
-            norm = np.linalg.norm(q, axis=1)
-            if np.any(norm < 1e-6):
-                raise MotionFormatError(path, f"{joint} rotation has zero length", frame=int(np.argmin(norm)))
+            with np.errstate(over="ignore"):
+                norm = np.linalg.norm(q, axis=1)
+            bad = np.flatnonzero(~(norm >= 1e-6) | ~np.isfinite(norm))
+            if bad.size:
+                raise MotionFormatError(path, f"{joint} rotation has length {norm[bad[0]]:g}, not a "
+                                        "rotation", frame=int(bad[0]))
             local[:, j] = Rotation.from_quat(q / norm[:, None], scalar_first=True).as_quat()
         else:
             local[:, j] = Rotation.from_rotvec(arr[:, col:col + 1] * np.array([0.0, 0.0, 1.0])).as_quat()

@@ -7,7 +7,6 @@ from ``data/cmu_trials.csv``; otherwise the file's own rate.
 """
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -17,12 +16,18 @@ from bodies import Humanoid
 from controller.categories import category_for, cmu_fps
 from controller.clip import CONTROL_FPS, Clip, resample
 from controller.contacts import plant_feet
+from controller.foot_ik import restore_ankles
+from controller.joint_limits import project_to_limits
 from controller.kinematics import ground
 from controller.retarget import default_body, retarget
-from controller.source import MotionFormatError, NotMotionFile, SourceMotion
+from controller.source import MotionFormatError, NotMotionFile, SourceMotion, read_npz
 
-IMPORTER_VERSION = 12
+IMPORTER_VERSION = 19
 """Bumped whenever an importer changes, so cached clips are re-imported."""
+
+MAX_CLIP_SECONDS = 3600.0
+"""The longest clip imported: an hour (a longer one is a wrong frame rate, e.g. a duration of
+1e6 s a frame, and would take gigabytes once resampled to 30 Hz)."""
 
 MOTION_SUFFIXES = (".txt", ".json", ".bvh", ".amc", ".npz")
 _NOT_MOTION_SUFFIXES = (".md", ".csv", ".tsv", ".asf", ".pdf", ".png", ".jpg", ".html", ".py",
@@ -32,10 +37,13 @@ _NOT_MOTION_STEMS = ("readme", "license", "licence", "copying", "source", "notic
 
 @dataclass(frozen=True)
 class ImportOptions:
-    """fps: override of the capture rate (frames per second); asf: the skeleton for AMC files."""
+    """fps: override of the capture rate (frames per second); asf: the skeleton for AMC files;
+    project_limits: clamp poses into the skeleton's joint limits (``controller.joint_limits``;
+    off only to measure the raw retarget)."""
 
     fps: float | None = None
     asf: str | None = None
+    project_limits: bool = True
 
 
 def not_motion_reason(path: Path) -> str | None:
@@ -83,9 +91,8 @@ def read_source(path: str | Path, *, options: ImportOptions = ImportOptions()) -
 
 def _is_clip_npz(path: Path) -> bool:
     try:
-        with np.load(path, allow_pickle=False) as z:
-            return {"rot", "root_pos", "fps"} <= set(z.files)
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError):
+        return {"rot", "root_pos", "fps"} <= set(read_npz(path))
+    except MotionFormatError:
         return False
 
 
@@ -96,15 +103,26 @@ def import_clip(path: str | Path, *, options: ImportOptions = ImportOptions(),
     if path.suffix.lower() == ".npz" and path.is_file() and _is_clip_npz(path):
         try:
             return Clip.load(path)
-        except (KeyError, ValueError) as err:
+        except (KeyError, ValueError, TypeError, IndexError) as err:
             raise MotionFormatError(path, f"a broken clip file ({err})") from None
     motion = read_source(path, options=options)
     fps = options.fps or cmu_fps(motion.name) or motion.fps
     if not np.isfinite(fps) or fps <= 0:
         raise MotionFormatError(path, f"frame rate {fps!r} is not positive")
     motion.fps = float(fps)
+    seconds = (motion.n_frames - 1) / motion.fps
+    if seconds > MAX_CLIP_SECONDS:      # resampled to 30 Hz it would not fit in memory
+        raise MotionFormatError(path, f"{motion.n_frames} frames at {fps:g} frames per second "
+                                f"last {seconds:.3g} s, more than {MAX_CLIP_SECONDS:g} s: is the "
+                                "frame rate right?")
     body = default_body() if body is None else body
     clip = retarget(motion, category=category_for(motion.name, hint=motion.category_hint), body=body)
-    # resampling can move the lowest point; then standing feet are put on the floor
-    clip = plant_feet(ground(resample(clip, CONTROL_FPS), body), body)
+    clip = resample(clip, CONTROL_FPS)
+    if options.project_limits:
+        raw = clip
+        clip, cost = project_to_limits(raw, body)
+        if cost.frames_changed:
+            clip = restore_ankles(raw, clip, body)
+    # resampling and the projection move the lowest point; then standing feet go on the floor
+    clip = plant_feet(ground(clip, body), body)
     return replace(clip, source_fps=float(fps), meta={**clip.meta, "format": motion.fmt})

@@ -84,7 +84,7 @@ def fit_to_body(clip: Clip, humanoid: Humanoid) -> Clip:
     return ground(scaled, humanoid)
 
 
-def _euler_in_limits(rot: Rotation, joint: str) -> np.ndarray:
+def euler_in_limits(rot: Rotation, joint: str) -> np.ndarray:
     """(T, 3) hinge angles of ``joint`` in its hinge order, each in (-pi, pi]: of the two Euler
     solutions of each rotation, (a, b, c) and (a + pi, pi - b, c + pi), the one that leaves the
     joint's limits least, and on a tie the one nearer the previous frame. (No unwrapping: a
@@ -115,7 +115,7 @@ def _euler_in_limits(rot: Rotation, joint: str) -> np.ndarray:
 def limit_excess(rot: Rotation, joint: str) -> np.ndarray:
     """(T,) how far (rad, summed over the hinges) each rotation of ``joint`` lies outside its
     limits, taking the better of the two Euler solutions."""
-    euler = _euler_in_limits(rot, joint)
+    euler = euler_in_limits(rot, joint)
     lim = limits_rad(joint)
     order = HINGE_ORDER[joint]
     lo = np.array([lim[a][0] for a in order])
@@ -125,10 +125,10 @@ def limit_excess(rot: Rotation, joint: str) -> np.ndarray:
 
 def hinge_angles(clip: Clip) -> dict[str, np.ndarray]:
     """Per hinge name (``L_Knee_x``...), its angle over time, radians: each local rotation
-    split into rotations about the joint's hinges in their order (see ``_euler_in_limits``)."""
+    split into rotations about the joint's hinges in their order (see ``euler_in_limits``)."""
     out = {}
     for i, joint in enumerate(JOINTS[1:], start=1):
-        euler = _euler_in_limits(clip.rotations(i), joint)
+        euler = euler_in_limits(clip.rotations(i), joint)
         for k, hinge in enumerate(hinge_names(joint)):
             out[hinge] = euler[:, k]
     return out

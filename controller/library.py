@@ -7,9 +7,11 @@ A folder import reports each broken file and goes on with the rest; files that a
 from __future__ import annotations
 
 import hashlib
+import os
 import sys
+import tempfile
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -72,6 +74,23 @@ def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
     return out
 
 
+_IMPORTER_MODULES = ("amass", "asf_amc", "bvh", "categories", "clip", "contacts", "deepmimic",
+                     "foot_ik", "importers", "joint_limits", "kinematics", "retarget", "source")
+
+
+def _code_signature() -> str:
+    """A hash of the importing code itself, so an edit re-imports even where nobody bumped
+    ``IMPORTER_VERSION``."""
+    h = hashlib.sha1()
+    here = Path(__file__).resolve().parent
+    for name in _IMPORTER_MODULES:
+        h.update((here / f"{name}.py").read_bytes())
+    return h.hexdigest()
+
+
+_IMPORTER_CODE_SIG = _code_signature()
+
+
 class ClipCache:
     """Imported clips as ``.npz``, keyed by the source bytes (and its ASF), the importer and
     retargeter versions, the options, the base body and its hinge orders and limits, so any
@@ -98,7 +117,9 @@ class ClipCache:
                 h.update(Path(asf).read_bytes())
             except (MotionFormatError, OSError):
                 pass
-        h.update(f"{IMPORTER_VERSION}/{RETARGET_VERSION}/{options.fps}/{self._body_sig}".encode())
+        h.update(_IMPORTER_CODE_SIG.encode())
+        h.update(f"{IMPORTER_VERSION}/{RETARGET_VERSION}/{options.fps}/{options.project_limits}/"
+                 f"{self._body_sig}".encode())
         return h.hexdigest()[:16]
 
     def load(self, path: Path, options: ImportOptions) -> Clip:
@@ -107,14 +128,21 @@ class ClipCache:
         entry = self.root / f"{path.stem}-{self._key(path, options)}.npz"
         if entry.is_file():
             try:
-                return Clip.load(entry)
+                # the key is the content: an identical file elsewhere shares the entry
+                return replace(Clip.load(entry), source=str(path))
             except (OSError, ValueError, KeyError):
                 entry.unlink(missing_ok=True)
         clip = import_clip(path, options=options)
         self.root.mkdir(parents=True, exist_ok=True)
-        tmp = entry.with_suffix(".tmp.npz")
-        clip.save(tmp)
-        tmp.replace(entry)
+        # a name of its own per writer: processes importing the same file at once (training
+        # workers, a search) each rename a whole file into place, the last one winning
+        fd, tmp = tempfile.mkstemp(dir=self.root, prefix=f".{path.stem}-", suffix=".npz")
+        os.close(fd)
+        try:
+            clip.save(tmp)
+            os.replace(tmp, entry)
+        finally:
+            Path(tmp).unlink(missing_ok=True)
         return clip
 
 
@@ -136,6 +164,9 @@ def _load_one(path: Path, options: ImportOptions, cache_root: str | None):
         return "skipped", str(err)
     except MotionFormatError as err:
         return "failed", str(err)
+    except Exception as err:  # noqa: BLE001 - an importer bug on one odd file must not stop
+        # the import of a whole folder (or a training run's library): that file fails
+        return "failed", f"{path}: cannot import ({type(err).__name__}: {str(err)[:200]})"
 
 
 def import_paths(paths: Iterable[str | Path], *, options: ImportOptions = ImportOptions(),

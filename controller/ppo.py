@@ -233,9 +233,16 @@ class Trainer:
         torch.set_rng_state(st["torch_rng"])
         progress = self.out / "progress.jsonl"
         if progress.exists():   # drop the lines of iterations after the checkpoint
-            keep = [line for line in progress.read_text().splitlines()
-                    if line and json.loads(line)["iter"] <= self.iteration]
-            progress.write_text("".join(line + "\n" for line in keep))
+            keep = []
+            for line in progress.read_text().splitlines():
+                try:
+                    if json.loads(line)["iter"] <= self.iteration:
+                        keep.append(line)
+                except (json.JSONDecodeError, KeyError, TypeError):
+                    pass        # a line a kill cut short (or an empty one)
+            tmp = progress.with_name(progress.name + ".tmp")
+            tmp.write_text("".join(line + "\n" for line in keep))
+            tmp.replace(progress)
         print(f"resumed {self.ckpt_path}: iteration {self.iteration}, {self.samples} samples, "
               f"stage {self.stage} ({self.stages[min(self.stage, len(self.stages) - 1)].rfc})", flush=True)
 

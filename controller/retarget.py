@@ -84,7 +84,8 @@ def _flexion_axes(D: dict[str, Rotation], a_root: Rotation) -> dict[str, tuple[n
         if np.percentile(np.linalg.norm(rv, axis=1), 90) < _MIN_FLEXION_RAD:
             continue
         _, sv, vt = np.linalg.svd(rv, full_matrices=False)
-        if sv[0] < _AXIS_DOMINANCE * sv[1]:
+        second = sv[1] if sv.size > 1 else 0.0     # a one-frame clip has one singular value
+        if sv[0] < _AXIS_DOMINANCE * second:
             continue
         theirs = a_root.inv().apply(vt[0])
         ours = np.eye(3)[axis_index]

@@ -67,6 +67,19 @@ def read_text_lines(path: str | Path, *, kind: str = "text", keep_final_empty: b
     return lines
 
 
+def read_npz(path: str | Path) -> dict[str, np.ndarray]:
+    """Every array of an ``.npz`` (no pickles), read now. A broken archive raises
+    ``MotionFormatError`` naming the file: numpy and zipfile report damage with a dozen
+    exception types (BadZipFile, EOFError, zlib.error, SyntaxError from a mangled array
+    header, ValueError, ...), so any failure to decode counts."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {name: z[name] for name in z.files}
+    except Exception as err:  # noqa: BLE001 - see the docstring
+        raise MotionFormatError(path, f"not a readable .npz ({type(err).__name__}: "
+                                f"{str(err)[:200]})") from None
+
+
 class TextCursor:
     """Items of a text file (lines or tokens), each with its 1-based line number, read one at
     a time; running out, or a bad item, is a ``MotionFormatError`` naming the file and line."""

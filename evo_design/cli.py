@@ -312,26 +312,96 @@ def _before_after_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+_STATE_FILES = {"cma": "cma_state.pkl", "ppo": "ppo_state.pkl"}
+_METHOD_NAMES = {"cma": "CMA-ES", "ppo": "PPO design policy"}
+
+
+def _method_config(args: argparse.Namespace, method: str, seed: int):
+    """The search settings of ``method`` from the shared flags: ``--popsize`` is CMA-ES's
+    population and PPO's designs per update, ``--sigma0`` the initial step / std of both."""
+    from evo_design.cma_search import CmaConfig
+    from evo_design.design_ppo import PpoConfig
+    if method == "cma":
+        return CmaConfig(budget=args.budget, sigma0=args.sigma0, popsize=args.popsize,
+                         symmetric=args.symmetric, seed=seed, objective=args.objective)
+    if method == "ppo":
+        return PpoConfig(budget=args.budget, batch_size=args.popsize or PpoConfig.batch_size,
+                         sigma0=args.sigma0, symmetric=args.symmetric, seed=seed,
+                         objective=args.objective)
+    raise ValueError(f"method must be one of {tuple(_STATE_FILES)}, got {method!r}")
+
+
+def _state_path(out: Path, method: str, resume: bool, *, quiet: bool = False) -> Path:
+    """Where ``method``'s search state lives in ``out``, checked against ``--resume`` and
+    against a search of the other method saved there."""
+    for other, name in _STATE_FILES.items():
+        if other != method and (out / name).exists():
+            raise ValueError(f"{out} holds a {other} search ({name}); choose another --out for "
+                             f"a {method} search")
+    path = out / _STATE_FILES[method]
+    if path.exists() and not resume:
+        raise ValueError(f"{out} holds a search already ({path.name}); pass --resume to go on "
+                         "with it, or choose another --out")
+    if resume and not path.exists() and not quiet:
+        print(f"nothing saved in {out} yet: starting a new search", file=sys.stderr)
+    return path
+
+
+def _run_search(method: str, targets: list, config, *, evaluator, state_path: Path, resume: bool,
+                history_csv: Path, progress: bool, desc: str):
+    """One search (``cma_search`` or ``ppo_search``) with a progress bar over the budget;
+    DIR/history.csv every 10 generations and at the end."""
+    from tqdm import tqdm
+    from evo_design.cma_search import cma_search, write_history_csv
+    from evo_design.design_ppo import ppo_search
+
+    search = {"cma": cma_search, "ppo": ppo_search}[method]
+    bar = tqdm(total=config.budget, unit="step", file=sys.stderr, dynamic_ncols=True,
+               disable=not progress, desc=desc)
+
+    def on_result(r):
+        bar.update(r.steps)
+
+    def on_generation(history):
+        bar.set_postfix(gen=history[-1].generation + 1,
+                        best=f"{max(e.objective for e in history):.2f}")
+        if (history[-1].generation + 1) % 10 == 0:
+            write_history_csv(history_csv, history, symmetric=config.symmetric)
+
+    try:
+        result = search(targets, evaluator=evaluator, config=config, state_path=state_path,
+                        resume=resume, on_start=bar.update, on_result=on_result,
+                        on_generation=on_generation)
+    finally:
+        bar.close()
+    write_history_csv(history_csv, result.history, symmetric=config.symmetric)
+    return result
+
+
+def _write_updates_csv(path: Path, updates: Sequence[dict]) -> None:
+    """PPO's per-update statistics (losses, KL, clip fraction, sigma, mean shift)."""
+    import csv
+    if not updates:
+        return
+    keys = list(updates[0])
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        for u in updates:
+            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in u.items()})
+
+
 def cmd_search(args: argparse.Namespace) -> int:
     import time
-    from tqdm import tqdm
-    from evo_design.cma_search import CmaConfig, cma_search, write_history_csv
+    from dataclasses import asdict
     from evo_design.evaluator import Evaluator, ResultStore, summarize_pairs
 
-    if args.method == "ppo":
-        raise ValueError("--method ppo: the PPO design policy is not implemented yet; use "
-                         "--method cma")
     if args.test_clips is not None and args.test_clips < 0:
         raise ValueError(f"--test-clips must be >= 0, got {args.test_clips}")
-    config = CmaConfig(budget=args.budget, sigma0=args.sigma0, popsize=args.popsize,
-                       symmetric=args.symmetric, seed=args.seed, objective=args.objective)
+    method = args.method
+    config = _method_config(args, method, args.seed)
     out = Path(args.out)
-    state_path = out / "cma_state.pkl"
-    if state_path.exists() and not args.resume:
-        raise ValueError(f"{out} holds a search already (cma_state.pkl); pass --resume to go on "
-                         "with it, or choose another --out")
-    if args.resume and not state_path.exists():
-        print(f"nothing saved in {out} yet: starting a new search", file=sys.stderr)
+    state_path = _state_path(out, method, args.resume)
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     with Evaluator(_evaluator_config(args), store=ResultStore(out / "evaluations.jsonl")) as ev:
@@ -340,26 +410,12 @@ def cmd_search(args: argparse.Namespace) -> int:
         if not targets:
             raise ValueError("no target clips")
         tests = _test_split(info, args.test_clips)
-        print(f"searching for a body for {len(targets)} clip(s): "
+        print(f"searching ({_METHOD_NAMES[method]}) for a body for {len(targets)} clip(s): "
               f"{', '.join(c.name for c in targets[:6])}{' ...' if len(targets) > 6 else ''}; "
               f"budget {config.budget} control steps", file=sys.stderr)
-        bar = tqdm(total=config.budget, unit="step", file=sys.stderr, dynamic_ncols=True,
-                   disable=args.no_progress, desc="cma")
-
-        def on_result(r):
-            bar.update(r.steps)
-
-        def on_generation(history):
-            bar.set_postfix(gen=history[-1].generation + 1,
-                            best=f"{max(e.objective for e in history):.2f}")
-            if (history[-1].generation + 1) % 10 == 0:
-                write_history_csv(out / "history.csv", history, symmetric=config.symmetric)
-
-        result = cma_search(targets, evaluator=ev, config=config, state_path=state_path,
-                            resume=args.resume, on_start=bar.update, on_result=on_result,
-                            on_generation=on_generation)
-        bar.close()
-        write_history_csv(out / "history.csv", result.history, symmetric=config.symmetric)
+        result = _run_search(method, targets, config, evaluator=ev, state_path=state_path,
+                             resume=args.resume, history_csv=out / "history.csv",
+                             progress=not args.no_progress, desc=method)
         print(f"search done: {result.stop}; {result.steps} control steps, {len(result.history)} "
               f"designs, {result.generations} generations; return {result.base_objective:.3f} "
               f"(base) -> {result.best_objective:.3f} (found)", file=sys.stderr)
@@ -381,9 +437,9 @@ def cmd_search(args: argparse.Namespace) -> int:
     humanoid.export(out)
     steps, best = result.best_curve()
     from evo_design.plots import save_bodies, save_curves
-    title = (f"CMA-ES, {len(targets)} clip{'s' if len(targets) != 1 else ''}: "
+    title = (f"{_METHOD_NAMES[method]}, {len(targets)} clip{'s' if len(targets) != 1 else ''}: "
              f"{', '.join(c.name for c in targets[:3])}{' ...' if len(targets) > 3 else ''}")
-    save_curves(out / "curve.png", [(f"cma (seed {config.seed})", steps, best)], title=title)
+    save_curves(out / "curve.png", [(f"{method} (seed {config.seed})", steps, best)], title=title)
     pictures = {"curve": str(out / "curve.png")}
     try:
         save_bodies(out / "bodies.png", [("base", build_humanoid(base)), ("found", humanoid)],
@@ -391,9 +447,7 @@ def cmd_search(args: argparse.Namespace) -> int:
         pictures["bodies"] = str(out / "bodies.png")
     except Exception as err:  # noqa: BLE001 - no OpenGL must not lose a finished search
         print(f"warning: bodies.png not rendered ({err})", file=sys.stderr)
-    document = {
-        **report,
-        "search": {"method": "cma", "clips": [c.name for c in targets], "budget": config.budget,
+    search_info = {"method": method, "clips": [c.name for c in targets], "budget": config.budget,
                    "steps": result.steps, "evaluations": len(result.history),
                    "generations": result.generations, "popsize": result.popsize,
                    "dimension": result.dimension, "symmetric": config.symmetric,
@@ -401,13 +455,15 @@ def cmd_search(args: argparse.Namespace) -> int:
                    "stop": result.stop, "search_seconds": result.seconds,
                    "base_objective": result.base_objective, "best_objective": result.best_objective,
                    "checkpoint": str(args.checkpoint),
-                   "test_clips": [c.name for c in tests]},
-        "best_design": result.best.as_flat(),
-    }
+                   "test_clips": [c.name for c in tests], "config": asdict(config)}
+    document = {**report, "search": search_info, "best_design": result.best.as_flat()}
+    if method == "ppo":
+        document["policy_mean_design"] = result.mean_design.as_flat()
+        _write_updates_csv(out / "ppo_updates.csv", result.updates)
     (out / "result.json").write_text(json.dumps(_finite(document), indent=2) + "\n")
     print(_before_after_table(report))
     seconds = time.perf_counter() - t0
-    print(json.dumps(_finite({"out": str(out), "steps": result.steps,
+    print(json.dumps(_finite({"out": str(out), "method": method, "steps": result.steps,
                               "evaluations": len(result.history),
                               "base_objective": result.base_objective,
                               "best_objective": result.best_objective, "seconds": seconds,
@@ -416,6 +472,79 @@ def cmd_search(args: argparse.Namespace) -> int:
                               "best": {p: {k: report["best"][p][k] for k in _METRICS}
                                        for p in ("target", "test_split")},
                               **pictures})))
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    import time
+    from evo_design import compare
+    from evo_design.evaluator import Evaluator, ResultStore
+    from evo_design.plots import save_bands
+
+    if args.seeds < 1:
+        raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
+    if args.budget < 1:
+        raise ValueError(f"--budget must be >= 1 control step, got {args.budget}")
+    out = Path(args.out)
+    runs = [(method, seed) for seed in range(args.seeds) for method in compare.METHODS]
+    folders = {run: out / f"{run[0]}_seed{run[1]}" for run in runs}
+    states = {run: _state_path(folders[run], run[0], args.resume, quiet=True) for run in runs}
+    configs = {run: _method_config(args, *run) for run in runs}        # bad settings fail here
+    t0 = time.perf_counter()
+    ev_config = _evaluator_config(args)
+    with Evaluator(ev_config) as ev:
+        targets = _target_clips(args, ev.controller_info)
+    if not targets:
+        raise ValueError("no target clips")
+    print(f"comparing {', '.join(compare.METHODS)} on {len(targets)} clip(s): "
+          f"{', '.join(c.name for c in targets[:6])}{' ...' if len(targets) > 6 else ''}; "
+          f"{args.seeds} seed(s), budget {args.budget} control steps each", file=sys.stderr)
+    rows, curves = [], {m: [] for m in compare.METHODS}
+    for run in runs:
+        method, seed = run
+        folder = folders[run]
+        folder.mkdir(parents=True, exist_ok=True)
+        with Evaluator(ev_config, store=ResultStore(folder / "evaluations.jsonl")) as ev:
+            result = _run_search(method, targets, configs[run], evaluator=ev,
+                                 state_path=states[run], resume=args.resume,
+                                 history_csv=folder / "history.csv",
+                                 progress=not args.no_progress, desc=f"{method} seed {seed}")
+        result.best.save(folder / "best_design.json")
+        if method == "ppo":
+            _write_updates_csv(folder / "ppo_updates.csv", result.updates)
+        row = compare.run_row(method, seed, result)
+        (folder / "run.json").write_text(json.dumps(_finite(row), indent=2) + "\n")
+        rows.append(row)
+        curves[method].append(result.best_curve())
+        print(f"{method} seed {seed}: return {result.base_objective:.2f} (base) -> "
+              f"{result.best_objective:.2f}, {result.seconds:.0f} s", file=sys.stderr)
+    summary = compare.summarize_runs(rows)
+    text = compare.table(summary)
+    base = rows[0]["base_return"]
+    names = ", ".join(c.name for c in targets[:3]) + (" ..." if len(targets) > 3 else "")
+    footer = (f"{names}: base design return {base:.2f}; budget {args.budget} control steps per "
+              f"run; mean ± std over seeds 0..{args.seeds - 1}")
+    document = {"clips": [c.name for c in targets], "budget": args.budget, "seeds": args.seeds,
+                "objective": args.objective, "symmetric": args.symmetric,
+                "checkpoint": str(args.checkpoint), "base_return": base, "summary": summary,
+                "runs": rows, "seconds": time.perf_counter() - t0}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "compare.json").write_text(json.dumps(_finite(document), indent=2) + "\n")
+    per_seed = ["", "| method | seed | best return | success | MPJPE (mm) | wall-clock (s) | "
+                    "evaluations |", "|---|---|---|---|---|---|---|"]
+    per_seed += [f"| {r['method']} | {r['seed']} | {r['best_return']:.2f} | "
+                 f"{r['success_rate']:.3f} | {r['mpjpe']:.1f} | {r['seconds']:.0f} | "
+                 f"{r['evaluations']} |" for r in rows]
+    (out / "compare.md").write_text(f"# PPO vs CMA-ES: {names}\n\n{compare.table(summary, markdown=True)}"
+                                    f"\n\n{footer}\n" + "\n".join(per_seed) + "\n")
+    bands = [(f"{m}: mean, min-max over {len(curves[m])} seed(s)", *b[1:])
+             for m, b in zip(curves, compare.curve_bands(curves))]
+    save_bands(out / "compare.png", bands, title=f"PPO vs CMA-ES: {names}")
+    print(text)
+    print(footer)
+    print(json.dumps(_finite({"out": str(out), "compare": str(out / "compare.json"),
+                              "plot": str(out / "compare.png"), "summary": summary,
+                              "seconds": document["seconds"]})))
     return 0
 
 
@@ -496,6 +625,21 @@ def cmd_categories(args: argparse.Namespace) -> int:
         print(f"{name:12s} {len(members):4d}  {shown}")
     print(json.dumps(cats))
     return 0
+
+
+def _target_options(parser: argparse.ArgumentParser, *, paths: bool) -> None:
+    """The target clips of a search: --clip NAME (repeatable), --category NAME, or (with
+    ``paths``) --clips PATH..., and --mirrored."""
+    target = parser.add_mutually_exclusive_group(required=True)
+    target.add_argument("--clip", action="append", metavar="NAME",
+                        help="a clip name as `motion list` shows it (repeatable), or a file")
+    target.add_argument("--category", metavar="NAME", help="every clip of a category "
+                        "(`evo-design categories` lists them)")
+    if paths:
+        target.add_argument("--clips", nargs="+", metavar="PATH",
+                            help="motion files or folders of them")
+    parser.add_argument("--mirrored", action="store_true",
+                        help="with --category: include the mirrored copies")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -611,7 +755,8 @@ def build_parser() -> argparse.ArgumentParser:
     def _compute_options(p: argparse.ArgumentParser) -> None:
         p.add_argument("--checkpoint", default=str(SHIPPED), metavar="FILE",
                        help="the frozen controller")
-        p.add_argument("--jobs", type=int, default=2, help="worker processes (loky)")
+        p.add_argument("--jobs", "--workers", dest="jobs", type=int, default=2,
+                       help="worker processes (loky)")
         p.add_argument("--backend", choices=("loky", "dask"), default="loky",
                        help="where the rollouts run: local processes, or a Dask cluster")
         p.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -623,24 +768,19 @@ def build_parser() -> argparse.ArgumentParser:
     from evo_design.cma_search import DEFAULT_BUDGET
     search = sub.add_parser(
         "search", formatter_class=_Formatter, help="find a body for a clip or a category",
-        description="Search the design space (CMA-ES over the normalised design vector, from "
-                    "the base body) for the body the frozen controller imitates the target "
-                    "clips best with: the imitation return summed over them. Writes "
+        description="Search the design space (the normalised design vector, from the base "
+                    "body: CMA-ES, or the paper's PPO design policy with --method ppo) for the "
+                    "body the frozen controller imitates the target clips best with: the "
+                    "imitation return summed over them. Writes "
                     "DIR/best_design.json, DIR/humanoid.xml (+ meshes), DIR/history.csv (every "
                     "evaluated design), DIR/result.json (base and found body on the target "
                     "clips and on the checkpoint's test split), DIR/curve.png and "
-                    "DIR/bodies.png; DIR/evaluations.jsonl and DIR/cma_state.pkl let --resume "
-                    "go on after a kill without repeating an evaluation.")
-    target = search.add_mutually_exclusive_group(required=True)
-    target.add_argument("--clip", action="append", metavar="NAME",
-                        help="a clip name as `motion list` shows it (repeatable), or a file")
-    target.add_argument("--category", metavar="NAME", help="every clip of a category "
-                        "(`evo-design categories` lists them)")
-    target.add_argument("--clips", nargs="+", metavar="PATH",
-                        help="motion files or folders of them")
-    search.add_argument("--mirrored", action="store_true",
-                        help="with --category: include the mirrored copies")
-    search.add_argument("--method", choices=("cma", "ppo"), default="cma")
+                    "DIR/bodies.png (PPO: also DIR/ppo_updates.csv); DIR/evaluations.jsonl and "
+                    "DIR/cma_state.pkl (ppo_state.pkl) let --resume go on after a kill without "
+                    "repeating an evaluation.")
+    _target_options(search, paths=True)
+    search.add_argument("--method", choices=("cma", "ppo"), default="cma",
+                        help="CMA-ES, or PPO on a design policy pi(D | s_0, q_0) (the paper's)")
     search.add_argument("--budget", type=int, default=DEFAULT_BUDGET, metavar="STEPS",
                         help="simulated control steps (a design on a clip costs its frames - 1)")
     search.add_argument("--seed", type=int, default=0)
@@ -648,9 +788,11 @@ def build_parser() -> argparse.ArgumentParser:
     search.add_argument("--resume", action="store_true",
                         help="go on with the search saved in DIR")
     search.add_argument("--sigma0", type=float, default=0.3,
-                        help="CMA-ES initial step size (each field spans [-1, 1])")
+                        help="CMA-ES initial step size, PPO's initial std (each field spans "
+                             "[-1, 1])")
     search.add_argument("--popsize", type=int, default=None,
-                        help="candidates per generation; unset: 4 + 3 ln(dimension), cma's default")
+                        help="CMA-ES: candidates per generation (unset: 4 + 3 ln(dimension), "
+                             "cma's default); PPO: designs sampled per update (unset: 16)")
     search.add_argument("--symmetric", action="store_true",
                         help="search the symmetric half: right-side fields tied to the left")
     search.add_argument("--objective", choices=("episode", "clip"), default="episode",
@@ -662,6 +804,32 @@ def build_parser() -> argparse.ArgumentParser:
     search.add_argument("--no-progress", action="store_true", help="no progress bar")
     _compute_options(search)
     search.set_defaults(func=cmd_search)
+
+    cmp = sub.add_parser(
+        "compare", formatter_class=_Formatter, help="PPO against CMA-ES at equal budgets",
+        description="Run the PPO design policy and CMA-ES on the same target clips with the "
+                    "same budget, seeds 0..K-1 each, every (method, seed) in DIR/METHOD_seedK "
+                    "(a search folder: --resume goes on after a kill). Prints the table (best "
+                    "return, success rate and MPJPE of the best design, wall-clock; mean ± std "
+                    "over seeds) and writes DIR/compare.json, DIR/compare.md and "
+                    "DIR/compare.png (best return so far vs control steps, mean and min-max "
+                    "band over seeds).")
+    _target_options(cmp, paths=False)
+    cmp.add_argument("--budget", type=int, required=True, metavar="STEPS",
+                     help="simulated control steps per run")
+    cmp.add_argument("--seeds", type=int, default=3, metavar="K", help="seeds 0..K-1 per method")
+    cmp.add_argument("--out", default="out/compare", metavar="DIR")
+    cmp.add_argument("--resume", action="store_true", help="go on with the runs saved in DIR")
+    cmp.add_argument("--sigma0", type=float, default=0.3,
+                     help="CMA-ES initial step size and PPO's initial std")
+    cmp.add_argument("--popsize", type=int, default=None,
+                     help="CMA-ES candidates per generation / PPO designs per update")
+    cmp.add_argument("--symmetric", action="store_true", help="search the symmetric half")
+    cmp.add_argument("--objective", choices=("episode", "clip"), default="episode",
+                     help="a clip's return: until its first failure, or over the whole clip")
+    cmp.add_argument("--no-progress", action="store_true", help="no progress bars")
+    _compute_options(cmp)
+    cmp.set_defaults(func=cmd_compare, clips=None)
 
     evaluate = sub.add_parser(
         "evaluate", formatter_class=_Formatter, help="score a CSV of designs on clips",
@@ -696,7 +864,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     errors: tuple = (DesignError, BodyBuildError)
     if args.command == "motion":
         errors += _motion_errors()
-    elif args.command in ("controller", "search", "evaluate", "categories"):
+    elif args.command in ("controller", "search", "compare", "evaluate", "categories"):
         errors += _controller_errors()
     try:
         return args.func(args)

@@ -116,14 +116,59 @@ def _save(path: Path, state: dict) -> None:
     os.replace(tmp, path)
 
 
-def _load(path: Path, *, config: CmaConfig, clips: Sequence[Clip], checkpoint: str) -> dict:
+def _revive(es) -> None:
+    """Make an unpickled ``cma`` strategy behave as the one that was pickled, in a new
+    process. Two things do not survive pickling as they are:
+
+    * ``cma`` samples with ``np.random.randn``, a method of numpy's global generator; pickling
+      pickles a private copy of that generator with the strategy, so a resumed search sampled
+      from the copy (in the state it was saved in) rather than from the saved random state.
+      Every bound method of the copy is replaced by the global generator's.
+    * its solution archives (``sent_solutions``, the boundary handler's repairs, ...) are keyed
+      by ``hash(x.tobytes())``, and Python salts bytes hashes per process: in a new process
+      ``tell`` found none of the pending solutions, took them for new ones and updated the
+      distribution differently. Every archive is re-keyed with this process's hash.
+    """
+    from cma.utilities.utils import SolutionDict
+
+    copy = getattr(es.opts.get("randn"), "__self__", None)
+    if not isinstance(copy, np.random.RandomState) or copy is np.random.mtrand._rand:
+        copy = None
+    stack, seen = [es], set()
+    while stack:
+        obj = stack.pop()
+        if id(obj) in seen:
+            continue
+        seen.add(id(obj))
+        if isinstance(obj, SolutionDict):
+            remap = {old: obj.key(x) for old, x in obj._unhashed_keys.items()}
+            obj.data = {remap.get(k, k): v for k, v in obj.data.items()}
+            obj.data_with_same_key = {remap.get(k, k): v for k, v in obj.data_with_same_key.items()}
+            obj._unhashed_keys = {remap[k]: x for k, x in obj._unhashed_keys.items()}
+            continue
+        places = [vars(obj)] if hasattr(obj, "__dict__") else []
+        if isinstance(obj, dict):
+            places.append(obj)
+        for place in places:
+            for key, value in list(place.items()):
+                if copy is not None and getattr(value, "__self__", None) is copy:
+                    place[key] = getattr(np.random.mtrand._rand, value.__name__)
+                elif isinstance(value, dict) or (hasattr(value, "__dict__")
+                                                 and type(value).__module__.startswith("cma")):
+                    stack.append(value)
+
+
+def load_state(path: Path, *, fmt: str, kind: str, config, clips: Sequence[Clip],
+               checkpoint: str) -> dict:
+    """A search's pickled state (``fmt``), checked against this search's settings, clips and
+    controller so that a resume goes on with the same search (shared by CMA-ES and PPO)."""
     try:
         with open(path, "rb") as fh:
             state = pickle.load(fh)
     except (OSError, pickle.UnpicklingError, EOFError, AttributeError) as err:
         raise SearchStateError(f"{path}: not a readable search state ({err})") from None
-    if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
-        raise SearchStateError(f"{path}: not an evo-design CMA-ES search state")
+    if not isinstance(state, dict) or state.get("format") != fmt:
+        raise SearchStateError(f"{path}: not an evo-design {kind} search state")
     saved = state["config"]
     for key, value in asdict(config).items():
         if key != "budget" and saved.get(key) != value:
@@ -136,6 +181,13 @@ def _load(path: Path, *, config: CmaConfig, clips: Sequence[Clip], checkpoint: s
     if state["checkpoint"] != str(checkpoint):
         raise SearchStateError(f"{path}: the saved search used controller {state['checkpoint']}, "
                                f"this one {checkpoint}")
+    return state
+
+
+def _load(path: Path, *, config: CmaConfig, clips: Sequence[Clip], checkpoint: str) -> dict:
+    state = load_state(path, fmt=STATE_FORMAT, kind="CMA-ES", config=config, clips=clips,
+                       checkpoint=checkpoint)
+    _revive(state["es"])
     return state
 
 
@@ -155,6 +207,9 @@ def cma_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: CmaConfig
     clips = list(clips)
     if not clips:
         raise ValueError("a search needs at least one target clip")
+    short = [c.name for c in clips if c.n_frames < 2]
+    if short:           # a one-frame clip costs no steps: the budget would never run out
+        raise ValueError(f"target clips need >= 2 frames to be imitated; too short: {short[:5]}")
     state_path = Path(state_path)
     cost = sum(c.n_frames - 1 for c in clips)     # control steps per design
     t_start = time.perf_counter()
@@ -234,7 +289,9 @@ def write_history_csv(path: str | Path, history: Sequence[Evaluation], *, symmet
     from bodies import FIELDS
 
     best = -math.inf
-    with open(path, "w", newline="") as fh:
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")     # a kill while writing leaves the old file whole
+    with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["index", "generation", "steps", "objective", "best_objective", "success_rate",
                     "mpjpe", "mpjpe_g", "accel", "errors", "error"] + [f.key for f in FIELDS])
@@ -244,3 +301,4 @@ def write_history_csv(path: str | Path, history: Sequence[Evaluation], *, symmet
             w.writerow([e.index, e.generation, e.steps, f"{e.objective:.6g}", f"{best:.6g}",
                         f"{e.success_rate:.4g}", f"{e.mpjpe:.4g}", f"{e.mpjpe_g:.4g}",
                         f"{e.accel:.4g}", e.errors, e.error] + [f"{v:.6g}" for v in values])
+    os.replace(tmp, path)

@@ -16,6 +16,10 @@ a failure with zero return and its reason in ``error``; one whose simulation div
 file as it comes, keyed by the design's JSON and the clip's name, so a killed run resumes
 without redoing a finished pair.
 
+A worker process that dies under a task (a crash in the simulator, the out-of-memory killer,
+a kill) breaks joblib's pool: the unfinished tasks run again, and a task that takes its worker
+down a second time, alone, scores as failed with the reason (``WORKER_DIED``); the batch goes on.
+
 Budget: a pair costs the clip's ``frames - 1`` simulated control steps.
 """
 from __future__ import annotations
@@ -26,6 +30,7 @@ import math
 import os
 import tempfile
 import time
+import warnings
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Callable, Iterable, Mapping, Sequence
@@ -102,6 +107,25 @@ def spec_key(spec: DesignSpec) -> str:
     except DesignError:
         return json.dumps({str(k): v for k, v in spec.items()}, sort_keys=True,
                           separators=(",", ":"), default=str)
+
+
+WORKER_DIED = "the worker process evaluating it died twice"
+"""The reason a pair is scored as failed when its task took down the worker it ran on, alone,
+after one retry (a crash in the simulator, the out-of-memory killer)."""
+
+
+def worker_death_errors() -> tuple[type[BaseException], ...]:
+    """What joblib raises when a worker process dies under a task: loky's
+    ``TerminatedWorkerError`` (a ``BrokenProcessPool``), or Dask's ``KilledWorker`` once the
+    scheduler gave up on the task."""
+    from concurrent.futures.process import BrokenProcessPool
+    errors: list[type[BaseException]] = [BrokenProcessPool]
+    try:
+        from distributed.scheduler import KilledWorker
+        errors.append(KilledWorker)
+    except ImportError:
+        pass
+    return tuple(errors)
 
 
 def failed_result(key: str, clip: Clip, error: str) -> PairResult:
@@ -225,7 +249,7 @@ class ResultStore:
                 break                       # the last line, cut short: drop it
             try:
                 r = PairResult.from_row(json.loads(line))
-            except (json.JSONDecodeError, TypeError, UnicodeDecodeError) as err:
+            except (json.JSONDecodeError, TypeError, AttributeError, UnicodeDecodeError) as err:
                 raise ValueError(f"{self.path}, line {number}: not a pair result ({err})") from None
             self.results[(r.design, r.clip)] = r
             good_until += len(line)
@@ -260,6 +284,7 @@ class Evaluator:
         self.store = store
         self.evaluations = 0      # pairs run by this evaluator (not those found in the store)
         self.steps = 0            # their control steps
+        self.worker_deaths = 0    # times a worker process died under a task (see ``_run``)
         self._client = None
         self._check_checkpoint()
 
@@ -352,7 +377,11 @@ class Evaluator:
         return [[done[(key, c.name)] for c in clips] for key, _ in keyed]
 
     def _run(self, tasks: list) -> Iterable[PairResult]:
-        import joblib
+        """Results of ``tasks`` as they finish. A worker process that dies (a crash in
+        MuJoCo, the out-of-memory killer, a kill) breaks the pool and every unfinished task
+        with it: those run once more; if the pool breaks again, what is left runs one task at
+        a time, and a task that takes its worker down alone is scored as failed with the
+        reason (``WORKER_DIED``)."""
         c = self.config
         if not tasks:
             return
@@ -360,16 +389,45 @@ class Evaluator:
             for key, spec, chunk in tasks:
                 yield from run_task(c.checkpoint, self.rfc, key, spec, chunk)
             return
+        deaths = worker_death_errors()
+        left = list(tasks)
+        for _attempt in range(2):
+            done: set[tuple[str, str]] = set()
+            try:
+                for result in self._parallel_results(left):
+                    done.add((result.design, result.clip))
+                    yield result
+                return
+            except deaths as err:
+                left = [(key, spec, [cl for cl in chunk if (key, cl.name) not in done])
+                        for key, spec, chunk in left]
+                left = [task for task in left if task[2]]
+                self._worker_died(err, len(left))
+        for key, spec, chunk in left:                   # the pool broke twice: one by one
+            try:
+                yield from self._parallel_results([(key, spec, chunk)])
+            except deaths as err:
+                self._worker_died(err, 0)
+                reason = f"{WORKER_DIED} ({type(err).__name__}: {str(err)[:160]})"
+                for clip in chunk:
+                    yield failed_result(key, clip, reason)
+
+    def _parallel_results(self, tasks: list) -> Iterable[PairResult]:
+        import contextlib
+        import joblib
         context, parallel, checkpoint = self._parallel()
         calls = (joblib.delayed(run_task)(checkpoint, self.rfc, key, spec, chunk)
                  for key, spec, chunk in tasks)
-        if context is None:
+        with context if context is not None else contextlib.nullcontext():
             for part in parallel(calls):
                 yield from part
-        else:
-            with context:
-                for part in parallel(calls):
-                    yield from part
+
+    def _worker_died(self, err: BaseException, retried: int) -> None:
+        self.worker_deaths += 1
+        then = (f"running its {retried} unfinished task(s) again" if retried else
+                "scoring the task that was running alone on it as failed")
+        warnings.warn(f"a worker process died ({type(err).__name__}); {then}", RuntimeWarning,
+                      stacklevel=3)
 
 
 def summarize_pairs(results: Sequence[PairResult], *, objective: str = "episode") -> dict:

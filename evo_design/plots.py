@@ -32,59 +32,116 @@ def _label(v: float) -> str:
     return f"{v:g}" if abs(v) >= 100 or v == int(v) else f"{v:.2f}"
 
 
+class _Axes:
+    """A white canvas with framed, ticked axes covering the data, and the mapping to pixels."""
+
+    def __init__(self, xs: np.ndarray, ys: np.ndarray, size: tuple[int, int]) -> None:
+        from PIL import Image, ImageDraw, ImageFont
+
+        self.W, self.H = size
+        self.left, self.right, self.top, self.bottom = 90, 30, 50, 70
+        self.img = Image.new("RGB", (self.W, self.H), "white")
+        self.draw = ImageDraw.Draw(self.img)
+        self.font = ImageFont.load_default(size=14)
+        xs = np.asarray(xs, float)
+        ys = np.asarray(ys, float)
+        ys = ys[np.isfinite(ys)] if np.isfinite(ys).any() else np.zeros(1)
+        self.x0, self.x1 = 0.0, float(xs.max()) if xs.size and xs.max() > 0 else 1.0
+        y0, y1 = float(ys.min()), float(ys.max())
+        if not y1 > y0:
+            y0, y1 = y0 - 1.0, y1 + 1.0
+        pad = 0.05 * (y1 - y0)
+        self.y0, self.y1 = y0 - pad, y1 + pad
+        left, right, top, bottom, W, H = self.left, self.right, self.top, self.bottom, self.W, self.H
+        draw, px, py = self.draw, self.px, self.py
+        for t in _ticks(self.x0, self.x1):
+            draw.line([px(t), H - bottom, px(t), H - bottom + 5], fill="black")
+            draw.line([px(t), top, px(t), H - bottom], fill=(230, 230, 230))
+            draw.text((px(t), H - bottom + 8), _label(t), fill="black", font=self.font, anchor="mt")
+        for t in _ticks(self.y0, self.y1):
+            draw.line([left - 5, py(t), left, py(t)], fill="black")
+            draw.line([left, py(t), W - right, py(t)], fill=(230, 230, 230))
+            draw.text((left - 8, py(t)), _label(t), fill="black", font=self.font, anchor="rm")
+
+    def px(self, x: float) -> float:
+        return self.left + (x - self.x0) / (self.x1 - self.x0) * (self.W - self.left - self.right)
+
+    def py(self, y: float) -> float:
+        return self.H - self.bottom - (y - self.y0) / (self.y1 - self.y0) * (self.H - self.top - self.bottom)
+
+    def steps(self, x: np.ndarray, y: np.ndarray) -> list[tuple[float, float]]:
+        """Pixel points of a step curve: the best so far holds until it improves."""
+        pts: list[tuple[float, float]] = []
+        for i, (a, b) in enumerate(zip(np.asarray(x, float), np.asarray(y, float))):
+            if i:
+                pts.append((self.px(a), pts[-1][1]))
+            pts.append((self.px(a), self.py(b)))
+        return pts
+
+    def curve(self, k: int, name: str, x: np.ndarray, y: np.ndarray) -> None:
+        colour = _COLOURS[k % len(_COLOURS)]
+        pts = self.steps(x, y)
+        if len(pts) > 1:
+            self.draw.line(pts, fill=colour, width=2)
+        elif pts:
+            self.draw.ellipse([pts[0][0] - 3, pts[0][1] - 3, pts[0][0] + 3, pts[0][1] + 3],
+                              fill=colour)
+        self.draw.text((self.left + 10, self.top + 10 + 18 * k), name, fill=colour, font=self.font)
+
+    def band(self, k: int, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+        """A translucent step band between ``lo`` and ``hi`` in curve ``k``'s colour."""
+        from PIL import Image, ImageDraw
+        upper, lower = self.steps(x, hi), self.steps(x, lo)
+        if len(upper) < 2:
+            return
+        layer = Image.new("RGBA", self.img.size, (0, 0, 0, 0))
+        ImageDraw.Draw(layer).polygon(upper + lower[::-1], fill=_COLOURS[k % len(_COLOURS)] + (60,))
+        self.img.paste(Image.alpha_composite(self.img.convert("RGBA"), layer).convert("RGB"))
+        self.draw = ImageDraw.Draw(self.img)
+
+    def save(self, out: Path, *, title: str, xlabel: str, ylabel: str) -> Path:
+        from PIL import Image, ImageDraw, ImageFont
+        W, H, top, bottom = self.W, self.H, self.top, self.bottom
+        self.draw.rectangle([self.left, top, W - self.right, H - bottom], outline="black")
+        self.draw.text((W / 2, 20), title, fill="black", font=ImageFont.load_default(size=16),
+                       anchor="mm")
+        self.draw.text((W / 2, H - 25), xlabel, fill="black", font=self.font, anchor="mm")
+        label = Image.new("RGB", (H - top - bottom, 20), "white")
+        ImageDraw.Draw(label).text(((H - top - bottom) / 2, 10), ylabel, fill="black",
+                                   font=self.font, anchor="mm")
+        self.img.paste(label.rotate(90, expand=True), (8, top))
+        out.parent.mkdir(parents=True, exist_ok=True)
+        self.img.save(out)
+        return out
+
+
 def save_curves(out: str | Path, curves: Sequence[tuple[str, np.ndarray, np.ndarray]], *,
                 title: str, xlabel: str = "simulated control steps",
                 ylabel: str = "best imitation return", size: tuple[int, int] = (900, 560)) -> Path:
     """Step plots of (label, x, y) curves on one set of axes, written as a PNG."""
-    from PIL import Image, ImageDraw, ImageFont
-
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    W, H = size
-    left, right, top, bottom = 90, 30, 50, 70
-    img = Image.new("RGB", (W, H), "white")
-    draw = ImageDraw.Draw(img)
-    font = ImageFont.load_default(size=14)
     xs = np.concatenate([np.asarray(c[1], float) for c in curves]) if curves else np.zeros(1)
     ys = np.concatenate([np.asarray(c[2], float) for c in curves]) if curves else np.zeros(1)
-    x0, x1 = 0.0, float(xs.max()) if xs.size and xs.max() > 0 else 1.0
-    y0, y1 = float(np.nanmin(ys)), float(np.nanmax(ys))
-    if not y1 > y0:
-        y0, y1 = y0 - 1.0, y1 + 1.0
-    pad = 0.05 * (y1 - y0)
-    y0, y1 = y0 - pad, y1 + pad
-    px = lambda x: left + (x - x0) / (x1 - x0) * (W - left - right)
-    py = lambda y: H - bottom - (y - y0) / (y1 - y0) * (H - top - bottom)
-    draw.rectangle([left, top, W - right, H - bottom], outline="black")
-    for t in _ticks(x0, x1):
-        draw.line([px(t), H - bottom, px(t), H - bottom + 5], fill="black")
-        draw.line([px(t), top, px(t), H - bottom], fill=(230, 230, 230))
-        draw.text((px(t), H - bottom + 8), _label(t), fill="black", font=font, anchor="mt")
-    for t in _ticks(y0, y1):
-        draw.line([left - 5, py(t), left, py(t)], fill="black")
-        draw.line([left, py(t), W - right, py(t)], fill=(230, 230, 230))
-        draw.text((left - 8, py(t)), _label(t), fill="black", font=font, anchor="rm")
-    draw.rectangle([left, top, W - right, H - bottom], outline="black")
+    axes = _Axes(xs, ys, size)
     for k, (name, x, y) in enumerate(curves):
-        colour = _COLOURS[k % len(_COLOURS)]
-        pts = []
-        for i, (a, b) in enumerate(zip(np.asarray(x, float), np.asarray(y, float))):
-            if i:
-                pts.append((px(a), pts[-1][1]))     # a step: the best so far holds until improved
-            pts.append((px(a), py(b)))
-        if len(pts) > 1:
-            draw.line(pts, fill=colour, width=2)
-        elif pts:
-            draw.ellipse([pts[0][0] - 3, pts[0][1] - 3, pts[0][0] + 3, pts[0][1] + 3], fill=colour)
-        draw.text((left + 10, top + 10 + 18 * k), name, fill=colour, font=font)
-    draw.text((W / 2, 20), title, fill="black", font=ImageFont.load_default(size=16), anchor="mm")
-    draw.text((W / 2, H - 25), xlabel, fill="black", font=font, anchor="mm")
-    label = Image.new("RGB", (H - top - bottom, 20), "white")
-    ImageDraw.Draw(label).text(((H - top - bottom) / 2, 10), ylabel, fill="black", font=font,
-                               anchor="mm")
-    img.paste(label.rotate(90, expand=True), (8, top))
-    img.save(out)
-    return out
+        axes.curve(k, name, x, y)
+    return axes.save(Path(out), title=title, xlabel=xlabel, ylabel=ylabel)
+
+
+def save_bands(out: str | Path,
+               bands: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]], *,
+               title: str, xlabel: str = "simulated control steps",
+               ylabel: str = "best imitation return", size: tuple[int, int] = (900, 560)) -> Path:
+    """Step curves (label, x, mid, lo, hi), each with a translucent band from ``lo`` to
+    ``hi`` (e.g. the mean over seeds with their min-max spread), written as a PNG."""
+    xs = np.concatenate([np.asarray(b[1], float) for b in bands]) if bands else np.zeros(1)
+    ys = (np.concatenate([np.asarray(v, float) for b in bands for v in b[2:]]) if bands
+          else np.zeros(1))
+    axes = _Axes(xs, ys, size)
+    for k, (_name, x, _mid, lo, hi) in enumerate(bands):
+        axes.band(k, x, lo, hi)
+    for k, (name, x, mid, _lo, _hi) in enumerate(bands):
+        axes.curve(k, name, x, mid)
+    return axes.save(Path(out), title=title, xlabel=xlabel, ylabel=ylabel)
 
 
 def save_bodies(out: str | Path, bodies: Sequence[tuple[str, Humanoid]], *, clip: Clip | None = None,

@@ -32,30 +32,44 @@ def _timed(fn, *args):
     return out, 1e3 * (time.perf_counter() - start)
 
 
+def measure_build(*, n: int = 60, seed: int = 0, one_core: bool = True) -> dict:
+    """Medians (ms) of ``n`` builds of random designs (new phenotype; base phenotype, hulls
+    cached) and of the bare MuJoCo compile of the same XML, on one core (``one_core`` pins
+    this process to its first CPU for the measurement and restores its affinity after)."""
+    pinned = one_core and hasattr(os, "sched_setaffinity")
+    if pinned:
+        before = os.sched_getaffinity(0)
+        os.sched_setaffinity(0, {sorted(before)[0]})
+    try:
+        rng = np.random.default_rng(seed)
+        base_beta = Design.default().fields("beta")
+        for _ in range(3):  # warm-up: Anny, torch, MuJoCo
+            build_humanoid(Design.random(rng))
+        full, same_beta, compile_only = [], [], []
+        for _ in range(n):
+            d = Design.random(rng)
+            full.append(_timed(build_humanoid, d)[1])
+            keep = Design({**d.as_flat(), **{f"beta.{k}": v for k, v in base_beta.items()}})
+            h, ms = _timed(build_humanoid, keep)
+            same_beta.append(ms)
+            compile_only.append(_timed(mujoco.MjModel.from_xml_string, h.xml, h.assets)[1])
+    finally:
+        if pinned:
+            os.sched_setaffinity(0, before)
+    return {"n": n, "full_ms": statistics.median(full), "cached_ms": statistics.median(same_beta),
+            "compile_ms": statistics.median(compile_only), "budget_ms": BUDGET_MS,
+            "mujoco": mujoco.__version__}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=60, help="designs per case")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    rng = np.random.default_rng(args.seed)
-    base_beta = Design.default().fields("beta")
-    for _ in range(3):  # warm-up: Anny, torch, MuJoCo
-        build_humanoid(Design.random(rng))
-
-    full, same_beta, compile_only = [], [], []
-    for _ in range(args.n):
-        d = Design.random(rng)
-        full.append(_timed(build_humanoid, d)[1])
-        keep = Design({**d.as_flat(), **{f"beta.{k}": v for k, v in base_beta.items()}})
-        h, ms = _timed(build_humanoid, keep)
-        same_beta.append(ms)
-        compile_only.append(_timed(mujoco.MjModel.from_xml_string, h.xml, h.assets)[1])
-
-    ref = statistics.median(compile_only)
-    rows = [("random design, new phenotype", statistics.median(full)),
-            ("random design, base phenotype (hulls cached)", statistics.median(same_beta)),
+    m = measure_build(n=args.n, seed=args.seed)
+    ref = m["compile_ms"]
+    rows = [("random design, new phenotype", m["full_ms"]),
+            ("random design, base phenotype (hulls cached)", m["cached_ms"]),
             ("reference: MuJoCo compile of the same XML", ref)]
     print(f"design -> MjModel on one core, median of {args.n} (mujoco {mujoco.__version__})")
     print(f"{'case':48s} {'ms':>8s} {'x compile':>10s} {'/ budget':>9s}")

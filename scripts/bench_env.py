@@ -115,6 +115,37 @@ def replay(env: ImitationEnv, inputs: list) -> float:
     return spent
 
 
+def measure_env(*, clip: str = "humanoid3d_walk", steps: int = 600, repeats: int = 3,
+                substeps: int = EnvConfig.substeps, batch: int = 16,
+                modes: tuple[str, ...] = ("none", "root", "foot", "all")) -> list[dict]:
+    """Per RFC mode: control steps/s of one environment and of batched ones (per
+    environment), each beside bare ``mj_step`` replaying the same inputs (same simulated
+    time), timed in alternating blocks."""
+    lib, _ = MotionLibrary.load()
+    out = []
+    for mode in modes:
+        env = ImitationEnv([lib[clip]], config=EnvConfig(rfc=mode, substeps=substeps))
+        env.reset(seed=0)
+        envs = [ImitationEnv([lib[clip]], config=EnvConfig(rfc=mode, substeps=substeps))
+                for _ in range(batch)]
+        env_s = raw_s = vec_s = raw_vec_s = 0.0
+        for r in range(repeats):
+            rng = np.random.default_rng(r)
+            inputs = record_inputs(env, steps, np.random.default_rng(r))
+            env_s += run_env(env, steps, rng)
+            raw_s += replay(env, inputs)
+            t_vec, vec_inputs = run_vec(envs, steps // batch * 4, np.random.default_rng(r))
+            vec_s += t_vec
+            raw_vec_s += replay(envs[0], vec_inputs) / len(envs)
+        n = steps * repeats
+        n_vec = (steps // batch * 4) * repeats
+        out.append({"rfc": mode, "clip": clip, "substeps": substeps, "steps": n,
+                    "env_steps_per_s": n / env_s, "raw_steps_per_s": n / raw_s,
+                    "batched_steps_per_s": n_vec / vec_s, "raw_batched_steps_per_s": n_vec / raw_vec_s,
+                    "batch": batch})
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=600)
@@ -123,31 +154,16 @@ def main() -> None:
     p.add_argument("--substeps", type=int, default=EnvConfig.substeps)
     p.add_argument("--batch", type=int, default=16, help="environments per batched step")
     args = p.parse_args()
-    lib, _ = MotionLibrary.load()
     print(f"one environment ({args.steps} steps x {args.repeats}) | batched: {args.batch} "
           f"environments stepped together (per environment); clip {args.clip}, "
           f"{args.substeps} substeps")
     print(f"{'rfc':5s} {'env steps/s':>12s} {'raw steps/s':>12s} {'ratio':>6s} "
           f"{'batched/s':>12s} {'raw steps/s':>12s} {'ratio':>6s}")
-    for mode in ("none", "root", "foot", "all"):
-        env = ImitationEnv([lib[args.clip]], config=EnvConfig(rfc=mode, substeps=args.substeps))
-        env.reset(seed=0)
-        envs = [ImitationEnv([lib[args.clip]], config=EnvConfig(rfc=mode, substeps=args.substeps))
-                for _ in range(args.batch)]
-        env_s = raw_s = vec_s = raw_vec_s = 0.0
-        for r in range(args.repeats):
-            rng = np.random.default_rng(r)
-            inputs = record_inputs(env, args.steps, np.random.default_rng(r))
-            env_s += run_env(env, args.steps, rng)
-            raw_s += replay(env, inputs)
-            t_vec, vec_inputs = run_vec(envs, args.steps // args.batch * 4, np.random.default_rng(r))
-            vec_s += t_vec
-            raw_vec_s += replay(envs[0], vec_inputs) / len(envs)
-        n = args.steps * args.repeats
-        env_rate, raw_rate = n / env_s, n / raw_s
-        n_vec = (args.steps // args.batch * 4) * args.repeats
-        vec_rate, raw_vec_rate = n_vec / vec_s, n_vec / raw_vec_s
-        print(f"{mode:5s} {env_rate:12.0f} {raw_rate:12.0f} {env_rate / raw_rate:6.2f} "
+    for m in measure_env(clip=args.clip, steps=args.steps, repeats=args.repeats,
+                         substeps=args.substeps, batch=args.batch):
+        env_rate, raw_rate = m["env_steps_per_s"], m["raw_steps_per_s"]
+        vec_rate, raw_vec_rate = m["batched_steps_per_s"], m["raw_batched_steps_per_s"]
+        print(f"{m['rfc']:5s} {env_rate:12.0f} {raw_rate:12.0f} {env_rate / raw_rate:6.2f} "
               f"{vec_rate:12.0f} {raw_vec_rate:12.0f} {vec_rate / raw_vec_rate:6.2f}")
 
 

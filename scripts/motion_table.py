@@ -1,7 +1,10 @@
 """Print the retargeting-quality table for every clip: ../shared/motions and the built-in ones.
 
 Per clip, on the default body: fraction of frames with every hinge inside its limits (and the
-hinges that leave them), stance frames and the highest lowest-foot point among them, the lowest
+hinges that leave them), what projecting the raw retarget onto the limits cost (frames
+changed by ``controller.joint_limits``, and the largest root-relative joint move between the
+raw retarget and the imported clip, after the ankles are put back and the standing legs bent
+by ``controller.foot_ik``), stance frames and the highest lowest-foot point among them, the lowest
 point of the body, mean pelvis speed and height range, airborne frames; then, for clips that
 fail the limits, the importer's report of impossible source angles (e.g. a knee past 180 deg).
 Also writes the rows as JSON lines to ``--jsonl`` if given.
@@ -18,7 +21,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from controller.importers import read_source  # noqa: E402
+import numpy as np  # noqa: E402
+
+from controller.importers import ImportOptions, read_source  # noqa: E402
+from controller.joint_limits import project_to_limits  # noqa: E402
+from controller.kinematics import joint_positions  # noqa: E402
 from controller.library import builtin_motion_files, import_paths  # noqa: E402
 from controller.motion_checks import check_clip  # noqa: E402
 from controller.retarget import default_body  # noqa: E402
@@ -44,25 +51,43 @@ def main() -> None:
     shared = ROOT.parent / "shared" / "motions"
     paths = args.paths or ([shared] if shared.is_dir() else []) + builtin_motion_files()
     report = import_paths(paths, jobs=args.jobs)
+    raw = {c.source: c for c in import_paths(paths, jobs=args.jobs,
+                                             options=ImportOptions(project_limits=False)).clips}
     body = default_body()
-    rows = [check_clip(c, body).row() for c in report.clips]
+    rows = []
+    for clip in report.clips:
+        row = check_clip(clip, body).row()
+        source = raw[clip.source]
+        row["raw_within_limits"] = check_clip(source, body).within_limits
+        row["projected_frames"] = project_to_limits(source, body)[1].frames_changed
+        before, after = joint_positions(source, body), joint_positions(clip, body)
+        move = np.linalg.norm((after - after[:, :1]) - (before - before[:, :1]), axis=-1)
+        row["projection_max_move_m"] = float(move.max())
+        rows.append(row)
     print(f"{'clip':44s} {'cat':10s} {'T':>5s} {'in-lim':>6s} {'stance':>6s} {'foot<=':>7s} "
-          f"{'lowest':>7s} {'v m/s':>6s} {'pelvis':>11s} {'air':>4s}  hinges out of range (frames)")
+          f"{'lowest':>7s} {'v m/s':>6s} {'pelvis':>11s} {'air':>4s} {'raw-in':>6s} {'proj':>4s} "
+          f"{'move':>5s}  hinges out of range (frames)")
     for r in sorted(rows, key=lambda r: r["name"]):
         print(f"{r['name'][:44]:44s} {r['category'][:10]:10s} {r['frames']:5d} {r['within_limits']:6.3f} "
               f"{r['stance_frames']:6d} {r['stance_foot_max_m']:7.3f} {r['lowest_point_m']:7.3f} "
               f"{r['root_speed_m_s']:6.2f} {r['pelvis_min_m']:5.2f}-{r['pelvis_max_m']:4.2f} "
-              f"{r['airborne_frames']:4d}  {r['worst_hinges']}")
+              f"{r['airborne_frames']:4d} {r['raw_within_limits']:6.3f} {r['projected_frames']:4d} "
+              f"{r['projection_max_move_m']:5.2f}  {r['worst_hinges']}")
     ok_limits = sum(r["within_limits"] >= 0.99 for r in rows)
     ok_feet = sum(r["stance_frames"] > 0 and r["stance_foot_max_m"] <= 0.03 for r in rows)
     with_stance = sum(r["stance_frames"] > 0 for r in rows)
     print(f"\n{len(rows)} clips imported, {len(report.failed)} failed, {len(report.skipped)} skipped")
-    print(f"joint limits held in >= 99% of frames: {ok_limits}/{len(rows)}")
+    print(f"joint limits held in >= 99% of frames: {ok_limits}/{len(rows)} "
+          f"(the raw retarget before projection: "
+          f"{sum(r['raw_within_limits'] >= 0.99 for r in rows)}/{len(rows)})")
+    moves = np.array([r["projection_max_move_m"] for r in rows])
+    print(f"largest joint move, raw retarget -> imported, per clip: median {np.median(moves) * 100:.1f} cm, "
+          f"> 5 cm in {int((moves > 0.05).sum())} clips, > 20 cm in {int((moves > 0.2).sum())}")
     print(f"stance foot within 3 cm of the ground: {ok_feet}/{with_stance} clips with stance frames")
     for _path, message in report.failed:
         print(f"failed: {message}")
     for r, clip in sorted(zip(rows, report.clips), key=lambda rc: rc[0]["name"]):
-        if r["within_limits"] < 0.99:
+        if r["raw_within_limits"] < 0.99:
             for w in source_problems(clip):
                 print(f"{r['name']}: {w}")
     if args.jsonl:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from bodies import BodyBuildError, Design
+import fault_hooks
 from cli_runner import run
 
 WALK_STEPS = 37          # the built-in walk: 38 frames
@@ -121,20 +122,10 @@ def test_dask_cluster_gives_the_loky_results(tiny_controller, clips):
     assert any(keys == ["sha256"] for keys in loaded.values())
 
 
-class _Kill(Exception):
-    pass
-
-
 def _search(ckpt, clips, out, *, budget, resume=False, kill_after=None):
     from evo_design.cma_search import CmaConfig, cma_search
     from evo_design.evaluator import ResultStore
-    seen = []
-
-    def on_result(r):
-        seen.append(r)
-        if kill_after is not None and len(seen) >= kill_after:
-            raise _Kill()
-
+    _seen, on_result = fault_hooks.kill_after(kill_after)
     ev = _evaluator(ckpt, store=ResultStore(out / "pairs.jsonl"))
     result = cma_search(clips, evaluator=ev, config=CmaConfig(budget=budget, popsize=4, seed=3,
                                                               symmetric=True),
@@ -154,7 +145,7 @@ def test_cma_resume_after_a_kill_repeats_no_evaluation_and_ends_where_a_whole_ru
     assert whole.best_objective >= whole.base_objective > 0
     assert whole.history[0].x == pytest.approx(Design.default().normalized(symmetric=True))
 
-    with pytest.raises(_Kill):                         # killed in the second generation
+    with pytest.raises(fault_hooks.Kill):                         # killed in the second generation
         _search(tiny_controller, target, tmp_path / "cut", budget=budget, kill_after=7)
     resumed, ev = _search(tiny_controller, target, tmp_path / "cut", budget=budget, resume=True)
     assert ev.evaluations == 13 - 7                    # nothing finished ran again
@@ -215,9 +206,9 @@ def test_search_command_end_to_end(tiny_controller, tmp_path):
     more = run(*[a if a != str(WALK_STEPS * 9) else str(WALK_STEPS * 13) for a in args], "--resume")
     assert json.loads(more.stdout.strip().splitlines()[-1])["evaluations"] == 13
 
-    ppo = run("search", "--clip", "humanoid3d_walk", "--method", "ppo", "--out", str(tmp_path / "p"),
-              "--checkpoint", str(tiny_controller), check=False)
-    assert ppo.returncode == 2 and "not implemented yet" in ppo.stderr
+    ppo = run("search", "--clip", "humanoid3d_walk", "--method", "ppo", "--budget", "100",
+              "--out", str(tmp_path / "p"), "--checkpoint", str(tiny_controller), check=False)
+    assert ppo.returncode == 2 and "too small" in ppo.stderr     # (tests/test_design_ppo.py)
     bad = run("search", "--clip", "humanoid3d_nothing", "--out", str(tmp_path / "n"),
               "--checkpoint", str(tiny_controller), check=False)
     assert bad.returncode == 2 and "humanoid3d_nothing" in bad.stderr

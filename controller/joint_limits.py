@@ -1,0 +1,106 @@
+"""Projection of a clip's poses onto the skeleton's joint limits (a retargeting step).
+
+Mocap leaves the body's range for two reasons: the source is wrong (HDM05's squats flex a knee
+past 200 deg, which its own ASF forbids) or the source body moves further than ours allows.
+Neither pose can be reached by the simulated body, whose hinges are limited in MuJoCo, so the
+imitation target would ask for the impossible. Each frame is walked down the tree: a joint's
+rotation relative to its (already projected) parent is the one that keeps the joint's original
+world orientation, split into its hinges (``kinematics.euler_in_limits``) and clamped to
+their ranges. A joint outside its range therefore moves as little as the limits allow, and its
+descendants keep their world orientations where their own ranges let them: an over-bent knee
+stops at its limit and the foot stays level. Frames already within every range are untouched.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from bodies import Humanoid
+from bodies.skeleton import HINGE_ORDER, JOINTS, PARENTS, hinge_names
+from controller.clip import Clip, canonical_sign
+from controller.kinematics import euler_in_limits, global_matrices, joint_positions
+from controller.vecmath import wrap_angle
+
+LIMIT_MARGIN_RAD = 1e-9
+"""Clamped angles stop this far inside a range, so Euler round-off never lands them outside."""
+
+
+@dataclass(frozen=True)
+class LimitProjection:
+    """What the projection changed in one clip."""
+
+    frames_changed: int           # frames with at least one joint outside its range
+    frames: int
+    max_joint_move_m: float       # largest root-relative joint displacement it caused
+    max_rotation_change_rad: float  # largest change of a body's world orientation
+
+
+def joint_bounds(humanoid: Humanoid) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per actuated joint, (low, high) of its hinges in hinge order, rad, as the body's MuJoCo
+    model holds them (the model file rounds the skeleton's limits)."""
+    m = humanoid.model
+    out = {}
+    for joint in JOINTS[1:]:
+        rng = np.array([m.jnt_range[m.joint(h).id] for h in hinge_names(joint)])
+        out[joint] = (rng[:, 0], rng[:, 1])
+    return out
+
+
+def clamp_circular(angle: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Angles (rad, in (-pi, pi]) outside [lo, hi] moved to the bound nearer around the circle:
+    a knee at 210 deg (stored as -150) stops at its 160 deg limit, not at -5."""
+    inside = (angle >= lo) & (angle <= hi)
+    to_lo = np.abs(wrap_angle(lo - angle))
+    to_hi = np.abs(wrap_angle(angle - hi))
+    return np.where(inside, angle, np.where(to_lo <= to_hi, lo, hi))
+
+
+def project_rotations(rot: np.ndarray, bounds: dict[str, tuple[np.ndarray, np.ndarray]]
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """(T, 24, 4) local quaternions (w first) projected onto ``bounds`` (``joint_bounds``),
+    and the (T,) mask of frames that changed (see the module docstring)."""
+    T = rot.shape[0]
+    G = global_matrices(rot)                   # the original world orientations
+    world = Rotation.from_matrix(G.reshape(-1, 3, 3))
+    out = rot.copy()
+    changed = np.zeros(T, dtype=bool)
+    new_world: list[Rotation | None] = [None] * len(JOINTS)
+    new_world[0] = Rotation.from_quat(rot[:, 0], scalar_first=True)
+    for i in range(1, len(JOINTS)):
+        joint = JOINTS[i]
+        original = world[i::len(JOINTS)]
+        parent = new_world[PARENTS[i]]
+        local = parent.inv() * original
+        euler = euler_in_limits(local, joint)
+        lo, hi = bounds[joint]
+        out_of_range = np.any((euler < lo) | (euler > hi), axis=1)
+        clamped = clamp_circular(euler, lo + LIMIT_MARGIN_RAD, hi - LIMIT_MARGIN_RAD)
+        # a frame whose ancestors moved re-derives this joint even inside its range, so that
+        # the body keeps its world orientation; untouched frames keep their exact quaternions
+        redo = out_of_range | changed
+        if redo.any():
+            q = Rotation.from_euler(HINGE_ORDER[joint].upper(), clamped[redo]).as_quat(scalar_first=True)
+            out[redo, i] = q
+        changed |= out_of_range
+        new_world[i] = parent * Rotation.from_quat(out[:, i], scalar_first=True)
+    return canonical_sign(out), changed
+
+
+def project_to_limits(clip: Clip, humanoid: Humanoid) -> tuple[Clip, LimitProjection]:
+    """``clip`` with every pose inside ``humanoid``'s joint limits, and what that cost
+    (displacements measured on ``humanoid``, relative to the root)."""
+    rot, changed = project_rotations(clip.rot, joint_bounds(humanoid))
+    projected = replace(clip, rot=rot, meta=dict(clip.meta))
+    if not changed.any():
+        return clip, LimitProjection(0, clip.n_frames, 0.0, 0.0)
+    before = joint_positions(clip, humanoid)
+    after = joint_positions(projected, humanoid)
+    move = np.linalg.norm((after - after[:, :1]) - (before - before[:, :1]), axis=-1)
+    Ga, Gb = global_matrices(rot), global_matrices(clip.rot)
+    trace = np.einsum("tjab,tjab->tj", Ga, Gb)
+    angle = np.arccos(np.clip(0.5 * (trace - 1.0), -1.0, 1.0))
+    return projected, LimitProjection(frames_changed=int(changed.sum()), frames=clip.n_frames,
+                                      max_joint_move_m=float(move.max()),
+                                      max_rotation_change_rad=float(angle.max()))

@@ -1,0 +1,71 @@
+"""Projection of clips onto the skeleton's joint limits (``controller.joint_limits``)."""
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from bodies import JOINTS
+from controller.clip import Clip
+from controller.importers import ImportOptions, import_clip
+from controller.joint_limits import clamp_circular, joint_bounds, project_rotations, project_to_limits
+from controller.kinematics import global_matrices, hinge_angles, limit_violations
+from controller.retarget import default_body
+from shared_data import SHARED_MOTIONS, requires_shared
+
+KNEE, ANKLE = JOINTS.index("L_Knee"), JOINTS.index("L_Ankle")
+
+
+def _clip(rot: np.ndarray) -> Clip:
+    T = rot.shape[0]
+    return Clip(name="synthetic", category="test", fps=30.0, root_pos=np.tile([0.0, 0.0, 1.0], (T, 1)),
+                rot=rot)
+
+
+def _rest(T: int) -> np.ndarray:
+    rot = np.zeros((T, len(JOINTS), 4))
+    rot[..., 0] = 1.0
+    return rot
+
+
+def test_circular_clamp_takes_the_nearer_bound_around_the_circle():
+    lo, hi = np.deg2rad([-5.0]), np.deg2rad([160.0])
+    angles = np.deg2rad([[-150.0], [-20.0], [170.0], [90.0]])   # -150 is 210 deg of flexion
+    out = np.rad2deg(clamp_circular(angles, lo, hi))[:, 0]
+    np.testing.assert_allclose(out, [160.0, -5.0, 160.0, 90.0])
+
+
+def test_an_overbent_knee_stops_at_its_limit_and_the_foot_keeps_its_orientation():
+    rot = _rest(3)
+    rot[1, KNEE] = Rotation.from_euler("x", 200, degrees=True).as_quat(scalar_first=True)
+    rot[2, KNEE] = Rotation.from_euler("x", 90, degrees=True).as_quat(scalar_first=True)
+    out, changed = project_rotations(rot, joint_bounds(default_body()))
+    assert changed.tolist() == [False, True, False]
+    np.testing.assert_array_equal(out[[0, 2]], rot[[0, 2]])     # frames in range untouched
+    knee = hinge_angles(_clip(out))["L_Knee_x"]
+    assert np.rad2deg(knee[1]) == pytest.approx(160.0, abs=0.01)
+    # the 40 deg the knee lost went to the ankle, whose range (-50, 60) takes it
+    assert np.rad2deg(hinge_angles(_clip(out))["L_Ankle_x"][1]) == pytest.approx(40.0, abs=0.01)
+    G0, G1 = global_matrices(rot), global_matrices(out)
+    np.testing.assert_allclose(G1[1, ANKLE], G0[1, ANKLE], atol=1e-9)
+
+
+def test_projection_is_idempotent_and_leaves_every_hinge_in_range():
+    rng = np.random.default_rng(3)
+    rot = Rotation.random(20 * len(JOINTS), random_state=rng).as_quat(scalar_first=True)
+    rot = rot.reshape(20, len(JOINTS), 4)
+    body = default_body()
+    clip, cost = project_to_limits(_clip(rot), body)
+    assert cost.frames_changed == 20 and cost.max_joint_move_m > 0.1
+    assert not np.any(np.stack(list(limit_violations(clip, body).values())))
+    again, changed = project_rotations(clip.rot, joint_bounds(body))
+    assert not changed.any()
+    np.testing.assert_array_equal(again, clip.rot)
+
+
+@requires_shared
+def test_hdm05_squat_with_a_knee_past_200_degrees_imports_inside_the_limits():
+    path = next(SHARED_MOTIONS.rglob("HDM_dg_squat1Reps_026_120.amc"))
+    body = default_body()
+    raw = import_clip(path, options=ImportOptions(project_limits=False))
+    assert np.any(np.stack(list(limit_violations(raw, body).values())), axis=0).mean() > 0.5
+    clip = import_clip(path)
+    assert not np.any(np.stack(list(limit_violations(clip, body).values())))
