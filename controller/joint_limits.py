@@ -21,6 +21,7 @@ from bodies import Humanoid
 from bodies.skeleton import HINGE_ORDER, JOINTS, PARENTS, hinge_names
 from controller.clip import Clip, canonical_sign
 from controller.kinematics import euler_in_limits, global_matrices, joint_positions
+from controller.rewards import rotation_angles
 from controller.vecmath import wrap_angle
 
 LIMIT_MARGIN_RAD = 1e-9
@@ -98,9 +99,7 @@ def project_to_limits(clip: Clip, humanoid: Humanoid) -> tuple[Clip, LimitProjec
     before = joint_positions(clip, humanoid)
     after = joint_positions(projected, humanoid)
     move = np.linalg.norm((after - after[:, :1]) - (before - before[:, :1]), axis=-1)
-    Ga, Gb = global_matrices(rot), global_matrices(clip.rot)
-    trace = np.einsum("tjab,tjab->tj", Ga, Gb)
-    angle = np.arccos(np.clip(0.5 * (trace - 1.0), -1.0, 1.0))
+    angle = rotation_angles(global_matrices(rot), global_matrices(clip.rot))
     return projected, LimitProjection(frames_changed=int(changed.sum()), frames=clip.n_frames,
                                       max_joint_move_m=float(move.max()),
                                       max_rotation_change_rad=float(angle.max()))
