@@ -78,7 +78,8 @@ def from_training_state(st: dict, *, source: str = "") -> Controller:
     net.load_state_dict(st["net"])
     norm = ObsNormalizer(net.obs_dim)
     norm.load_state_dict(st["obs_norm"])
-    config = TrainConfig(**st["config"])
+    # runs from before the velocity feed-forward existed trained without it
+    config = TrainConfig(**{"velocity_feedforward": False, **st["config"]})
     stages = config.stage_list()
     stage = stages[min(st["stage"], len(stages) - 1)]
     rfc = stage.rfc

@@ -59,6 +59,7 @@ class EnvConfig:
     reward: str = "imitation"            # a name in controller.rewards.REWARDS
     weights: RewardWeights = field(default_factory=RewardWeights)
     body_cache: int = 8                  # compiled bodies kept per environment
+    velocity_feedforward: bool = False   # servos damp towards the reference's joint velocity
 
     def __post_init__(self) -> None:
         check_mode(self.rfc)
@@ -277,8 +278,10 @@ class ImitationEnv(gym.Env):
         m, d = b.model, b.data
         target = self.t + 1
         h = N_HINGES
-        d.ctrl[:] = ref.qpos[target, b.pd.qpos_adr] + a[:h]
         b.pd.set_gains_from_action(a[h:BASE_ACTION_DIM])
+        d.ctrl[:] = ref.qpos[target, b.pd.qpos_adr] + a[:h]
+        if self.config.velocity_feedforward:
+            d.ctrl += b.pd.kv_over_kp * ref.qvel[target, b.pd.dof_adr]
         if self.assist > 0.0:
             b.rfc.base[b.body_ids] = guide_wrench(
                 strength=self.assist, mass=b.segment_mass, xpos=self.xpos, xvel=self.xvel,

@@ -90,6 +90,7 @@ class PDServos:
         self._write(self.base_kp * sc[:n], self.base_kd * sc[n:])
 
     def _write(self, kp: np.ndarray, kd: np.ndarray) -> None:
+        self.kv_over_kp = kd / kp + self.dt
         self._gain[:, 0] = kp * self._inv_gear
         self._bias[:, 1] = kp * self._neg_inv_gear2
         self._bias[:, 2] = (kd + kp * self.dt) * self._neg_inv_gear2

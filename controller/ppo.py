@@ -78,6 +78,7 @@ class TrainConfig:
     steps_per_env: int = 256                  # steps per environment per iteration
     window: int = 300                         # most frames per episode
     substeps: int = 6                         # physics steps per control step
+    velocity_feedforward: bool = True         # servos damp towards the reference's joint velocity
     gamma: float = 0.95                       # discount
     lam: float = 0.95                         # GAE lambda
     clip: float = 0.2                         # PPO ratio clip
@@ -103,7 +104,8 @@ class TrainConfig:
         return parse_stages(self.stages)
 
     def env_config(self, rfc: str) -> EnvConfig:
-        return EnvConfig(rfc=rfc, substeps=self.substeps, window=self.window)
+        return EnvConfig(rfc=rfc, substeps=self.substeps, window=self.window,
+                         velocity_feedforward=self.velocity_feedforward)
 
 
 class HardNegatives:

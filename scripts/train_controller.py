@@ -68,7 +68,8 @@ def main(argv: list[str] | None = None) -> None:
     if args.resume and (Path(config.out) / "checkpoint.pt").exists():
         saved = __import__("torch").load(Path(config.out) / "checkpoint.pt", weights_only=False)["config"]
         given = {f.name for f in dataclasses.fields(TrainConfig) if getattr(args, f.name) is not None}
-        config = TrainConfig(**{**saved, **{k: getattr(config, k) for k in given}})
+        config = TrainConfig(**{"velocity_feedforward": False, **saved,
+                                **{k: getattr(config, k) for k in given}})
     Path(config.out).mkdir(parents=True, exist_ok=True)
     (Path(config.out) / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=2))
     trainer = Trainer(config, resume=args.resume, init=args.init)
