@@ -14,8 +14,8 @@ import numpy as np
 
 from bodies.design import Design
 from bodies.geometry import BodyGeometry
-from bodies.skeleton import (ARMATURE, AXES, BASE_GEAR, DAMPING, HINGE_ORDER, JOINTS, PARENTS,
-                             hinge_names, limits_rad)
+from bodies.skeleton import (ARMATURE, AXES, BASE_GEAR, DAMPING, FOOT_CONTACT_GEOMS, HINGE_ORDER,
+                             JOINTS, PARENTS, hinge_names, limits_rad)
 
 TIMESTEP_S = 1.0 / 450.0
 """UHC's physics rate; the controller may run fewer substeps per 30 Hz control step."""
@@ -120,6 +120,10 @@ def humanoid_xml(design: Design, geometry: BodyGeometry, *,
             lines.append(f'    <motor name="{hinge}" joint="{hinge}"'
                          f' gear="{BASE_GEAR[name] * gear[name]:.6g}"/>')
     lines.append("  </actuator>")
+    lines.append("  <sensor>")
+    lines += [f'    <contact name="floor_{g}" geom1="floor" geom2="{g}" data="found" num="1"/>'
+              for g in FOOT_CONTACT_GEOMS]
+    lines.append("  </sensor>")
     lines.append("</mujoco>")
     return "\n".join(lines) + "\n"
 

@@ -23,6 +23,10 @@ PARENTS: tuple[int, ...] = (
 )
 """SMPL's kinematic tree: PARENTS[i] is the index of joint i's parent (-1 for the root)."""
 
+FOOT_CONTACT_GEOMS: tuple[str, ...] = ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe")
+"""The foot segments whose floor contact the model reports in a sensor each (``floor_<name>``,
+the number of contacts found), which the foot residual forces are gated by."""
+
 JOINT_INDEX = {name: i for i, name in enumerate(JOINTS)}
 ACTUATED_JOINTS: tuple[str, ...] = JOINTS[1:]
 """Every joint but the free root carries three motorised hinges: 23 x 3 = 69."""

@@ -263,10 +263,11 @@ class ImitationEnv(gym.Env):
         return self._outcome(float(reward), {k: float(v) for k, v in terms.items()}, distance,
                              self._obs())
 
-    def physics_step(self, action: np.ndarray) -> np.ndarray | None:
+    def physics_step(self, action: np.ndarray, *, foot_forces_set: bool = False) -> np.ndarray | None:
         """Apply ``action`` and advance one control step; the residual force magnitudes
         (body weights), or ``None`` when the simulation diverged. (``step`` is this plus the
-        features and reward; ``controller.vec_env`` does those for many environments at once.)"""
+        features and reward; ``controller.vec_env`` does those for many environments at once,
+        and the foot forces too: ``foot_forces_set`` says they are already in ``body.rfc``.)"""
         if self.ref is None:
             raise RuntimeError("call reset() before step()")
         a = np.asarray(action, dtype=np.float64)
@@ -279,9 +280,9 @@ class ImitationEnv(gym.Env):
         target = self.t + 1
         h = N_HINGES
         b.pd.set_gains_from_action(a[h:BASE_ACTION_DIM])
-        d.ctrl[:] = ref.qpos[target, b.pd.qpos_adr] + a[:h]
-        if self.config.velocity_feedforward:
-            d.ctrl += b.pd.kv_over_kp * ref.qvel[target, b.pd.dof_adr]
+        d.ctrl[:] = b.pd.targets(ref.qpos[target, b.pd.qpos_adr] + a[:h],
+                                 ref.qvel[target, b.pd.dof_adr] if self.config.velocity_feedforward
+                                 else None)
         if self.assist > 0.0:
             b.rfc.base[b.body_ids] = guide_wrench(
                 strength=self.assist, mass=b.segment_mass, xpos=self.xpos, xvel=self.xvel,
@@ -289,7 +290,10 @@ class ImitationEnv(gym.Env):
                 xipos=d.xipos[b.body_ids], gravity=m.opt.gravity)
         elif b.rfc.base.any():
             b.rfc.base[:] = 0.0
-        residual = b.rfc.set_action(a[BASE_ACTION_DIM:], d, self.heading)
+        if foot_forces_set:
+            residual = b.rfc.magnitudes
+        else:
+            residual = b.rfc.set_action(a[BASE_ACTION_DIM:], d, self.heading)
         if b.rfc.mode == "foot":              # gated by each substep's contacts
             for _ in range(self.config.substeps):
                 b.rfc.apply(d)

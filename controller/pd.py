@@ -89,6 +89,15 @@ class PDServos:
         n = len(self.base_kp)
         self._write(self.base_kp * sc[:n], self.base_kd * sc[n:])
 
+    def targets(self, q_target: np.ndarray, qvel_target: np.ndarray | None = None) -> np.ndarray:
+        """(69,) ``ctrl`` for hinge targets (rad) at the current gains; with ``qvel_target``
+        (rad/s) the servo damps towards that velocity instead of towards rest, force =
+        kp (q^ - q) + kv (q^' - q'): a moving reference is tracked without the lag that
+        damping towards zero velocity costs (kv q^', ~150 N*m at a hip swinging at 3 rad/s)."""
+        if qvel_target is None:
+            return q_target
+        return q_target + self.kv_over_kp * qvel_target
+
     def _write(self, kp: np.ndarray, kd: np.ndarray) -> None:
         self.kv_over_kp = kd / kp + self.dt
         self._gain[:, 0] = kp * self._inv_gear

@@ -19,11 +19,11 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from bodies.skeleton import JOINTS
+from bodies.skeleton import FOOT_CONTACT_GEOMS, JOINTS
 from controller.vecmath import cross
 
 RFC_MODES = ("none", "root", "foot", "all")
-FOOT_GEOMS = ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe")
+FOOT_GEOMS = FOOT_CONTACT_GEOMS
 FORCES_PER_GEOM = 5
 FOOT_FORCE_DIM = 7
 ALL_FORCE_SCALE = 3.0
@@ -42,6 +42,38 @@ def check_mode(mode: str) -> None:
         raise ValueError(f"rfc mode must be one of {RFC_MODES}, got {mode!r}")
 
 
+def foot_wrenches(rfcs: "list[ResidualForces]", actions: np.ndarray,
+                  datas: list[mujoco.MjData]) -> tuple[np.ndarray, np.ndarray]:
+    """The foot-mode forces of several environments at once (numpy's per-call cost, not
+    the arithmetic, dominates on 140 numbers): ``actions`` (E, 140) in [-1, 1] -> per body
+    the (E, 4, 6) world wrench on each foot geom's body at its COM and the (E, 20) force
+    magnitudes (body weights). Each force's point, direction and magnitude are as in the
+    module docstring; points and directions are placed with the geoms' current poses (a foot
+    in contact hardly moves within one 1/30 s step)."""
+    E = len(rfcs)
+    f = np.asarray(actions, dtype=np.float64).reshape(E, len(FOOT_GEOMS), FORCES_PER_GEOM, FOOT_FORCE_DIM)
+    magnitude = np.maximum(f[..., 6], 0.0)
+    wrench = np.zeros((E, len(FOOT_GEOMS), 6))
+    if not magnitude.any():
+        return wrench, magnitude.reshape(E, -1)
+    center = np.stack([r.aabb_center for r in rfcs])[:, :, None]
+    half = np.stack([r.aabb_half for r in rfcs])[:, :, None]
+    weight = np.array([r.weight_n for r in rfcs])[:, None, None]
+    point = center + f[..., :3] * half                  # geom frames, a in [-1, 1] of the box
+    d = f[..., 3:6]
+    scale = magnitude * weight / np.sqrt(np.maximum((d * d).sum(axis=-1), 1e-12))
+    force = d * scale[..., None]                        # (E, 4, 5, 3) N, geom frames
+    # sum in each geom's frame, then rotate once: R p x R f = R (p x f)
+    local = np.stack([force.sum(axis=2), cross(point, force).sum(axis=2)], axis=-1)   # (E, 4, 3, 2)
+    R = np.stack([dt.geom_xmat[r.foot_geoms] for r, dt in zip(rfcs, datas)]).reshape(E, -1, 3, 3)
+    world = R @ local
+    offset = np.stack([dt.geom_xpos[r.foot_geoms] - dt.xipos[r.foot_bodies]
+                       for r, dt in zip(rfcs, datas)])
+    wrench[..., :3] = world[..., 0]
+    wrench[..., 3:] = world[..., 1] + cross(offset, world[..., 0])
+    return wrench, magnitude.reshape(E, -1)
+
+
 class ResidualForces:
     """Turns the RFC part of an action into ``xfrc_applied`` on one model's data."""
 
@@ -57,6 +89,7 @@ class ResidualForces:
         self.aabb_center, self.aabb_half = aabb[:, :3], aabb[:, 3:]
         self.dim = rfc_action_dim(mode)
         self._slot_of = {int(g): k for k, g in enumerate(self.foot_geoms)}
+        self._sensor_adr = self._contact_sensors(model)
         self._last_touching: tuple[bool, ...] | None = None
         self._foot_wrench = np.zeros((len(self.foot_geoms), 6))
         self._wrench = np.zeros((model.nbody, 6))
@@ -91,22 +124,16 @@ class ResidualForces:
             self._wrench[ids, 3:] += (w[:, 3:] @ heading.T) * self.weight_n
             self.magnitudes = w.ravel()
         else:
-            f = a.reshape(len(FOOT_GEOMS), FORCES_PER_GEOM, FOOT_FORCE_DIM)
-            point = self.aabb_center[:, None] + f[..., :3] * self.aabb_half[:, None]   # a in [-1, 1]
-            d = f[..., 3:6]
-            magnitude = np.maximum(f[..., 6], 0.0)
-            scale = magnitude * self.weight_n / np.maximum(np.sqrt((d * d).sum(axis=-1)), 1e-6)
-            force = d * scale[..., None]                       # (4, 5, 3) N, geom frames
-            # sum in each geom's frame, then rotate once: R p x R f = R (p x f)
-            local = np.concatenate([force.sum(axis=1), cross(point, force).sum(axis=1)], axis=1)
-            R = data.geom_xmat[self.foot_geoms].reshape(-1, 3, 3)
-            world = (R @ local.reshape(-1, 2, 3).transpose(0, 2, 1)).transpose(0, 2, 1)  # (4, 2, 3)
-            offset = data.geom_xpos[self.foot_geoms] - data.xipos[self.foot_bodies]
-            self._foot_wrench[:, :3] = world[:, 0]
-            self._foot_wrench[:, 3:] = world[:, 1] + cross(offset, world[:, 0])
-            self.magnitudes = magnitude.ravel()
-            self._last_touching = None          # new forces: write them at the next substep
+            w, mag = foot_wrenches([self], a[None], [data])
+            self.set_foot_wrench(w[0], mag[0])
         return self.magnitudes
+
+    def set_foot_wrench(self, wrench: np.ndarray, magnitudes: np.ndarray) -> None:
+        """Take this step's foot wrenches ((4, 6) world frame at the foot bodies' COMs, from
+        ``foot_wrenches``) and their force magnitudes (20,), body weights."""
+        self._foot_wrench[:] = wrench
+        self.magnitudes = magnitudes
+        self._last_touching = None          # new forces: write them at the next substep
 
     def apply(self, data: mujoco.MjData) -> None:
         """Write this substep's ``xfrc_applied``. Foot forces are gated by ``data``'s contacts,
@@ -124,7 +151,28 @@ class ResidualForces:
         else:
             data.xfrc_applied[:] = self._wrench
 
+    @staticmethod
+    def _contact_sensors(model: mujoco.MjModel) -> tuple[int, int] | None:
+        """The sensordata slice of the four ``floor_<geom>`` contact sensors (``bodies`` puts
+        them in every humanoid, in FOOT_GEOMS order), or None for a model without them."""
+        try:
+            adr = [int(model.sensor_adr[model.sensor(f"floor_{g}").id]) for g in FOOT_GEOMS]
+        except KeyError:
+            return None
+        if adr != list(range(adr[0], adr[0] + len(adr))):
+            return None
+        return adr[0], adr[0] + len(adr)
+
     def touching(self, data: mujoco.MjData) -> tuple[bool, ...]:
+        """Which of the four foot geoms touch the floor: the model's contact sensors, computed
+        by MuJoCo in the same step as ``data``'s contacts (``touching_from_contacts`` is the
+        slow reference that scans the contact list)."""
+        if self._sensor_adr is None:
+            return self.touching_from_contacts(data)
+        a, b = self._sensor_adr
+        return tuple((data.sensordata[a:b] > 0.0).tolist())
+
+    def touching_from_contacts(self, data: mujoco.MjData) -> tuple[bool, ...]:
         """Which of the four foot geoms touch the floor in ``data``'s contacts."""
         out = [False] * len(self.foot_geoms)
         n = data.ncon

@@ -1,6 +1,7 @@
-"""Many imitation environments stepped together: physics one by one (each body is its own
-MuJoCo model), then features, rewards and termination for all of them in one batch of numpy
-operations, which costs a fraction of doing it per environment. ``ImitationEnv.step`` is the
+"""Many imitation environments stepped together: the foot residual forces of all of them in
+one batch, physics one by one (each body is its own MuJoCo model), then features, rewards and
+termination for all of them in one batch of numpy operations, which costs a fraction of doing
+it per environment. ``ImitationEnv.step`` is the
 reference this is tested against (same observations, rewards and flags).
 """
 from __future__ import annotations
@@ -11,9 +12,10 @@ import mujoco
 import numpy as np
 
 from controller.clip import CONTROL_FPS
-from controller.env import ImitationEnv
+from controller.env import BASE_ACTION_DIM, ImitationEnv
 from controller.features import observation
 from controller.reference import heading_frames
+from controller.rfc import foot_wrenches
 
 
 def step_all(envs: Sequence[ImitationEnv], actions: np.ndarray) -> list[tuple]:
@@ -21,7 +23,20 @@ def step_all(envs: Sequence[ImitationEnv], actions: np.ndarray) -> list[tuple]:
     their (obs, reward, terminated, truncated, info) in order."""
     if len(envs) != len(actions):
         raise ValueError(f"{len(envs)} environments but {len(actions)} actions")
-    residuals = [env.physics_step(a) for env, a in zip(envs, actions)]
+    actions = np.asarray(actions, dtype=np.float64)
+    foot = [i for i, env in enumerate(envs)
+            if env.body is not None and env.body.rfc.mode == "foot" and env.ref is not None]
+    if foot and actions.ndim == 2 and actions.shape[1] == envs[foot[0]].action_dim:
+        rfcs = [envs[i].body.rfc for i in foot]
+        a = np.minimum(np.maximum(actions[foot, BASE_ACTION_DIM:], -1.0), 1.0)
+        wrench, magnitude = foot_wrenches(rfcs, a, [envs[i].body.data for i in foot])
+        for rfc, w, mag in zip(rfcs, wrench, magnitude):
+            rfc.set_foot_wrench(w, mag)
+    else:
+        foot = []
+    batched = set(foot)
+    residuals = [env.physics_step(a, foot_forces_set=i in batched)
+                 for i, (env, a) in enumerate(zip(envs, actions))]
     out: list = [None] * len(envs)
     live = []
     for i, (env, r) in enumerate(zip(envs, residuals)):

@@ -97,6 +97,47 @@ def test_stable_pd_matches_numpy_reference():
     np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
 
 
+def test_velocity_feedforward_damps_towards_the_reference_velocity():
+    """With a target velocity the servo torque is kp (q^ - q) + kv (q^' - q') (kv = kd + kp dt),
+    without one kp (q^ - q) - kv q'; checked on MuJoCo's actuator forces, in the air."""
+    h = build_humanoid(Design.default())
+    m = h.model
+    m.opt.timestep = 1.0 / 180.0
+    pd = PDServos(m)
+    kp, kd = pd.gains()
+    kv = kd + kp * m.opt.timestep
+    rng = np.random.default_rng(1)
+    d = mujoco.MjData(m)
+    d.qpos[2] += 2.0
+    d.qvel[pd.dof_adr] = rng.normal(0, 0.5, 69)
+    q_hat, qd_hat = rng.normal(0, 0.02, 69), rng.normal(0, 0.5, 69)
+    q, qd = d.qpos[pd.qpos_adr].copy(), d.qvel[pd.dof_adr].copy()
+    for qvel_target, want in ((qd_hat, kp * (q_hat - q) + kv * (qd_hat - qd)),
+                              (None, kp * (q_hat - q) - kv * qd)):
+        d.ctrl[:] = pd.targets(q_hat, qvel_target)
+        mujoco.mj_forward(m, d)
+        got = d.actuator_force * pd.gear
+        np.testing.assert_allclose(got, np.clip(want, -pd.gear, pd.gear), rtol=1e-9, atol=1e-9)
+
+
+def test_velocity_feedforward_tracks_a_walk_closer(library):
+    """Zero policy action, guide forces on: the walk's mean joint distance to the reference
+    (m) falls with the feed-forward (measured 0.08 -> 0.03 m)."""
+    dist = {}
+    for ff in (False, True):
+        env = ImitationEnv([library["humanoid3d_walk"]],
+                           config=EnvConfig(rfc="foot", random_start=False, velocity_feedforward=ff))
+        env.reset(seed=0, options={"start": 0})
+        env.assist = 1.0
+        d = []
+        for _ in range(env.ref.n_frames - 1):
+            _, _, term, _, info = env.step(np.zeros(env.action_dim))
+            assert not term
+            d.append(info["distance_m"])
+        dist[ff] = float(np.mean(d))
+    assert dist[True] < 0.045 and dist[False] > 0.06, dist
+
+
 def test_stable_pd_holds_a_pose_in_the_air_without_oscillating():
     h = build_humanoid(Design.default())
     m = h.model
@@ -158,6 +199,26 @@ def test_foot_forces_only_while_the_foot_touches():
     rfc.apply(d)
     assert np.all(d.xfrc_applied == 0.0)
     assert rfc.magnitudes.sum() == pytest.approx(20 * 0.1)
+
+
+def test_contact_sensors_gate_like_the_contact_list(library):
+    """The foot gating reads the model's floor contact sensors; along a walk and a cartwheel
+    they say what a scan of MuJoCo's contact list says, at every substep."""
+    seen = set()
+    for name in ("humanoid3d_walk", "humanoid3d_cartwheel"):
+        env = ImitationEnv([library[name]], config=EnvConfig(rfc="foot", random_start=False))
+        env.reset(seed=0, options={"start": 0})
+        rfc, m, d = env.body.rfc, env.body.model, env.body.data
+        assert rfc._sensor_adr is not None
+        for t in range(60):
+            for _ in range(env.config.substeps):
+                mujoco.mj_step(m, d)
+                assert rfc.touching(d) == rfc.touching_from_contacts(d)
+                seen.add(rfc.touching(d))
+            env.set_state_to_reference(min(t + 1, env.ref.n_frames - 1))
+            mujoco.mj_forward(m, d)
+            assert rfc.touching(d) == rfc.touching_from_contacts(d)
+    assert len(seen) >= 3          # feet on, off and in between were all checked
 
 
 def test_rfc_all_scales_each_wrench_by_its_segment():
