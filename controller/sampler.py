@@ -104,6 +104,26 @@ def _library_clips(spec: LibrarySpec):
     return _CACHE[key]
 
 
+WORKER_MEMORY_GROWTH_BYTES = 8 << 30
+"""How much a loky worker may grow past its size after its first task before loky replaces
+it (loky's own default, 300 MB, is meant to catch leaks)."""
+
+
+def keep_loky_worker() -> None:
+    """Keep this loky worker process for the next tasks. loky replaces a worker whose memory
+    grew by 300 MB since its first task; ours grow by design (the motion library, compiled
+    bodies kept warm, both bounded by their caches), and a replaced worker reloads all of it:
+    training replaced one every ~1.3 iterations, ~10 s of a core each time. loky reads the
+    threshold from its module at every check, in the worker, so the worker raises its own.
+    (No effect outside loky workers; the Dask backend keeps its workers anyway.)"""
+    try:
+        from joblib.externals.loky import process_executor
+    except ImportError:          # a joblib without its vendored loky
+        return
+    if getattr(process_executor, "_MAX_MEMORY_LEAK_SIZE", 0) < WORKER_MEMORY_GROWTH_BYTES:
+        process_executor._MAX_MEMORY_LEAK_SIZE = WORKER_MEMORY_GROWTH_BYTES
+
+
 def _envs(task: CollectTask) -> list[ImitationEnv]:
     clips = _library_clips(task.library)
     key = ("envs", task.library, repr(task.env), task.n_envs)
@@ -149,6 +169,7 @@ def collect(task: CollectTask) -> Batch:
     from controller.policy import ObsNormalizer
     import mujoco
     t0 = time.perf_counter()
+    keep_loky_worker()
     # the environment reports divergence in ``info``; MuJoCo's own warning would print and
     # write MUJOCO_LOG.TXT from every worker
     mujoco.set_mju_user_warning(lambda message: None)
