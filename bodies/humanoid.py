@@ -10,7 +10,7 @@ import numpy as np
 from bodies.design import Design
 from bodies.geometry import BodyGeometry, design_geometry
 from bodies.mjcf import humanoid_xml, mesh_assets
-from bodies.skeleton import ARMS_DOWN_POSE, JOINTS
+from bodies.skeleton import ARMS_DOWN_POSE, JOINTS, PARENTS
 
 
 class BodyBuildError(RuntimeError):
@@ -91,14 +91,33 @@ def rest_overlaps(model: mujoco.MjModel) -> list[tuple[str, str]]:
     return sorted((tuple(sorted(p, key=order.get)) for p in pairs), key=lambda p: (order[p[0]], order[p[1]]))
 
 
+def tree_neighbours() -> list[tuple[str, str]]:
+    """Segment pairs two links apart in the skeleton: siblings (the thighs and the lower
+    spine under the pelvis; the neck and the collars under the upper spine) and grandparent
+    and grandchild (the pelvis and the middle spine). Their hulls meet through soft tissue
+    at the joints between them — a thigh against the belly at every hip flexion, a collar
+    against the neck in most frames — which rigid hulls turn into contacts no human has.
+    MuJoCo itself leaves out only parent and child."""
+    pairs = set()
+    for i, p in enumerate(PARENTS):
+        if p < 0:
+            continue
+        if PARENTS[p] >= 0:
+            pairs.add((PARENTS[p], i))
+        pairs.update((j, i) for j in range(i) if PARENTS[j] == p)
+    return sorted((JOINTS[a], JOINTS[b]) for a, b in sorted(pairs))
+
+
 def build_humanoid(design: Design) -> Humanoid:
     """Compile ``design``'s humanoid: hulls from its phenotype, scaled by its fields, with
-    self-contact between non-adjacent segments except the pairs that overlap at rest
-    (see ``rest_overlaps``)."""
+    self-contact between segments more than two links apart (``tree_neighbours``) except the
+    pairs that overlap at rest (``rest_overlaps``)."""
     geometry = design_geometry(design)
     assets = mesh_assets(geometry)
     probe = _compile(humanoid_xml(design, geometry), assets)
-    excludes = rest_overlaps(probe)
+    order = {name: i for i, name in enumerate(JOINTS)}
+    excludes = sorted(set(rest_overlaps(probe)) | set(tree_neighbours()),
+                      key=lambda p: (order[p[0]], order[p[1]]))
     if excludes:
         xml = humanoid_xml(design, geometry, excludes=excludes)
         model = _compile(xml, assets)

@@ -34,6 +34,14 @@ def builtin_motion_files() -> list[Path]:
     return sorted((Path(pybullet_data.getDataPath()) / "data" / "motions").glob("humanoid3d_*.txt"))
 
 
+def default_motion_paths() -> list[str]:
+    """The library the project trains and evaluates on: ``../shared/motions`` beside the
+    checkout when it is there (its DeepMimic folder holds the built-in clips too, same names),
+    else the built-in clips."""
+    shared = Path(__file__).resolve().parents[2] / "shared" / "motions"
+    return [str(shared)] if shared.is_dir() else [str(p) for p in builtin_motion_files()]
+
+
 def base_name(name: str) -> str:
     return name[: -len("_mirror")] if name.endswith("_mirror") else name
 

@@ -156,12 +156,8 @@ def swap_rfc_head(net: ActorCritic, new_act_dim: int) -> ActorCritic:
 
 
 def _library(config: TrainConfig):
-    from controller.library import MotionLibrary, builtin_motion_files
-    paths = list(config.motions)
-    if not paths:
-        shared = Path(__file__).resolve().parents[2] / "shared" / "motions"
-        # ../shared's DeepMimic folder holds the built-in clips too (same names)
-        paths = [str(shared)] if shared.is_dir() else [str(p) for p in builtin_motion_files()]
+    from controller.library import MotionLibrary, default_motion_paths
+    paths = list(config.motions) or default_motion_paths()
     lib, report = MotionLibrary.load(paths, mirrored=config.mirrored, jobs=config.n_workers)
     for _path, message in report.failed:
         print(f"skipping a clip that failed to import: {message}", flush=True)

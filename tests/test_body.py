@@ -96,12 +96,24 @@ def test_hinge_orders_keep_gimbal_lock_outside_the_joint_range():
             assert -80 <= lo and hi <= 80, joint
 
 
-def test_excludes_are_exactly_the_pairs_overlapping_at_rest(base):
+def test_excludes_are_tree_neighbours_and_the_pairs_overlapping_at_rest(base):
+    """Self-contact is off between segments two links apart (a thigh and the lower spine, the
+    collars and the neck) and between pairs that overlap at rest; on everywhere else (a hand
+    still hits its thigh, a forearm the belly)."""
+    from bodies.humanoid import rest_overlaps, tree_neighbours
+    from bodies.mjcf import humanoid_xml
     m = base.model
     for side in "LR":  # the armpit: at rest in the T-pose, and with the arms down
         assert ("Spine3", f"{side}_Shoulder") in base.excludes
         assert ("Spine2", f"{side}_Shoulder") in base.excludes
-    assert not any("Hip" in a or "Hip" in b for a, b in base.excludes)
+        assert (f"{side}_Hip", "Spine1") in base.excludes          # siblings under the pelvis
+        assert ("Neck", f"{side}_Collar") in base.excludes         # siblings under Spine3
+        assert (f"{side}_Hip", f"{side}_Wrist") not in base.excludes
+        assert (f"{side}_Elbow", "Spine1") not in base.excludes
+    assert ("L_Hip", "R_Hip") in base.excludes
+    probe = mujoco.MjModel.from_xml_string(humanoid_xml(base.design, base.geometry), base.assets)
+    assert set(base.excludes) == set(tree_neighbours()) | set(rest_overlaps(probe))
+    assert len(tree_neighbours()) == 26
     assert m.nexclude == len(base.excludes)
     assert np.all(m.geom_contype == 1) and np.all(m.geom_conaffinity == 1)
     d = mujoco.MjData(m)

@@ -138,6 +138,24 @@ def test_velocity_feedforward_tracks_a_walk_closer(library):
     assert dist[True] < 0.045 and dist[False] > 0.06, dist
 
 
+def test_held_cartwheel_is_not_blocked_by_soft_tissue_contacts(library):
+    """The cartwheel held on its reference by the guide forces (zero action, feed-forward on):
+    with self-contact between segments two links apart (thigh and belly, collar and neck) the
+    body stayed 56 mm MPJPE off; without it, measured 33 mm."""
+    from controller.metrics import mpjpe
+    clip = library["humanoid3d_cartwheel"]
+    env = ImitationEnv([clip], config=EnvConfig(rfc="foot", random_start=False,
+                                                window=clip.n_frames, velocity_feedforward=True))
+    env.reset(seed=0, options={"start": 0})
+    env.assist = 1.0
+    pred = [env.xpos.copy()]
+    for _ in range(clip.n_frames - 1):
+        _, _, term, _, _ = env.step(np.zeros(env.action_dim))
+        assert not term
+        pred.append(env.xpos.copy())
+    assert mpjpe(np.array(pred), env.ref.xpos) < 40.0
+
+
 def test_stable_pd_holds_a_pose_in_the_air_without_oscillating():
     h = build_humanoid(Design.default())
     m = h.model
