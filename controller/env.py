@@ -87,6 +87,10 @@ class BodyCache:
         return self._bodies[design]
 
 
+ROOT_CACHE_SIZE = 4096
+_ROOTS: OrderedDict = OrderedDict()
+"""Fitted root paths by (clip object, design), for every environment of the process."""
+
 SHARED_BODIES = BodyCache()
 """The process's body cache, used by environments not given their own."""
 
@@ -139,7 +143,6 @@ class ImitationEnv(gym.Env):
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float64)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (self.action_dim,), np.float64)
         self._bodies: OrderedDict[Design, _Body] = OrderedDict()
-        self._roots: OrderedDict[tuple[int, Design], np.ndarray] = OrderedDict()
         self.assist = 0.0
         """Strength in [0, 1] of the training guide forces (``controller.assist``); 0 = none."""
         self.body: _Body | None = None
@@ -160,16 +163,19 @@ class ImitationEnv(gym.Env):
         return body
 
     def _root_path(self, clip: int, design: Design) -> np.ndarray:
-        """The whole clip's fitted root path on the design's body (cached: grounding looks at
-        every frame, ~1 ms per 100)."""
-        key = (clip, design)
-        if key in self._roots:
-            self._roots.move_to_end(key)
-        else:
-            self._roots[key] = fitted_root(self.clips[clip], self._bodies[design].humanoid)
-            while len(self._roots) > 64:
-                self._roots.popitem(last=False)
-        return self._roots[key]
+        """The whole clip's fitted root path on the design's body (cached for the process, as
+        environments share clips and designs: grounding looks at every frame, ~1 ms per 100)."""
+        c = self.clips[clip]
+        key = (id(c), design)
+        hit = _ROOTS.get(key)
+        if hit is not None and hit[0] is c:
+            _ROOTS.move_to_end(key)
+            return hit[1]
+        root = fitted_root(c, self._bodies[design].humanoid)
+        _ROOTS[key] = (c, root)          # the clip kept with its path: its id stays unique
+        while len(_ROOTS) > ROOT_CACHE_SIZE:
+            _ROOTS.popitem(last=False)
+        return root
 
     # ---- Gymnasium API --------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from bodies.design import Design
 from controller.design_sampler import DesignDistribution
 from controller.env import BASE_ACTION_DIM, EnvConfig, action_dim
 from controller.features import OBS_DIM
@@ -188,6 +189,7 @@ class Trainer:
         self.iteration = 0
         self.wall = 0.0
         self.samples_per_stage: list[int] = [0] * len(self.stages)
+        self.design_pools: list[list] = []      # each worker's recent designs (DesignPool)
         self.norm = ObsNormalizer(OBS_DIM)
         self.net = ActorCritic(OBS_DIM, action_dim(self.stages[0].rfc),
                                NetConfig(hidden=list(config.hidden), log_std=config.log_std))
@@ -211,7 +213,8 @@ class Trainer:
                 "stage": self.stage, "stage_samples": self.stage_samples, "samples": self.samples,
                 "samples_per_stage": list(self.samples_per_stage), "iteration": self.iteration,
                 "wall_seconds": self.wall, "config": asdict(self.config), "names": self.names,
-                "split": dict(self.library.split), "torch_rng": torch.get_rng_state()}
+                "split": dict(self.library.split), "torch_rng": torch.get_rng_state(),
+                "design_pools": [[d.array() for d in pool] for pool in self.design_pools]}
 
     def _load(self, st: dict) -> None:
         if st["names"] != self.names:
@@ -228,6 +231,7 @@ class Trainer:
         self.stage, self.stage_samples, self.samples = st["stage"], st["stage_samples"], st["samples"]
         self.samples_per_stage = list(st["samples_per_stage"])
         self.iteration, self.wall = st["iteration"], st["wall_seconds"]
+        self.design_pools = [[Design.from_array(d) for d in pool] for pool in st.get("design_pools", [])]
         torch.set_rng_state(st["torch_rng"])
         progress = self.out / "progress.jsonl"
         if progress.exists():   # drop the lines of iterations after the checkpoint
@@ -273,7 +277,8 @@ class Trainer:
                             designs=DesignDistribution(*c.design_mix), n_envs=c.envs_per_worker,
                             n_steps=c.steps_per_env, gamma=c.gamma, lam=c.lam,
                             seed=c.seed * 1_000_003 + self.iteration * 101 + w,
-                            new_design_prob=c.new_design_prob, assist=assist)
+                            new_design_prob=c.new_design_prob, assist=assist,
+                            recent_designs=list(self.design_pools[w]) if w < len(self.design_pools) else [])
                 for w in range(c.n_workers)]
 
     def update(self, batch: Batch) -> dict[str, float]:
@@ -352,8 +357,10 @@ class Trainer:
                 self._switch_stage()
             t0 = time.time()
             assist = stage.assist(self.stage_samples)
-            batch = Batch.concat(collect_parallel(self._tasks(stage.rfc, assist), n_jobs=c.n_workers,
-                                                  scheduler=c.scheduler))
+            batches = collect_parallel(self._tasks(stage.rfc, assist), n_jobs=c.n_workers,
+                                       scheduler=c.scheduler)
+            self.design_pools = [list(b.recent_designs) for b in batches]
+            batch = Batch.concat(batches)
             t_collect = time.time() - t0
             stats = self.update(batch)
             self.norm.update(batch.obs)

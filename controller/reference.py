@@ -60,6 +60,30 @@ class ClipPose:
         return cls(clip=clip, hinges=hinges, angles=angles, angle_vel=angle_vel,
                    rotations=global_matrices(clip.rot), root_ang_vel=root_w)
 
+    def window(self, lo: int, hi: int, root_pos: np.ndarray) -> "ClipPose":
+        """Frames ``lo:hi`` with the clip's root path replaced by ``root_pos`` (the whole
+        clip's, fitted to a body). Velocities are the whole clip's (central differences), so
+        a window's inner frames match ``of`` on the window padded by one frame."""
+        clip = replace(self.clip, root_pos=root_pos[lo:hi], rot=self.clip.rot[lo:hi],
+                       meta=dict(self.clip.meta))
+        return ClipPose(clip=clip, hinges=self.hinges, angles=self.angles[lo:hi],
+                        angle_vel=self.angle_vel[lo:hi], rotations=self.rotations[lo:hi],
+                        root_ang_vel=self.root_ang_vel[lo:hi])
+
+
+_POSES: dict[int, tuple[Clip, ClipPose]] = {}
+"""``ClipPose.of`` per clip object, for the process (the clip is kept with its pose, so its
+id cannot be reused): a pose is body-independent and costs ~5 ms per 100 frames, which every
+episode reset paid again before."""
+
+
+def clip_pose(clip: Clip) -> ClipPose:
+    """The whole clip's ``ClipPose``, computed once per clip object in this process."""
+    hit = _POSES.get(id(clip))
+    if hit is None or hit[0] is not clip:
+        hit = _POSES[id(clip)] = (clip, ClipPose.of(clip))
+    return hit[1]
+
 
 @dataclass(frozen=True)
 class Reference:
@@ -97,8 +121,7 @@ def make_reference(clip: Clip, humanoid: Humanoid, *, start: int = 0, stop: int 
         raise ValueError(f"frames {start}:{stop} are not a window of {clip.name!r} ({T_all} frames)")
     lo, hi = max(start - 1, 0), min(stop + 1, T_all)
     root = fitted_root(clip, humanoid) if root_pos is None else root_pos
-    padded = replace(clip, root_pos=root[lo:hi], rot=clip.rot[lo:hi], meta=dict(clip.meta))
-    ref = _reference(ClipPose.of(padded), humanoid)
+    ref = _reference(clip_pose(clip).window(lo, hi, root), humanoid)
     keep = slice(start - lo, start - lo + (stop - start))
     return Reference(name=ref.name, category=ref.category, fps=ref.fps, qpos=ref.qpos[keep],
                      qvel=ref.qvel[keep], xpos=ref.xpos[keep], xmat=ref.xmat[keep],

@@ -46,6 +46,7 @@ class CollectTask:
     seed: int = 0
     new_design_prob: float = 0.25        # an episode builds a new body, else reuses a recent one
     assist: float = 0.0                  # strength of the training guide forces (controller.assist)
+    recent_designs: list = field(default_factory=list)  # the worker's design pool to start from
 
 
 @dataclass
@@ -60,6 +61,7 @@ class Batch:
     terms: dict[str, np.ndarray]        # per reward term, (N,)
     episodes: list[dict]     # finished episodes: clip, category, length, return, success
     seconds: float = 0.0     # wall time the worker spent
+    recent_designs: list = field(default_factory=list)  # the design pool at the end (per task)
 
     @staticmethod
     def concat(batches: Sequence["Batch"]) -> "Batch":
@@ -73,11 +75,15 @@ class Batch:
 
 class DesignPool:
     """Designs for episodes: with probability ``p_new`` a fresh draw from the distribution
-    (building a body costs ~60 ms), else one of the ``size`` most recent draws."""
+    (building a body costs ~130 ms, and each environment copies its model), else one of the
+    ``size`` most recent draws. The trainer carries each worker's pool from one batch to the
+    next (``recent``; a fresh pool per batch drew new bodies for every environment at each
+    batch's start) and checkpoints it, so a resumed run draws what an uninterrupted one would."""
 
-    def __init__(self, dist: DesignDistribution, *, p_new: float, size: int) -> None:
+    def __init__(self, dist: DesignDistribution, *, p_new: float, size: int,
+                 recent: Sequence = ()) -> None:
         self.dist, self.p_new, self.size = dist, p_new, size
-        self.recent: list = []
+        self.recent: list = list(recent)[-size:] if size > 0 else []
 
     def __call__(self, rng: np.random.Generator):
         if not self.recent or rng.random() < self.p_new:
@@ -180,7 +186,8 @@ def collect(task: CollectTask) -> Batch:
     rng = np.random.default_rng(task.seed)
     probs = np.asarray(task.clip_probs, dtype=float)
     probs = probs / probs.sum()
-    pool = DesignPool(task.designs, p_new=task.new_design_prob, size=envs[0].config.body_cache)
+    pool = DesignPool(task.designs, p_new=task.new_design_prob, size=envs[0].config.body_cache,
+                      recent=task.recent_designs)
     clip_sampler = lambda r: int(r.choice(len(probs), p=probs))
     for env in envs:
         env.design_sampler = pool
@@ -244,7 +251,7 @@ def collect(task: CollectTask) -> Batch:
     return Batch(obs=flat(obs_buf), actions=flat(act_buf), logp=flat(logp_buf), values=flat(val_buf),
                  advantages=flat(adv), returns=flat(adv + val_buf), rewards=flat(rew_buf),
                  terms={k: flat(v) for k, v in terms.items()}, episodes=episodes,
-                 seconds=time.perf_counter() - t0)
+                 seconds=time.perf_counter() - t0, recent_designs=list(pool.recent))
 
 
 def collect_parallel(tasks: Sequence[CollectTask], *, n_jobs: int | None = None,

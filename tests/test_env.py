@@ -97,6 +97,25 @@ def test_stable_pd_matches_numpy_reference():
     np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
 
 
+def test_reference_windows_from_the_cached_clip_pose(library):
+    """``make_reference`` slices the clip's pose computed once (``clip_pose``); the slow
+    reference computes the pose of the window itself, padded by a frame on each side."""
+    from dataclasses import replace
+    from controller.reference import ClipPose, _reference, fitted_root, make_reference
+    h = build_humanoid(Design.default())
+    clip = library["humanoid3d_cartwheel"]
+    root = fitted_root(clip, h)
+    for start, stop in ((0, 40), (17, 60), (50, clip.n_frames), (0, clip.n_frames)):
+        got = make_reference(clip, h, start=start, stop=stop, root_pos=root)
+        lo, hi = max(start - 1, 0), min(stop + 1, clip.n_frames)
+        padded = replace(clip, root_pos=root[lo:hi], rot=clip.rot[lo:hi], meta=dict(clip.meta))
+        want = _reference(ClipPose.of(padded), h)
+        keep = slice(start - lo, start - lo + stop - start)
+        for f in ("qpos", "qvel", "xpos", "xmat", "xvel"):
+            np.testing.assert_allclose(getattr(got, f), getattr(want, f)[keep], rtol=0, atol=1e-9,
+                                       err_msg=f"{f} {start}:{stop}")
+
+
 def test_velocity_feedforward_damps_towards_the_reference_velocity():
     """With a target velocity the servo torque is kp (q^ - q) + kv (q^' - q') (kv = kd + kp dt),
     without one kp (q^ - q) - kv q'; checked on MuJoCo's actuator forces, in the air."""
