@@ -33,6 +33,7 @@ from controller.assist import guide_wrench
 from controller.clip import CONTROL_FPS, Clip
 from controller.features import N_HINGES, OBS_DIM, observation
 from controller.metrics import FAIL_DISTANCE_M
+from controller.per_clip import PerClip
 from controller.pd import ACTUATED, PDServos
 from controller.reference import Reference, fitted_root, heading_frames, make_reference
 from controller.rewards import RewardWeights, get_reward
@@ -87,8 +88,7 @@ class BodyCache:
         return self._bodies[design]
 
 
-ROOT_CACHE_SIZE = 4096
-_ROOTS: OrderedDict = OrderedDict()
+_ROOTS = PerClip(maxsize=4096)
 """Fitted root paths by (clip object, design), for every environment of the process."""
 
 SHARED_BODIES = BodyCache()
@@ -166,16 +166,7 @@ class ImitationEnv(gym.Env):
         """The whole clip's fitted root path on the design's body (cached for the process, as
         environments share clips and designs: grounding looks at every frame, ~1 ms per 100)."""
         c = self.clips[clip]
-        key = (id(c), design)
-        hit = _ROOTS.get(key)
-        if hit is not None and hit[0] is c:
-            _ROOTS.move_to_end(key)
-            return hit[1]
-        root = fitted_root(c, self._bodies[design].humanoid)
-        _ROOTS[key] = (c, root)          # the clip kept with its path: its id stays unique
-        while len(_ROOTS) > ROOT_CACHE_SIZE:
-            _ROOTS.popitem(last=False)
-        return root
+        return _ROOTS.get(c, design, lambda: fitted_root(c, self._bodies[design].humanoid))
 
     # ---- Gymnasium API --------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

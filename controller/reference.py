@@ -18,6 +18,7 @@ from bodies import Humanoid
 from bodies.skeleton import JOINTS, PARENTS
 from controller.clip import Clip
 from controller.kinematics import fit_to_body, global_matrices, hinge_angles
+from controller.per_clip import PerClip
 from controller.vecmath import wrap_angle
 
 
@@ -71,18 +72,14 @@ class ClipPose:
                         root_ang_vel=self.root_ang_vel[lo:hi])
 
 
-_POSES: dict[int, tuple[Clip, ClipPose]] = {}
-"""``ClipPose.of`` per clip object, for the process (the clip is kept with its pose, so its
-id cannot be reused): a pose is body-independent and costs ~5 ms per 100 frames, which every
-episode reset paid again before."""
+_POSES = PerClip()
+"""``ClipPose.of`` per clip object, for the process: a pose is body-independent and costs
+~5 ms per 100 frames, which every episode reset paid again before."""
 
 
 def clip_pose(clip: Clip) -> ClipPose:
     """The whole clip's ``ClipPose``, computed once per clip object in this process."""
-    hit = _POSES.get(id(clip))
-    if hit is None or hit[0] is not clip:
-        hit = _POSES[id(clip)] = (clip, ClipPose.of(clip))
-    return hit[1]
+    return _POSES.get(clip, None, lambda: ClipPose.of(clip))
 
 
 @dataclass(frozen=True)

@@ -143,15 +143,13 @@ def _eval_clips(args: argparse.Namespace, controller):
     split = info.get("split")
     if not split:
         raise ValueError("this checkpoint records no train/test split; give --clips")
-    motions = info.get("motions") or None
-    if motions is None:
-        shared = Path(__file__).resolve().parents[2] / "shared" / "motions"
-        motions = [str(shared)] if shared.is_dir() else None
+    from controller.library import default_motion_paths
+    motions = info.get("motions") or default_motion_paths()
     library, report = MotionLibrary.load(motions, mirrored=info.get("mirrored", True), jobs=args.jobs)
     names = [n for n in library.names() if split.get(n) == args.split]
     if not names:
         raise ValueError(f"no clips of the {args.split} split found (the checkpoint's library: "
-                         f"{motions or 'built-in'})")
+                         f"{motions})")
     if not args.mirrored:
         names = [n for n in names if not library[n].mirrored]
     return [library[n] for n in names]
@@ -218,10 +216,8 @@ def _search_library(info: dict, library_dir: str | None):
     if library_dir is not None:
         paths = [library_dir]
     else:
-        paths = info.get("motions") or None
-        if paths is None:
-            shared = Path(__file__).resolve().parents[2] / "shared" / "motions"
-            paths = [str(shared)] if shared.is_dir() else None
+        from controller.library import default_motion_paths
+        paths = info.get("motions") or default_motion_paths()
     library, report = MotionLibrary.load(paths, mirrored=True, jobs=2)
     for _, message in report.failed:
         print(f"failed: {message}", file=sys.stderr)

@@ -25,7 +25,7 @@ from bodies import build_humanoid  # noqa: E402
 from controller.checkpoint import SHIPPED, Controller  # noqa: E402
 from controller.design_sampler import DesignDistribution  # noqa: E402
 from controller.evaluate import evaluate, summarize  # noqa: E402
-from controller.library import MotionLibrary  # noqa: E402
+from controller.library import MotionLibrary, default_motion_paths  # noqa: E402
 
 LOCOMOTION = ("walk", "jog", "run")
 HEIGHT_M = (1.5, 2.0)
@@ -67,8 +67,7 @@ def main() -> None:
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
     ctrl = Controller.load(args.checkpoint)
-    shared = ROOT.parent / "shared" / "motions"
-    motions = ctrl.info.get("motions") or ([str(shared)] if shared.is_dir() else None)
+    motions = ctrl.info.get("motions") or default_motion_paths()
     lib, _ = MotionLibrary.load(motions, mirrored=False, jobs=args.jobs)
     clips = [c for cat in LOCOMOTION if cat in lib.categories() for c in lib.category(cat)]
     clips = clips[:args.max_clips] if args.max_clips else clips
