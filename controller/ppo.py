@@ -91,7 +91,9 @@ class TrainConfig:
     target_kl: float = 0.05                   # stop an update's epochs past this KL
     hidden: list[int] = field(default_factory=lambda: [1024, 512])  # MLP widths
     log_std: float = -2.3                     # fixed action log-std
-    hard_negative_prob: float = 0.5           # clips drawn by hard negatives, else uniform
+    hard_negative_prob: float = 0.5           # clips drawn by hard negatives, else by base weight
+    boost_categories: list[str] = field(default_factory=list)  # categories drawn more often ...
+    boost: float = 1.0                        # ... by this factor in the base (non-hard) draw
     tau: float = 0.1                          # temperature of exp(-s/tau)
     ewma_alpha: float = 0.05                  # EWMA rate of each clip's success
     history: int = 50                         # outcomes kept per clip
@@ -111,12 +113,18 @@ class TrainConfig:
 
 class HardNegatives:
     """Per clip, the last ``history`` outcomes and an EWMA of success ``s`` (starting at 0);
-    clips are drawn with probability p * softmax(-s / tau) + (1 - p) / n."""
+    clips are drawn with probability p * softmax(-s / tau) + (1 - p) * w / sum(w), where the
+    base weights ``w`` are 1 unless given (a curriculum that favours some categories)."""
 
-    def __init__(self, n: int, *, tau: float, alpha: float, history: int, p_hard: float) -> None:
+    def __init__(self, n: int, *, tau: float, alpha: float, history: int, p_hard: float,
+                 base_weights: np.ndarray | None = None) -> None:
         self.s = np.zeros(n)
         self.hist = [deque(maxlen=history) for _ in range(n)]
         self.tau, self.alpha, self.p_hard = tau, alpha, p_hard
+        w = np.ones(n) if base_weights is None else np.asarray(base_weights, dtype=float)
+        if w.shape != (n,) or not np.all(w > 0):
+            raise ValueError(f"base_weights: expected {n} positive numbers, got shape {w.shape}")
+        self.base = w / w.sum()
 
     def record(self, clip: int, success: bool) -> None:
         self.s[clip] = (1 - self.alpha) * self.s[clip] + self.alpha * float(success)
@@ -126,7 +134,7 @@ class HardNegatives:
         z = -self.s / self.tau
         hard = np.exp(z - z.max())
         hard /= hard.sum()
-        return self.p_hard * hard + (1 - self.p_hard) / len(self.s)
+        return self.p_hard * hard + (1 - self.p_hard) * self.base
 
     def state_dict(self) -> dict:
         return {"s": self.s.copy(), "hist": [list(h) for h in self.hist]}
@@ -181,8 +189,14 @@ class Trainer:
         self.names = lib.names("train")
         self.spec = LibrarySpec(paths=tuple(paths), mirrored=config.mirrored, names=tuple(self.names))
         self.categories = [lib.clips[n].category for n in self.names]
+        unknown = set(config.boost_categories) - set(self.categories)
+        if unknown:
+            raise ValueError(f"boost_categories: {sorted(unknown)} are not categories of the training "
+                             f"split (it has {sorted(set(self.categories))})")
+        base = [config.boost if cat in config.boost_categories else 1.0 for cat in self.categories]
         self.hard = HardNegatives(len(self.names), tau=config.tau, alpha=config.ewma_alpha,
-                                  history=config.history, p_hard=config.hard_negative_prob)
+                                  history=config.history, p_hard=config.hard_negative_prob,
+                                  base_weights=np.array(base))
         self.stage = 0
         self.stage_samples = 0
         self.samples = 0

@@ -54,6 +54,19 @@ def test_hard_negatives_prefer_failing_clips():
     assert list(h2.hist[0]) == [False] * 40
 
 
+def test_boosted_categories_share_the_base_draw():
+    h = HardNegatives(4, tau=0.1, alpha=0.05, history=50, p_hard=0.5,
+                      base_weights=np.array([4.0, 1.0, 1.0, 1.0]))
+    for c in range(4):                        # all equally good: the hard half is uniform
+        h.record(c, True)
+    p = h.probs()
+    assert p.sum() == pytest.approx(1.0)
+    assert p[0] == pytest.approx(0.5 / 4 + 0.5 * 4 / 7)
+    assert p[1] == pytest.approx(0.5 / 4 + 0.5 / 7)
+    with pytest.raises(ValueError, match="base_weights"):
+        HardNegatives(3, tau=0.1, alpha=0.05, history=50, p_hard=0.5, base_weights=np.zeros(3))
+
+
 def test_stages_and_head_swap():
     assert [(s.rfc, s.samples) for s in parse_stages("all:1e6, foot:2.5e6")] == \
         [("all", 1_000_000), ("foot", 2_500_000)]
