@@ -61,6 +61,7 @@ class EnvConfig:
     weights: RewardWeights = field(default_factory=RewardWeights)
     body_cache: int = 8                  # compiled bodies kept per environment
     velocity_feedforward: bool = False   # servos damp towards the reference's joint velocity
+    relative_positions: bool = False     # position errors in base-body heights (see _Body)
 
     def __post_init__(self) -> None:
         check_mode(self.rfc)
@@ -95,6 +96,16 @@ SHARED_BODIES = BodyCache()
 """The process's body cache, used by environments not given their own."""
 
 
+_BASE_HEIGHT: list[float] = []
+
+
+def base_height() -> float:
+    """The base design's standing height, m (built once per process)."""
+    if not _BASE_HEIGHT:
+        _BASE_HEIGHT.append(SHARED_BODIES.get(Design.default()).height_m)
+    return _BASE_HEIGHT[0]
+
+
 class _Body:
     """A design's humanoid with its own model copy, servos, residual forces and data."""
 
@@ -109,6 +120,11 @@ class _Body:
         self.body_ids = humanoid.body_ids
         self.segment_mass = m.body_mass[self.body_ids].copy()
         self.design_vec = humanoid.design.normalized()
+        self.length_scale = base_height() / humanoid.height_m if config.relative_positions else 1.0
+        """Factor on position errors (the reward's position term and the failure distance):
+        1, or with ``relative_positions`` the base body's height over this one's, so that a
+        0.9 m body is held to the same error per body height as the 1.84 m base body (in metres
+        its references are half as far apart, and a search would favour small bodies)."""
 
 
 DesignSampler = Callable[[np.random.Generator], Design]
@@ -251,12 +267,12 @@ class ImitationEnv(gym.Env):
             return self.diverged_result()
         mujoco.mj_kinematics(self.body.model, self.body.data)
         self._read_state()
-        ref, t = self.ref, self.t
+        ref, t, k = self.ref, self.t, self.body.length_scale
         reward, terms = self.reward_fn(xmat=self.xmat, xmat_ref=ref.xmat[t], qvel=self.body.data.qvel,
-                                       qvel_ref=ref.qvel[t], xpos=self.xpos, xpos_ref=ref.xpos[t],
+                                       qvel_ref=ref.qvel[t], xpos=k * self.xpos, xpos_ref=k * ref.xpos[t],
                                        residual=residual, weights=self.config.weights)
         dx = self.xpos - ref.xpos[t]
-        distance = float(np.sqrt((dx * dx).sum(axis=1)).mean())
+        distance = k * float(np.sqrt((dx * dx).sum(axis=1)).mean())
         return self._outcome(float(reward), {k: float(v) for k, v in terms.items()}, distance,
                              self._obs())
 

@@ -16,7 +16,7 @@ from bodies.design import Design
 from controller.checkpoint import Controller
 from controller.clip import Clip
 from controller.env import ImitationEnv
-from controller.metrics import imitation_metrics, success_rate
+from controller.metrics import FAIL_DISTANCE_M, imitation_metrics, success_rate
 
 
 @dataclass
@@ -47,14 +47,19 @@ class Rollout:
     resets: list[int]     # frames where the body was put back on the reference
     residual: np.ndarray  # (T-1,) total residual magnitude per step, body weights
     rewards: np.ndarray   # (T-1,) the environment's reward per step (0 on a diverged step)
+    threshold_m: float = FAIL_DISTANCE_M  # the failure distance on this body, m
 
 
 def rollout(controller: Controller, clip: Clip, *, design: Design | None = None,
-            rfc: str | None = None) -> Rollout:
+            rfc: str | None = None, relative_positions: bool | None = None) -> Rollout:
     """Play ``clip`` on ``design`` (default: the base body) with ``controller``'s mean action;
-    ``rfc`` overrides the residual-force mode only when the action layout allows (same size)."""
+    ``rfc`` overrides the residual-force mode only when the action layout allows (same size);
+    ``relative_positions`` (default: the controller's setting) measures the position reward and
+    the failure distance in base-body heights (``EnvConfig.relative_positions``)."""
     config = replace(controller.env, random_start=False, window=max(clip.n_frames, 2),
                      rfc=rfc or controller.env.rfc)
+    if relative_positions is not None:
+        config = replace(config, relative_positions=relative_positions)
     env = ImitationEnv([clip], design=design or Design.default(), config=config)
     if env.action_dim != controller.net.act_dim:
         raise ValueError(f"the controller acts for rfc {controller.rfc!r} ({controller.net.act_dim} "
@@ -73,19 +78,20 @@ def rollout(controller: Controller, clip: Clip, *, design: Design | None = None,
             obs = env.set_state_to_reference(t)
         pred[t], qpos[t] = env.xpos, env.body.data.qpos
     return Rollout(pred=pred, ref=env.ref.xpos.copy(), qpos=qpos, ref_qpos=env.ref.qpos.copy(),
-                   resets=resets, residual=residual, rewards=rewards)
+                   resets=resets, residual=residual, rewards=rewards,
+                   threshold_m=config.fail_distance_m / env.body.length_scale)
 
 
 def evaluate_clip(controller: Controller, clip: Clip, *, design: Design | None = None,
-                  rfc: str | None = None) -> ClipResult:
+                  rfc: str | None = None, relative_positions: bool | None = None) -> ClipResult:
     """One clip's metrics; a clip that cannot be run is a failed result naming the reason."""
     try:
-        r = rollout(controller, clip, design=design, rfc=rfc)
+        r = rollout(controller, clip, design=design, rfc=rfc, relative_positions=relative_positions)
     except (ValueError, RuntimeError) as err:
         return ClipResult(clip=clip.name, category=clip.category, frames=clip.n_frames, success=False,
                           mpjpe=float("nan"), mpjpe_g=float("nan"), accel=float("nan"), resets=0,
                           first_failure=0, residual_bw=float("nan"), error=str(err))
-    m = imitation_metrics(r.pred, r.ref, fell=bool(r.resets))
+    m = imitation_metrics(r.pred, r.ref, fell=bool(r.resets), threshold_m=r.threshold_m)
     return ClipResult(clip=clip.name, category=clip.category, frames=clip.n_frames,
                       success=bool(m["success"]), mpjpe=m["mpjpe"], mpjpe_g=m["mpjpe_g"],
                       accel=m["accel"], resets=len(r.resets),
@@ -95,24 +101,27 @@ def evaluate_clip(controller: Controller, clip: Clip, *, design: Design | None =
 
 
 def _evaluate_many(controller_path: str, clips: list[Clip], design: Design | None,
-                   rfc: str | None) -> list[ClipResult]:
+                   rfc: str | None, relative_positions: bool | None = None) -> list[ClipResult]:
     import torch
     torch.set_num_threads(1)
     controller = Controller.load(controller_path)
-    return [evaluate_clip(controller, c, design=design, rfc=rfc) for c in clips]
+    return [evaluate_clip(controller, c, design=design, rfc=rfc, relative_positions=relative_positions)
+            for c in clips]
 
 
 def evaluate(controller_path: str, clips: Sequence[Clip], *, design: Design | None = None,
-             rfc: str | None = None, jobs: int = 2) -> list[ClipResult]:
+             rfc: str | None = None, jobs: int = 2,
+             relative_positions: bool | None = None) -> list[ClipResult]:
     """Results per clip, in ``clips`` order, computed in ``jobs`` processes."""
     import joblib
     clips = list(clips)
     if jobs <= 1 or len(clips) <= 1:
-        return _evaluate_many(controller_path, clips, design, rfc)
+        return _evaluate_many(controller_path, clips, design, rfc, relative_positions)
     order = np.argsort([-c.n_frames for c in clips])            # long clips first, then deal
     shards = [[clips[i] for i in order[k::jobs]] for k in range(jobs)]
     parts = joblib.Parallel(n_jobs=jobs, backend="loky")(
-        joblib.delayed(_evaluate_many)(controller_path, s, design, rfc) for s in shards if s)
+        joblib.delayed(_evaluate_many)(controller_path, s, design, rfc, relative_positions)
+        for s in shards if s)
     by_name = {r.clip: r for part in parts for r in part}
     return [by_name[c.name] for c in clips]
 

@@ -59,12 +59,14 @@ def step_all(envs: Sequence[ImitationEnv], actions: np.ndarray) -> list[tuple]:
     t = [e.t for e in E]
     nxt = [min(e.t + 1, e.ref.n_frames - 1) for e in E]
     ref_x = np.stack([e.ref.xpos[k] for e, k in zip(E, t)])
+    scale = np.array([e.body.length_scale for e in E])[:, None, None]
     reward, terms = E[0].reward_fn(
         xmat=R, xmat_ref=np.stack([e.ref.xmat[k] for e, k in zip(E, t)]), qvel=qvel,
-        qvel_ref=np.stack([e.ref.qvel[k] for e, k in zip(E, t)]), xpos=X, xpos_ref=ref_x,
-        residual=np.stack([residuals[i] for i in live]), weights=E[0].config.weights)
+        qvel_ref=np.stack([e.ref.qvel[k] for e, k in zip(E, t)]), xpos=scale * X,
+        xpos_ref=scale * ref_x, residual=np.stack([residuals[i] for i in live]),
+        weights=E[0].config.weights)
     dx = X - ref_x
-    distance = np.sqrt((dx * dx).sum(axis=-1)).mean(axis=-1)
+    distance = scale[:, 0, 0] * np.sqrt((dx * dx).sum(axis=-1)).mean(axis=-1)
     obs = observation(
         heading=H, xpos=X, xmat=R, xvel=V, root_ang_vel=qvel[:, 3:6], hinges=hinges,
         hinge_vel=hinge_vel, ref_xpos=np.stack([e.ref.xpos[k] for e, k in zip(E, nxt)]),

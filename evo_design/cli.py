@@ -282,7 +282,8 @@ def _evaluator_config(args: argparse.Namespace):
     if args.jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
     return EvaluatorConfig(checkpoint=str(args.checkpoint), jobs=args.jobs,
-                           scheduler=args.scheduler if args.backend == "dask" else None)
+                           scheduler=args.scheduler if args.backend == "dask" else None,
+                           relative_positions=not args.absolute_positions)
 
 
 _METRICS = ("success_rate", "mpjpe", "mpjpe_g", "accel")
@@ -760,6 +761,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--library", default=None, metavar="DIR",
                        help="where clip names and categories are looked up (default: the "
                             "checkpoint's training library, else the built-in clips)")
+        p.add_argument("--absolute-positions", action="store_true",
+                       help="position errors in metres on every body (default: in base-body "
+                            "heights, so a small body gets no easier target)")
 
     from evo_design.cma_search import DEFAULT_BUDGET
     search = sub.add_parser(

@@ -57,6 +57,7 @@ class EvaluatorConfig:
     jobs: int = 2                    # loky worker processes; 1 runs in this process
     scheduler: str | None = None     # Dask scheduler address: run on that cluster instead
     task_steps: int = 600            # control steps per task: one design's clips grouped up to this
+    relative_positions: bool = True  # errors in base-body heights: no bias towards small bodies
 
 
 @dataclass
@@ -184,14 +185,15 @@ def worker_controller(source: str | CheckpointBlob) -> Controller:
 
 
 def evaluate_pair(controller: Controller, design: Design, clip: Clip, *, key: str | None = None,
-                  rfc: str | None = None) -> PairResult:
-    """Roll ``clip`` on ``design``; failures to build or to simulate become failed results."""
+                  rfc: str | None = None, relative_positions: bool = True) -> PairResult:
+    """Roll ``clip`` on ``design``; failures to build or to simulate become failed results.
+    ``relative_positions``: see ``EnvConfig.relative_positions`` (the search default)."""
     from controller.evaluate import rollout
 
     key = key or design_key(design)
     t0 = time.perf_counter()
     try:
-        r = rollout(controller, clip, design=design, rfc=rfc)
+        r = rollout(controller, clip, design=design, rfc=rfc, relative_positions=relative_positions)
     except BodyBuildError as err:
         return failed_result(key, clip, f"design does not compile: {err}")
     except (ValueError, RuntimeError, FloatingPointError) as err:
@@ -203,7 +205,7 @@ def evaluate_pair(controller: Controller, design: Design, clip: Clip, *, key: st
                       | {int(t) + 1 for t in np.flatnonzero(bad)})
     rewards = np.where(np.isfinite(r.rewards), r.rewards, 0.0)
     pred = np.where(np.isfinite(r.pred), r.pred, r.ref)
-    m = imitation_metrics(pred, r.ref, fell=bool(r.resets) or bool(diverged))
+    m = imitation_metrics(pred, r.ref, fell=bool(r.resets) or bool(diverged), threshold_m=r.threshold_m)
     first = min(r.resets + diverged) if (r.resets or diverged) else -1
     error = ""
     if diverged:
@@ -219,14 +221,15 @@ def evaluate_pair(controller: Controller, design: Design, clip: Clip, *, key: st
 
 
 def run_task(checkpoint: str | CheckpointBlob, rfc: str | None, key: str, spec: DesignSpec,
-             clips: Sequence[Clip]) -> list[PairResult]:
+             clips: Sequence[Clip], relative_positions: bool = True) -> list[PairResult]:
     """One task in a worker: one design on some clips."""
     try:
         design = spec if isinstance(spec, Design) else Design(dict(spec))
     except DesignError as err:
         return [failed_result(key, c, f"invalid design: {err}") for c in clips]
     controller = worker_controller(checkpoint)
-    return [evaluate_pair(controller, design, c, key=key, rfc=rfc) for c in clips]
+    return [evaluate_pair(controller, design, c, key=key, rfc=rfc, relative_positions=relative_positions)
+            for c in clips]
 
 
 # ---- the store ------------------------------------------------------------------------------
@@ -387,7 +390,7 @@ class Evaluator:
             return
         if not c.scheduler and c.jobs <= 1:
             for key, spec, chunk in tasks:
-                yield from run_task(c.checkpoint, self.rfc, key, spec, chunk)
+                yield from run_task(c.checkpoint, self.rfc, key, spec, chunk, c.relative_positions)
             return
         deaths = worker_death_errors()
         left = list(tasks)
@@ -416,7 +419,8 @@ class Evaluator:
         import contextlib
         import joblib
         context, parallel, checkpoint = self._parallel()
-        calls = (joblib.delayed(run_task)(checkpoint, self.rfc, key, spec, chunk)
+        calls = (joblib.delayed(run_task)(checkpoint, self.rfc, key, spec, chunk,
+                                          self.config.relative_positions)
                  for key, spec, chunk in tasks)
         with context if context is not None else contextlib.nullcontext():
             for part in parallel(calls):

@@ -393,3 +393,33 @@ def test_batched_steps_equal_single_steps(library):
                 if want[i][2] or want[i][3]:
                     a.reset(seed=100 + i)
                     b.reset(seed=100 + i)
+
+
+def test_relative_positions_measure_errors_in_base_body_heights(library):
+    """On a body 0.8 x the base height the position term's exponent and the failure distance
+    grow by base/height (squared and linear); single and batched steps agree."""
+    from controller.env import base_height
+    from controller.vec_env import step_all
+    small = Design.default().with_values({"height": 0.8})
+    clips = [library["humanoid3d_walk"]]
+    envs = {rel: ImitationEnv(clips, design=small, config=EnvConfig(rfc="foot", relative_positions=rel))
+            for rel in (False, True)}
+    batched = ImitationEnv(clips, design=small, config=EnvConfig(rfc="foot", relative_positions=True))
+    for e in (*envs.values(), batched):
+        e.reset(seed=0, options={"start": 10})
+    k = envs[True].body.length_scale
+    assert envs[False].body.length_scale == 1.0
+    assert k == pytest.approx(base_height() / envs[True].body.humanoid.height_m)
+    assert 1.2 < k < 1.3 and 1.8 < base_height() < 1.9
+    act = np.zeros(envs[True].action_dim)
+    for _ in range(8):
+        _, _, _, _, i_abs = envs[False].step(act)
+        _, r_rel, _, _, i_rel = envs[True].step(act)
+        (_, r_b, _, _, i_b), = step_all([batched], act[None])
+        assert i_rel["distance_m"] == pytest.approx(k * i_abs["distance_m"], rel=1e-9)
+        assert math.log(i_rel["reward_terms"]["pos"]) == pytest.approx(
+            k * k * math.log(i_abs["reward_terms"]["pos"]), rel=1e-9)
+        assert i_rel["reward_terms"]["pose"] == pytest.approx(i_abs["reward_terms"]["pose"], rel=1e-12)
+        assert r_b == pytest.approx(r_rel, abs=1e-12)
+        assert i_b["distance_m"] == pytest.approx(i_rel["distance_m"], abs=1e-12)
+    assert i_abs["distance_m"] > 0.01                 # the body has drifted: the test sees errors

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bodies import FIELDS, Design, read_designs_csv
+from bodies import FIELDS, Design, build_humanoid, read_designs_csv
 from controller.source import MotionFormatError, NotMotionFile
 from fault_hooks import ExitInWorker, loky_workers
 
@@ -167,6 +167,11 @@ def test_clip_longer_than_the_window_and_designs_at_the_corners(tiny_controller,
     r = rollout(short, walk)
     assert r.pred.shape[0] == walk.n_frames and r.rewards.shape == (walk.n_frames - 1,)
     np.testing.assert_array_equal(r.rewards, rollout(controller, walk).rewards)
+    from controller.env import base_height
+    small = Design.default().with_values({"height": 0.8})
+    rel = rollout(controller, walk, design=small, relative_positions=True)
+    k = base_height() / build_humanoid(small).height_m
+    assert r.threshold_m == 0.5 and rel.threshold_m == pytest.approx(0.5 / k, rel=1e-12)
     n = len(FIELDS)
     for x in (-np.ones(n), np.ones(n)):
         result = evaluate_pair(controller, Design.from_normalized(x), walk)

@@ -45,7 +45,8 @@ def test_evaluator_scores_a_known_design_as_the_controller_evaluation_does(tiny_
     assert (walk.frames, walk.steps) == (38, WALK_STEPS)
     assert Design.from_json(json.dumps(json.loads(walk.design))) == design
     # the same numbers as the controller's own evaluation of that design
-    ref = evaluate_clip(Controller.load(tiny_controller), clips[0], design=design)
+    ref = evaluate_clip(Controller.load(tiny_controller), clips[0], design=design,
+                        relative_positions=True)            # the evaluator's default
     assert walk.success == ref.success and walk.resets == ref.resets
     assert walk.mpjpe == pytest.approx(ref.mpjpe) and walk.ret == pytest.approx(ref.ret)
     assert 0.0 < walk.episode_return <= walk.ret and walk.mpjpe > 0 and not walk.error
