@@ -10,6 +10,8 @@ reference costs ~3 KB per frame, too much to keep for hundreds of clips and bodi
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -160,11 +162,18 @@ def heading_yaw(root_xmat: np.ndarray) -> np.ndarray:
 
 def heading_frames(root_xmat: np.ndarray) -> np.ndarray:
     """(..., 3, 3) heading frames of root orientations (..., 3, 3): ``yaw_matrix(heading_yaw)``
-    without trigonometry (this runs every control step)."""
+    without trigonometry (this runs every control step; one matrix takes a scalar path, a
+    quarter of the time of the array one)."""
+    if root_xmat.ndim == 2:
+        c, s = float(root_xmat[1, 1]), -float(root_xmat[0, 1])
+        n = math.hypot(c, s)
+        c, s = (c / n, s / n) if n > 0.0 else (1.0, 0.0)
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     c, s = root_xmat[..., 1, 1], -root_xmat[..., 0, 1]
     n = np.hypot(c, s)
-    n = np.where(n == 0.0, 1.0, n)
-    c, s = c / n, s / n
+    flat = n == 0.0                      # facing straight up or down: no heading, use yaw 0
+    n = np.where(flat, 1.0, n)
+    c, s = np.where(flat, 1.0, c / n), s / n
     H = np.zeros(np.shape(c) + (3, 3))
     H[..., 0, 0], H[..., 0, 1], H[..., 1, 0], H[..., 1, 1], H[..., 2, 2] = c, -s, s, c, 1.0
     return H

@@ -64,6 +64,9 @@ def test_heading_frame_removes_yaw_only():
         assert heading_yaw(R) == pytest.approx(yaw)
         np.testing.assert_allclose(yaw_matrix(yaw), Rotation.from_euler("z", yaw).as_matrix(), atol=1e-12)
         np.testing.assert_allclose(heading_frames(R), yaw_matrix(yaw), atol=1e-12)
+        np.testing.assert_allclose(heading_frames(R[None])[0], yaw_matrix(yaw), atol=1e-12)
+    up = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])   # facing straight up
+    np.testing.assert_array_equal(heading_frames(up), heading_frames(up[None])[0])
 
 
 def test_wrong_action_shape_is_a_clear_error(walk_env):
