@@ -90,12 +90,30 @@ def from_training_state(st: dict, *, source: str = "") -> Controller:
             "hours": st["wall_seconds"] / 3600.0, "iteration": st["iteration"],
             "stage": st["stage"], "assist_at_export": stage.assist(st["stage_samples"]),
             "config": st["config"]}
+    info.update(lineage_info(st.get("lineage", []), st["samples"], info["hours"]))
     return Controller(net=net, norm=norm, env=config.env_config(rfc), info=info)
 
 
-def export_controller(training_checkpoint: str | Path, out: str | Path = SHIPPED) -> Path:
-    """Write the small shipped checkpoint (actor, statistics, config) from a training one."""
+def lineage_info(lineage: list[dict], samples: int, hours: float) -> dict:
+    """``lineage`` (the runs this one started from, oldest first: source, samples, hours) and
+    the totals over it and this run: what the controller cost from scratch."""
+    return {"lineage": list(lineage), "samples_total": int(samples + sum(r["samples"] for r in lineage)),
+            "hours_total": float(hours + sum(r["hours"] for r in lineage))}
+
+
+def lineage_of(ctrl: Controller, source: str) -> list[dict]:
+    """The lineage a run warm-started from ``ctrl`` carries: ``ctrl``'s own, then ``ctrl``."""
+    return [*ctrl.info.get("lineage", []), {"source": source, "samples": int(ctrl.info.get("samples", 0)),
+                                            "hours": float(ctrl.info.get("hours", 0.0))}]
+
+
+def export_controller(training_checkpoint: str | Path, out: str | Path = SHIPPED, *,
+                      lineage: list[dict] | None = None) -> Path:
+    """Write the small shipped checkpoint (actor, statistics, config) from a training one;
+    ``lineage`` replaces the recorded one (for runs that started before it was recorded)."""
     ctrl = Controller.load(training_checkpoint)
+    if lineage is not None:
+        ctrl.info.update(lineage_info(lineage, ctrl.info["samples"], ctrl.info["hours"]))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     ctrl.save(out)

@@ -204,6 +204,7 @@ class Trainer:
         self.wall = 0.0
         self.samples_per_stage: list[int] = [0] * len(self.stages)
         self.design_pools: list[list] = []      # each worker's recent designs (DesignPool)
+        self.lineage: list[dict] = []           # the runs a warm start continues (checkpoint.lineage_of)
         self.norm = ObsNormalizer(OBS_DIM)
         self.net = ActorCritic(OBS_DIM, action_dim(self.stages[0].rfc),
                                NetConfig(hidden=list(config.hidden), log_std=config.log_std))
@@ -228,7 +229,8 @@ class Trainer:
                 "samples_per_stage": list(self.samples_per_stage), "iteration": self.iteration,
                 "wall_seconds": self.wall, "config": asdict(self.config), "names": self.names,
                 "split": dict(self.library.split), "torch_rng": torch.get_rng_state(),
-                "design_pools": [[d.array() for d in pool] for pool in self.design_pools]}
+                "design_pools": [[d.array() for d in pool] for pool in self.design_pools],
+                "lineage": list(self.lineage)}
 
     def _load(self, st: dict) -> None:
         if st["names"] != self.names:
@@ -246,6 +248,7 @@ class Trainer:
         self.samples_per_stage = list(st["samples_per_stage"])
         self.iteration, self.wall = st["iteration"], st["wall_seconds"]
         self.design_pools = [[Design.from_array(d) for d in pool] for pool in st.get("design_pools", [])]
+        self.lineage = list(st.get("lineage", []))
         torch.set_rng_state(st["torch_rng"])
         progress = self.out / "progress.jsonl"
         if progress.exists():   # drop the lines of iterations after the checkpoint
@@ -265,8 +268,9 @@ class Trainer:
     def _warm_start(self, path: str | Path) -> None:
         """Start from a shipped controller's actor and observation statistics (the value
         function and optimiser start afresh): a new run that continues an earlier one."""
-        from controller.checkpoint import Controller
+        from controller.checkpoint import Controller, lineage_of
         ctrl = Controller.load(path)
+        self.lineage = lineage_of(ctrl, str(path))
         if ctrl.net.obs_dim != OBS_DIM:
             raise ValueError(f"{path}: observations of {ctrl.net.obs_dim} numbers, this code has {OBS_DIM}")
         net = ctrl.net if ctrl.net.act_dim == self.net.act_dim else swap_rfc_head(ctrl.net, self.net.act_dim)

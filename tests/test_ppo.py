@@ -184,6 +184,16 @@ def test_shipped_checkpoint_round_trip_and_evaluation(tmp_path):
     warm = Trainer(_short_config(tmp_path / "warm", stages="foot:1e6", hidden=[32, 32]), init=out)
     torch.testing.assert_close(warm.net.actor(torch.ones(2, OBS_DIM)), ctrl.net.actor(torch.ones(2, OBS_DIM)))
     np.testing.assert_array_equal(warm.norm.mean, ctrl.norm.mean)
+    assert ctrl.info["lineage"] == [] and ctrl.info["samples_total"] == 512
+    warm.run(max_iterations=1)                # the warm run's export counts both runs' samples
+    second = Controller.load(export_controller(warm.ckpt_path, tmp_path / "second.pt"))
+    assert [r["samples"] for r in second.info["lineage"]] == [512]
+    assert second.info["lineage"][0]["source"] == str(out)
+    assert second.info["samples_total"] == 1024
+    assert second.info["hours_total"] == pytest.approx(ctrl.info["hours"] + second.info["hours"])
+    given = [{"source": "older run", "samples": 100, "hours": 0.5}]
+    third = Controller.load(export_controller(warm.ckpt_path, tmp_path / "third.pt", lineage=given))
+    assert third.info["lineage"] == given and third.info["samples_total"] == 612
     bad = tmp_path / "bad.pt"
     bad.write_text("not a checkpoint")
     with pytest.raises(CheckpointError, match="bad.pt"):
