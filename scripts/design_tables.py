@@ -2,7 +2,8 @@
 
 Each folder's ``result.json`` holds the base and the found body on the target clips and on the
 general test split. Table 1: success and MPJPE on the targets, before -> after, and the MPJPE
-drop; Table 3: the found body's success on the test split as a fraction of the base body's
+drop (and the found MPJPE scaled to the base body's height, since a smaller body's errors
+shrink with it); Table 3: the found body's success on the test split as a fraction of the base body's
 (the issue's bar: >= 90%). The found body's height and mass are measured on its MuJoCo model.
 
     python scripts/design_tables.py out/s5/search_* [--json]
@@ -19,6 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bodies import Design, build_humanoid  # noqa: E402
+from controller.env import base_height  # noqa: E402
 
 
 def row(folder: Path) -> dict:
@@ -40,18 +42,20 @@ def row(folder: Path) -> dict:
             "base_return": search["base_objective"], "best_return": search["best_objective"],
             "test_base_success": bt, "test_best_success": ft,
             "test_kept": ft / bt if bt > 0 else float("nan"),
-            "height_m": body.height_m, "mass_kg": body.mass_kg}
+            "height_m": body.height_m, "mass_kg": body.mass_kg,
+            "best_mpjpe_base_scale": f["mpjpe"] * base_height() / body.height_m}
 
 
 def markdown(rows: list[dict]) -> str:
     out = ["| target | method | success base -> found | MPJPE base -> found (mm) | MPJPE drop | "
-           "return base -> found | test split success base -> found (kept) | found body | "
-           "steps | s |", "|---|---|---|---|---|---|---|---|---|---|"]
+           "found MPJPE at base height | return base -> found | test split success base -> found "
+           "(kept) | found body | steps | s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         clips = r["clips"]
         target = clips[0] if len(clips) == 1 else f"{len(clips)} clips ({', '.join(clips[:2])} ...)"
         out.append(f"| {target} | {r['method']} | {r['base_success']:.0%} -> {r['best_success']:.0%} | "
                    f"{r['base_mpjpe']:.1f} -> {r['best_mpjpe']:.1f} | {r['mpjpe_drop']:.0%} | "
+                   f"{r['best_mpjpe_base_scale']:.1f} | "
                    f"{r['base_return']:.1f} -> {r['best_return']:.1f} | "
                    f"{r['test_base_success']:.0%} -> {r['test_best_success']:.0%} "
                    f"({r['test_kept']:.0%}) | {r['height_m']:.2f} m, {r['mass_kg']:.1f} kg | "
