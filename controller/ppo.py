@@ -189,6 +189,8 @@ class Trainer:
         self.names = lib.names("train")
         self.spec = LibrarySpec(paths=tuple(paths), mirrored=config.mirrored, names=tuple(self.names))
         self.categories = [lib.clips[n].category for n in self.names]
+        if not config.boost > 0:
+            raise ValueError(f"boost must be > 0 (a weight on the boosted categories), got {config.boost}")
         unknown = set(config.boost_categories) - set(self.categories)
         if unknown:
             raise ValueError(f"boost_categories: {sorted(unknown)} are not categories of the training "
