@@ -19,6 +19,7 @@ end of the window (truncated).
 from __future__ import annotations
 
 import copy
+import functools
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
@@ -96,14 +97,10 @@ SHARED_BODIES = BodyCache()
 """The process's body cache, used by environments not given their own."""
 
 
-_BASE_HEIGHT: list[float] = []
-
-
+@functools.cache
 def base_height() -> float:
     """The base design's standing height, m (built once per process)."""
-    if not _BASE_HEIGHT:
-        _BASE_HEIGHT.append(SHARED_BODIES.get(Design.default()).height_m)
-    return _BASE_HEIGHT[0]
+    return SHARED_BODIES.get(Design.default()).height_m
 
 
 class _Body:

@@ -419,8 +419,8 @@ class Evaluator:
         import contextlib
         import joblib
         context, parallel, checkpoint = self._parallel()
-        calls = (joblib.delayed(run_task)(checkpoint, self.rfc, key, spec, chunk,
-                                          self.config.relative_positions)
+        relative = self.config.relative_positions
+        calls = (joblib.delayed(run_task)(checkpoint, self.rfc, key, spec, chunk, relative)
                  for key, spec, chunk in tasks)
         with context if context is not None else contextlib.nullcontext():
             for part in parallel(calls):
