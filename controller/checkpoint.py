@@ -5,7 +5,7 @@ samples and hours per stage). ``export_controller`` writes one from a training c
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -108,10 +108,17 @@ def lineage_of(ctrl: Controller, source: str) -> list[dict]:
 
 
 def export_controller(training_checkpoint: str | Path, out: str | Path = SHIPPED, *,
-                      lineage: list[dict] | None = None) -> Path:
+                      lineage: list[dict] | None = None, rfc: str | None = None) -> Path:
     """Write the small shipped checkpoint (actor, statistics, config) from a training one;
-    ``lineage`` replaces the recorded one (for runs that started before it was recorded)."""
+    ``lineage`` replaces the recorded one (for runs that started before it was recorded);
+    ``rfc`` re-heads the actor for another RFC mode, keeping the blocks the modes share (a
+    ``footroot`` policy exported as RFC-Foot: its root wrench dropped, i.e. a cap of 0)."""
     ctrl = Controller.load(training_checkpoint)
+    if rfc is not None and rfc != ctrl.rfc:
+        from controller.ppo import swap_rfc_head
+        ctrl.net = swap_rfc_head(ctrl.net, rfc, old_rfc=ctrl.rfc)
+        ctrl.info["exported_from_rfc"] = ctrl.rfc
+        ctrl.env = replace(ctrl.env, rfc=rfc)
     if lineage is not None:
         ctrl.info.update(lineage_info(lineage, ctrl.info["samples"], ctrl.info["hours"]))
     out = Path(out)

@@ -38,7 +38,7 @@ from controller.per_clip import PerClip
 from controller.pd import ACTUATED, PDServos
 from controller.reference import Reference, fitted_root, heading_frames, make_reference
 from controller.rewards import RewardWeights, get_reward
-from controller.rfc import ResidualForces, check_mode, rfc_action_dim
+from controller.rfc import FOOT_DIM, FOOT_MODES, ResidualForces, check_mode, rfc_action_dim
 
 N_JOINTS_PD = len(ACTUATED)
 _DIVERGED = np.array([mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
@@ -53,7 +53,7 @@ def action_dim(rfc: str) -> int:
 
 @dataclass
 class EnvConfig:
-    rfc: str = "foot"                    # residual forces: none, root, foot, all
+    rfc: str = "foot"                    # residual forces: none, root, foot, all, footroot
     substeps: int = 6                    # physics steps per 30 Hz control step
     window: int = 300                    # most frames per episode
     random_start: bool = True            # reference state initialisation at a random frame
@@ -158,6 +158,8 @@ class ImitationEnv(gym.Env):
         self._bodies: OrderedDict[Design, _Body] = OrderedDict()
         self.assist = 0.0
         """Strength in [0, 1] of the training guide forces (``controller.assist``); 0 = none."""
+        self.root_cap = 1.0
+        """Scale in [0, 1] of the root wrench in rfc ``footroot`` (a training curriculum)."""
         self.body: _Body | None = None
         self.ref: Reference | None = None
         self.t = 0
@@ -300,11 +302,15 @@ class ImitationEnv(gym.Env):
                 xipos=d.xipos[b.body_ids], gravity=m.opt.gravity)
         elif b.rfc.base.any():
             b.rfc.base[:] = 0.0
-        if foot_forces_set:
+        b.rfc.root_cap = self.root_cap
+        if not foot_forces_set:
+            residual = b.rfc.set_action(a[BASE_ACTION_DIM:], d, self.heading)
+        elif b.rfc.mode == "footroot":
+            b.rfc.set_root_wrench(a[BASE_ACTION_DIM + FOOT_DIM:], self.heading)
             residual = b.rfc.magnitudes
         else:
-            residual = b.rfc.set_action(a[BASE_ACTION_DIM:], d, self.heading)
-        if b.rfc.mode == "foot":              # gated by each substep's contacts
+            residual = b.rfc.magnitudes
+        if b.rfc.mode in FOOT_MODES:          # gated by each substep's contacts
             for _ in range(self.config.substeps):
                 b.rfc.apply(d)
                 mujoco.mj_step(m, d)

@@ -25,7 +25,7 @@ from controller.design_sampler import DesignDistribution
 from controller.env import BASE_ACTION_DIM, EnvConfig, action_dim
 from controller.features import OBS_DIM
 from controller.policy import ActorCritic, NetConfig, ObsNormalizer
-from controller.rfc import check_mode
+from controller.rfc import check_mode, rfc_blocks
 from controller.sampler import Batch, CollectTask, LibrarySpec, collect_parallel
 
 
@@ -35,6 +35,8 @@ class Stage:
     samples: int              # environment steps it runs for
     assist_start: float = 0.0  # guide-force strength at the stage's start (controller.assist)
     assist_end: float = 0.0    # ... and at its end, linear in between
+    cap_start: float = 1.0     # rfc footroot: the root wrench's scale at the stage's start
+    cap_end: float = 1.0       # ... and at its end, linear in between
 
     def __post_init__(self) -> None:
         check_mode(self.rfc)
@@ -43,27 +45,51 @@ class Stage:
         for a in (self.assist_start, self.assist_end):
             if not 0.0 <= a <= 1.0:
                 raise ValueError(f"assist strengths are in [0, 1], got {a}")
+        for a in (self.cap_start, self.cap_end):
+            if not 0.0 <= a <= 1.0:
+                raise ValueError(f"root caps are in [0, 1], got {a}")
+        if (self.cap_start, self.cap_end) != (1.0, 1.0) and self.rfc != "footroot":
+            raise ValueError(f"a root cap needs rfc 'footroot', this stage has {self.rfc!r}")
+
+    def _at(self, done: int, start: float, end: float) -> float:
+        f = min(max(done / self.samples, 0.0), 1.0)
+        return start + (end - start) * f
 
     def assist(self, done: int) -> float:
         """The guide-force strength after ``done`` of the stage's samples."""
-        f = min(max(done / self.samples, 0.0), 1.0)
-        return self.assist_start + (self.assist_end - self.assist_start) * f
+        return self._at(done, self.assist_start, self.assist_end)
+
+    def root_cap(self, done: int) -> float:
+        """The root wrench's scale (rfc footroot) after ``done`` of the stage's samples."""
+        return self._at(done, self.cap_start, self.cap_end)
+
+
+def _ramp(text: str, part: str) -> tuple[float, float]:
+    a, _, b = text.partition(">")
+    try:
+        return float(a), float(b) if b else float(a)
+    except ValueError:
+        raise ValueError(f"expected a number or START>END in stage {part!r}, got {text!r}") from None
 
 
 def parse_stages(text: str) -> list[Stage]:
     """``"foot:2e6:1>0,foot:8e6"`` -> RFC-Foot for 2e6 samples with guide forces annealed
-    from 1 to 0, then 8e6 samples without; ``MODE:SAMPLES[:A]`` holds the strength at A."""
+    from 1 to 0, then 8e6 samples without; ``MODE:SAMPLES[:A]`` holds the strength at A.
+    ``"footroot:3e6:cap=1>0,foot:1e6"``: foot forces with a root wrench whose scale anneals
+    from 1 to 0, then foot forces only (a field is ``assist=``, ``cap=`` or a bare assist)."""
     out = []
     for part in text.split(","):
         fields = part.strip().split(":")
-        if len(fields) not in (2, 3):
-            raise ValueError(f"a stage is MODE:SAMPLES[:ASSIST[>ASSIST_END]], got {part!r}")
-        start = end = 0.0
-        if len(fields) == 3:
-            a, _, b = fields[2].partition(">")
-            start = float(a)
-            end = float(b) if b else start
-        out.append(Stage(fields[0], int(float(fields[1])), start, end))
+        if len(fields) < 2:
+            raise ValueError(f"a stage is MODE:SAMPLES[:ASSIST[>END]][:cap=CAP[>END]], got {part!r}")
+        ramps = {"assist": (0.0, 0.0), "cap": (1.0, 1.0)}
+        for extra in fields[2:]:
+            key, eq, value = extra.partition("=")
+            key, value = (key, value) if eq else ("assist", extra)
+            if key not in ramps:
+                raise ValueError(f"unknown stage field {key!r} in {part!r} (expected assist= or cap=)")
+            ramps[key] = _ramp(value, part)
+        out.append(Stage(fields[0], int(float(fields[1])), *ramps["assist"], *ramps["cap"]))
     return out
 
 
@@ -146,18 +172,32 @@ class HardNegatives:
             h.extend(v)
 
 
-def swap_rfc_head(net: ActorCritic, new_act_dim: int) -> ActorCritic:
-    """A copy of ``net`` whose actor outputs ``new_act_dim`` numbers: the first
-    ``BASE_ACTION_DIM`` (PD targets and gains) keep their weights, the residual-force rows
-    start small as at initialisation."""
-    new = ActorCritic(net.obs_dim, new_act_dim, copy.deepcopy(net.config))
+def swap_rfc_head(net: ActorCritic, new_rfc: str, *, old_rfc: str | None = None) -> ActorCritic:
+    """A copy of ``net`` whose actor acts for rfc ``new_rfc``: the first ``BASE_ACTION_DIM``
+    rows (PD targets and gains) keep their weights, and so does every residual-force block
+    the two modes share (``rfc.rfc_blocks``: RFC-Root's wrench in ``footroot``'s last 6 rows,
+    ``footroot``'s foot forces as RFC-Foot's); the other rows start small as at
+    initialisation. ``old_rfc`` None: no block is shared."""
+    new = ActorCritic(net.obs_dim, action_dim(new_rfc), copy.deepcopy(net.config))
+    rows = [(slice(0, BASE_ACTION_DIM), slice(0, BASE_ACTION_DIM))]
+    if old_rfc is not None:
+        if net.act_dim != action_dim(old_rfc):
+            raise ValueError(f"the net acts with {net.act_dim} numbers, rfc {old_rfc!r} has {action_dim(old_rfc)}")
+        def starts(mode):
+            out, at = {}, BASE_ACTION_DIM
+            for name, n in rfc_blocks(mode):
+                out[name] = slice(at, at + n)
+                at += n
+            return out
+        old, fresh_blocks = starts(old_rfc), starts(new_rfc)
+        rows += [(old[k], fresh_blocks[k]) for k in old if k in fresh_blocks]
+    last = len(net.actor) - 1
     state = net.state_dict()
     fresh = new.state_dict()
     for k, v in state.items():
-        if k.startswith("actor.") and k == f"actor.{len(net.actor) - 1}.weight":
-            fresh[k][:BASE_ACTION_DIM] = v[:BASE_ACTION_DIM]
-        elif k.startswith("actor.") and k == f"actor.{len(net.actor) - 1}.bias":
-            fresh[k][:BASE_ACTION_DIM] = v[:BASE_ACTION_DIM]
+        if k in (f"actor.{last}.weight", f"actor.{last}.bias"):
+            for src, dst in rows:
+                fresh[k][dst] = v[src]
         elif k != "log_std":
             fresh[k] = v
     new.load_state_dict(fresh)
@@ -275,7 +315,8 @@ class Trainer:
         self.lineage = lineage_of(ctrl, str(path))
         if ctrl.net.obs_dim != OBS_DIM:
             raise ValueError(f"{path}: observations of {ctrl.net.obs_dim} numbers, this code has {OBS_DIM}")
-        net = ctrl.net if ctrl.net.act_dim == self.net.act_dim else swap_rfc_head(ctrl.net, self.net.act_dim)
+        rfc = self.stages[self.stage].rfc
+        net = ctrl.net if ctrl.rfc == rfc else swap_rfc_head(ctrl.net, rfc, old_rfc=ctrl.rfc)
         state = self.net.state_dict()
         state.update({k: v for k, v in net.state_dict().items() if k.startswith("actor.")})
         self.net.load_state_dict(state)
@@ -288,7 +329,7 @@ class Trainer:
         tmp.replace(self.ckpt_path)
 
     # ---- one iteration --------------------------------------------------------------------
-    def _tasks(self, rfc: str, assist: float = 0.0) -> list[CollectTask]:
+    def _tasks(self, rfc: str, assist: float = 0.0, root_cap: float = 1.0) -> list[CollectTask]:
         c = self.config
         weights = {k: v.detach().numpy().copy() for k, v in self.net.state_dict().items()}
         probs = self.hard.probs()
@@ -297,7 +338,7 @@ class Trainer:
                             designs=DesignDistribution(*c.design_mix), n_envs=c.envs_per_worker,
                             n_steps=c.steps_per_env, gamma=c.gamma, lam=c.lam,
                             seed=c.seed * 1_000_003 + self.iteration * 101 + w,
-                            new_design_prob=c.new_design_prob, assist=assist,
+                            new_design_prob=c.new_design_prob, assist=assist, root_cap=root_cap,
                             recent_designs=list(self.design_pools[w]) if w < len(self.design_pools) else [])
                 for w in range(c.n_workers)]
 
@@ -350,11 +391,12 @@ class Trainer:
         return out
 
     def _switch_stage(self) -> None:
-        new_dim = action_dim(self.stages[self.stage].rfc)
-        if new_dim != self.net.act_dim:
+        rfc = self.stages[self.stage].rfc
+        if action_dim(rfc) != self.net.act_dim:
+            old = [s.rfc for s in self.stages[:self.stage] if action_dim(s.rfc) == self.net.act_dim]
             with torch.random.fork_rng():       # the new head's init must not depend on history
                 torch.manual_seed(self.config.seed * 1000 + self.stage)
-                self.net = swap_rfc_head(self.net, new_dim)
+                self.net = swap_rfc_head(self.net, rfc, old_rfc=old[-1] if old else None)
             self._make_optimizers()
         print(f"stage {self.stage}: rfc {self.stages[self.stage].rfc}", flush=True)
 
@@ -376,8 +418,8 @@ class Trainer:
             if self.net.act_dim != action_dim(stage.rfc):
                 self._switch_stage()
             t0 = time.time()
-            assist = stage.assist(self.stage_samples)
-            batches = collect_parallel(self._tasks(stage.rfc, assist), n_jobs=c.n_workers,
+            assist, cap = stage.assist(self.stage_samples), stage.root_cap(self.stage_samples)
+            batches = collect_parallel(self._tasks(stage.rfc, assist, cap), n_jobs=c.n_workers,
                                        scheduler=c.scheduler)
             self.design_pools = [list(b.recent_designs) for b in batches]
             batch = Batch.concat(batches)
@@ -395,6 +437,8 @@ class Trainer:
             self.wall += dt
             stats["collect_s"], stats["update_s"] = t_collect, dt - t_collect
             stats["assist"] = assist
+            if stage.rfc == "footroot":
+                stats["root_cap"] = cap
             self._log(batch, stats, n / dt, n / max(t_collect, 1e-9), stage.rfc)
             done_iters += 1
             if time.time() - last_ckpt > 60 * c.checkpoint_minutes:
@@ -436,6 +480,9 @@ class Trainer:
                 "s_mean": round(float(self.hard.s.mean()), 3), "collect_s": round(stats["collect_s"], 1),
                 "update_s": round(stats["update_s"], 1), "assist": round(stats["assist"], 3),
                 "hours": round(self.wall / 3600, 3)}
+        if "root_cap" in stats:
+            line["root_cap"] = round(stats["root_cap"], 3)
+            line["root_bw"] = round(float(np.abs(batch.actions[:, -6:]).mean()) * stats["root_cap"], 4)
         print(json.dumps(line), flush=True)
         with open(self.out / "progress.jsonl", "a") as fh:
             fh.write(json.dumps(line) + "\n")

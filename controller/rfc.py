@@ -6,6 +6,10 @@
   point in the geom's frame (3, scaled to the geom's bounding box), a direction in the geom's
   frame (3, normalised) and a magnitude (1, body weights, negative = 0); applied only while
   that geom touches the ground, which is checked at every physics substep.
+- ``footroot``: the foot forces (first 140 numbers) plus the root wrench (last 6), the latter
+  scaled by ``root_cap`` in [0, 1]: a training curriculum from RFC-Root to RFC-Foot (the cap
+  anneals to 0 while the policy learns to do without; ``controller.ppo`` stages). Its foot
+  numbers are laid out as RFC-Foot's, so the head truncates to RFC-Foot's.
 - ``all``: a wrench on every one of the 24 bodies (the paper's oracle, RFC-All), each scaled
   by its segment's weight (``ALL_FORCE_SCALE`` times m_i*g, torque arm ``ALL_TORQUE_ARM_M``):
   a hand must not get the pelvis's force.
@@ -22,7 +26,9 @@ import numpy as np
 from bodies.skeleton import FOOT_CONTACT_GEOMS, JOINTS
 from controller.vecmath import cross
 
-RFC_MODES = ("none", "root", "foot", "all")
+RFC_MODES = ("none", "root", "foot", "all", "footroot")
+FOOT_MODES = ("foot", "footroot")
+"""Modes whose foot forces are gated by each substep's contacts."""
 FOOT_GEOMS = FOOT_CONTACT_GEOMS
 FORCES_PER_GEOM = 5
 FOOT_FORCE_DIM = 7
@@ -30,11 +36,21 @@ ALL_FORCE_SCALE = 3.0
 ALL_TORQUE_ARM_M = 0.3
 
 
+FOOT_DIM = len(FOOT_GEOMS) * FORCES_PER_GEOM * FOOT_FORCE_DIM
+
+
+def rfc_blocks(mode: str) -> list[tuple[str, int]]:
+    """The RFC part of a mode's action, in order, as named blocks of numbers: a head can carry
+    a block over between modes that share it (``controller.ppo.swap_rfc_head``)."""
+    check_mode(mode)
+    return {"none": [], "root": [("root", 6)], "foot": [("foot", FOOT_DIM)],
+            "all": [("all", 6 * len(JOINTS))],
+            "footroot": [("foot", FOOT_DIM), ("root", 6)]}[mode]
+
+
 def rfc_action_dim(mode: str) -> int:
     """Action numbers the RFC mode adds."""
-    check_mode(mode)
-    return {"none": 0, "root": 6, "foot": len(FOOT_GEOMS) * FORCES_PER_GEOM * FOOT_FORCE_DIM,
-            "all": 6 * len(JOINTS)}[mode]
+    return sum(n for _, n in rfc_blocks(mode))
 
 
 def check_mode(mode: str) -> None:
@@ -92,7 +108,12 @@ class ResidualForces:
         self._sensor_adr = self._contact_sensors(model)
         self._last_touching: tuple[bool, ...] | None = None
         self._foot_wrench = np.zeros((len(self.foot_geoms), 6))
+        self._foot_magnitudes = np.zeros(0)
         self._wrench = np.zeros((model.nbody, 6))
+        self._root_wrench = np.zeros((model.nbody, 6))    # footroot: the capped root wrench
+        self._background = np.zeros((model.nbody, 6))     # foot modes: base + root wrench
+        self.root_cap = 1.0
+        """``footroot`` only: the root wrench's scale in [0, 1] (the curriculum's cap)."""
         self.base = np.zeros((model.nbody, 6))
         """Wrenches (world frame, at each body's COM) added under the residual forces every
         substep: the environment's training assist (``controller.assist``); zero otherwise."""
@@ -124,29 +145,45 @@ class ResidualForces:
             self._wrench[ids, 3:] += (w[:, 3:] @ heading.T) * self.weight_n
             self.magnitudes = w.ravel()
         else:
-            w, mag = foot_wrenches([self], a[None], [data])
+            w, mag = foot_wrenches([self], a[None, :FOOT_DIM], [data])
             self.set_foot_wrench(w[0], mag[0])
+            if self.mode == "footroot":
+                self.set_root_wrench(a[FOOT_DIM:], heading)
         return self.magnitudes
 
     def set_foot_wrench(self, wrench: np.ndarray, magnitudes: np.ndarray) -> None:
         """Take this step's foot wrenches ((4, 6) world frame at the foot bodies' COMs, from
         ``foot_wrenches``) and their force magnitudes (20,), body weights."""
         self._foot_wrench[:] = wrench
-        self.magnitudes = magnitudes
+        self._foot_magnitudes = self.magnitudes = magnitudes
         self._last_touching = None          # new forces: write them at the next substep
+
+    def set_root_wrench(self, action: np.ndarray, heading: np.ndarray) -> None:
+        """``footroot``: take the root wrench's 6 numbers in [-1, 1] (heading frame, body
+        weights; torque x 1 m), scaled by ``root_cap``; call after ``set_foot_wrench``. The
+        magnitudes become the foot forces' 20 and the capped wrench's 6."""
+        if self.mode != "footroot":
+            raise ValueError(f"a root wrench beside foot forces needs rfc 'footroot', not {self.mode!r}")
+        w = np.asarray(action, dtype=np.float64) * self.root_cap
+        root = self.body_ids[0]
+        self._root_wrench[root, :3] = (heading @ w[:3]) * self.weight_n
+        self._root_wrench[root, 3:] = (heading @ w[3:]) * self.weight_n
+        self.magnitudes = np.concatenate([self._foot_magnitudes, w])
+        self._last_touching = None
 
     def apply(self, data: mujoco.MjData) -> None:
         """Write this substep's ``xfrc_applied``. Foot forces are gated by ``data``'s contacts,
         i.e. those MuJoCo found at the start of the previous substep (``mj_step`` keeps them):
         one substep (1/180 s) late, which spares splitting every step into ``mj_step1`` and
         ``mj_step2``."""
-        if self.mode == "foot":
+        if self.mode in FOOT_MODES:
             touching = self.touching(data)
             if touching != self._last_touching:
                 if self._last_touching is None:
-                    data.xfrc_applied[:] = self.base
+                    np.add(self.base, self._root_wrench, out=self._background)
+                    data.xfrc_applied[:] = self._background
                 feet = self.foot_bodies
-                data.xfrc_applied[feet] = self.base[feet] + self._foot_wrench * np.array(touching)[:, None]
+                data.xfrc_applied[feet] = self._background[feet] + self._foot_wrench * np.array(touching)[:, None]
                 self._last_touching = touching
         else:
             data.xfrc_applied[:] = self._wrench

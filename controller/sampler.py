@@ -46,6 +46,7 @@ class CollectTask:
     seed: int = 0
     new_design_prob: float = 0.25        # an episode builds a new body, else reuses a recent one
     assist: float = 0.0                  # strength of the training guide forces (controller.assist)
+    root_cap: float = 1.0                # scale of the root wrench in rfc footroot
     recent_designs: list = field(default_factory=list)  # the worker's design pool to start from
 
 
@@ -193,6 +194,7 @@ def collect(task: CollectTask) -> Batch:
         env.design_sampler = pool
         env.clip_sampler = clip_sampler
         env.assist = task.assist
+        env.root_cap = task.root_cap
     E, T, D, A = len(envs), task.n_steps, net.obs_dim, net.act_dim
     std = float(np.exp(task.policy["net"]["log_std"]))
     obs_buf = np.zeros((T, E, D), np.float32)

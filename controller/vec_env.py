@@ -15,7 +15,7 @@ from controller.clip import CONTROL_FPS
 from controller.env import BASE_ACTION_DIM, ImitationEnv
 from controller.features import observation
 from controller.reference import heading_frames
-from controller.rfc import foot_wrenches
+from controller.rfc import FOOT_DIM, FOOT_MODES, foot_wrenches
 
 
 def step_all(envs: Sequence[ImitationEnv], actions: np.ndarray) -> list[tuple]:
@@ -25,10 +25,10 @@ def step_all(envs: Sequence[ImitationEnv], actions: np.ndarray) -> list[tuple]:
         raise ValueError(f"{len(envs)} environments but {len(actions)} actions")
     actions = np.asarray(actions, dtype=np.float64)
     foot = [i for i, env in enumerate(envs)
-            if env.body is not None and env.body.rfc.mode == "foot" and env.ref is not None]
+            if env.body is not None and env.body.rfc.mode in FOOT_MODES and env.ref is not None]
     if foot and actions.ndim == 2 and actions.shape[1] == envs[foot[0]].action_dim:
         rfcs = [envs[i].body.rfc for i in foot]
-        a = np.minimum(np.maximum(actions[foot, BASE_ACTION_DIM:], -1.0), 1.0)
+        a = np.minimum(np.maximum(actions[foot, BASE_ACTION_DIM:BASE_ACTION_DIM + FOOT_DIM], -1.0), 1.0)
         wrench, magnitude = foot_wrenches(rfcs, a, [envs[i].body.data for i in foot])
         for rfc, w, mag in zip(rfcs, wrench, magnitude):
             rfc.set_foot_wrench(w, mag)

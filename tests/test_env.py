@@ -37,7 +37,7 @@ def test_layouts():
     assert OBS_DIM == sum(n for _, n in OBS_LAYOUT) == 843
     s = obs_slices()
     assert s["design"].stop == OBS_DIM and s["design"].stop - s["design"].start == 121
-    assert [action_dim(m) for m in ("none", "root", "foot", "all")] == [115, 121, 255, 259]
+    assert [action_dim(m) for m in ("none", "root", "foot", "all", "footroot")] == [115, 121, 255, 259, 261]
     assert rfc_action_dim("foot") == 4 * 5 * 7
     with pytest.raises(ValueError, match="rfc mode must be one of"):
         EnvConfig(rfc="hands")
@@ -375,11 +375,12 @@ def test_batched_steps_equal_single_steps(library):
     """controller.vec_env.step_all (features and rewards batched) against ImitationEnv.step."""
     from controller.vec_env import step_all
     clips = [library["humanoid3d_walk"], library["humanoid3d_cartwheel"], library["humanoid3d_run"]]
-    for mode in ("foot", "all"):
+    for mode in ("foot", "all", "footroot"):
         single = [ImitationEnv(clips, config=EnvConfig(rfc=mode)) for _ in range(3)]
         batch = [ImitationEnv(clips, config=EnvConfig(rfc=mode)) for _ in range(3)]
         for k, (a, b) in enumerate(zip(single, batch)):
             a.assist = b.assist = 0.5 * k
+            a.root_cap = b.root_cap = 1.0 - 0.4 * k
             oa, _ = a.reset(seed=k)
             ob, _ = b.reset(seed=k)
             np.testing.assert_array_equal(oa, ob)
@@ -426,3 +427,35 @@ def test_relative_positions_measure_errors_in_base_body_heights(library):
         assert r_b == pytest.approx(r_rel, abs=1e-12)
         assert i_b["distance_m"] == pytest.approx(i_rel["distance_m"], abs=1e-12)
     assert i_abs["distance_m"] > 0.01                 # the body has drifted: the test sees errors
+
+
+def test_footroot_is_foot_forces_plus_a_capped_root_wrench(library):
+    """rfc footroot: its first 140 RFC numbers act as RFC-Foot's, its last 6 as RFC-Root's
+    wrench times ``root_cap``; at cap 0 it steps exactly as RFC-Foot."""
+    clip = library["humanoid3d_walk"]
+    rng = np.random.default_rng(3)
+    act = rng.uniform(-1.0, 1.0, action_dim("footroot"))
+    foot_act = act[:action_dim("foot")]
+    root_act = np.concatenate([act[:BASE_ACTION_DIM], act[-6:]])
+    envs = {m: ImitationEnv([clip], config=EnvConfig(rfc=m, random_start=False)) for m in ("foot", "root")}
+    fr = {cap: ImitationEnv([clip], config=EnvConfig(rfc="footroot", random_start=False)) for cap in (0.0, 0.5)}
+    for e in [*envs.values(), *fr.values()]:
+        e.reset(options={"start": 10})
+    for cap, e in fr.items():
+        e.root_cap = cap
+    o_foot = envs["foot"].step(foot_act)
+    o0 = fr[0.0].step(act)
+    np.testing.assert_array_equal(o0[0], o_foot[0])
+    np.testing.assert_array_equal(fr[0.0].body.rfc.magnitudes[:20], envs["foot"].body.rfc.magnitudes)
+    assert np.all(fr[0.0].body.rfc.magnitudes[20:] == 0.0)
+    H = fr[0.5].heading.copy()      # the wrench is given in the heading frame of the step's start
+    fr[0.5].step(act)
+    np.testing.assert_allclose(fr[0.5].body.rfc.magnitudes[20:], 0.5 * act[-6:])
+    # the root wrench sits in the background of every substep, the foot forces on top
+    rfc = fr[0.5].body.rfc
+    pelvis = rfc.body_ids[0]
+    np.testing.assert_allclose(rfc._root_wrench[pelvis, :3], H @ (0.5 * act[-6:-3]) * rfc.weight_n)
+    d = fr[0.5].body.data
+    np.testing.assert_allclose(d.xfrc_applied[pelvis], rfc._root_wrench[pelvis])
+    with pytest.raises(ValueError, match="footroot"):
+        envs["foot"].body.rfc.set_root_wrench(np.zeros(6), np.eye(3))

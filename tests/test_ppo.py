@@ -78,11 +78,39 @@ def test_stages_and_head_swap():
     with pytest.raises(ValueError, match="assist strengths"):
         parse_stages("foot:100:2")
     net = ActorCritic(OBS_DIM, action_dim("all"), NetConfig(hidden=[32, 16]))
-    new = swap_rfc_head(net, action_dim("foot"))
+    new = swap_rfc_head(net, "foot", old_rfc="all")
     x = torch.randn(4, OBS_DIM)
     torch.testing.assert_close(new.actor(x)[:, :BASE_ACTION_DIM], net.actor(x)[:, :BASE_ACTION_DIM])
     torch.testing.assert_close(new.value(x), net.value(x))
     assert new.act_dim == 255
+    with pytest.raises(ValueError, match="acts with"):
+        swap_rfc_head(net, "foot", old_rfc="root")
+
+
+def test_root_to_foot_curriculum_carries_the_shared_blocks():
+    """RFC-Root -> footroot keeps the root wrench's rows (now last); footroot -> RFC-Foot keeps
+    the foot forces' rows; the cap ramps linearly and only footroot takes one."""
+    st = parse_stages("footroot:100:cap=1>0, foot:50")
+    assert [st[0].root_cap(k) for k in (0, 25, 100, 200)] == [1.0, 0.75, 0.0, 0.0]
+    assert st[1].root_cap(10) == 1.0 and st[1].assist(10) == 0.0
+    st = parse_stages("footroot:100:0.5>0:cap=0.5")
+    assert (st[0].assist(50), st[0].root_cap(50)) == (0.25, 0.5)
+    with pytest.raises(ValueError, match="needs rfc 'footroot'"):
+        parse_stages("foot:100:cap=1>0")
+    with pytest.raises(ValueError, match="unknown stage field"):
+        parse_stages("footroot:100:cop=1")
+    with pytest.raises(ValueError, match="root caps"):
+        parse_stages("footroot:100:cap=2")
+    torch.manual_seed(0)
+    root = ActorCritic(OBS_DIM, action_dim("root"), NetConfig(hidden=[32, 16]))
+    x = torch.randn(4, OBS_DIM)
+    fr = swap_rfc_head(root, "footroot", old_rfc="root")
+    torch.testing.assert_close(fr.actor(x)[:, -6:], root.actor(x)[:, -6:])
+    torch.testing.assert_close(fr.actor(x)[:, :BASE_ACTION_DIM], root.actor(x)[:, :BASE_ACTION_DIM])
+    foot = swap_rfc_head(fr, "foot", old_rfc="footroot")
+    torch.testing.assert_close(foot.actor(x), fr.actor(x)[:, :-6])
+    fresh = swap_rfc_head(root, "footroot")       # no shared block without the old mode
+    assert not torch.allclose(fresh.actor(x)[:, -6:], root.actor(x)[:, -6:])
 
 
 def test_obs_normalizer_matches_numpy():
