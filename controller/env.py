@@ -159,7 +159,7 @@ class ImitationEnv(gym.Env):
         self.assist = 0.0
         """Strength in [0, 1] of the training guide forces (``controller.assist``); 0 = none."""
         self.root_cap = 1.0
-        """Scale in [0, 1] of the root wrench in rfc ``footroot`` (a training curriculum)."""
+        """Limit (body weights) of the root wrench in rfc ``footroot`` (a training curriculum)."""
         self.body: _Body | None = None
         self.ref: Reference | None = None
         self.t = 0

@@ -35,7 +35,7 @@ class Stage:
     samples: int              # environment steps it runs for
     assist_start: float = 0.0  # guide-force strength at the stage's start (controller.assist)
     assist_end: float = 0.0    # ... and at its end, linear in between
-    cap_start: float = 1.0     # rfc footroot: the root wrench's scale at the stage's start
+    cap_start: float = 1.0     # rfc footroot: the root wrench's limit (body weights) at the stage's start
     cap_end: float = 1.0       # ... and at its end, linear in between
 
     def __post_init__(self) -> None:
@@ -60,7 +60,7 @@ class Stage:
         return self._at(done, self.assist_start, self.assist_end)
 
     def root_cap(self, done: int) -> float:
-        """The root wrench's scale (rfc footroot) after ``done`` of the stage's samples."""
+        """The root wrench's limit (rfc footroot, body weights) after ``done`` of the stage's samples."""
         return self._at(done, self.cap_start, self.cap_end)
 
 
@@ -75,8 +75,8 @@ def _ramp(text: str, part: str) -> tuple[float, float]:
 def parse_stages(text: str) -> list[Stage]:
     """``"foot:2e6:1>0,foot:8e6"`` -> RFC-Foot for 2e6 samples with guide forces annealed
     from 1 to 0, then 8e6 samples without; ``MODE:SAMPLES[:A]`` holds the strength at A.
-    ``"footroot:3e6:cap=1>0,foot:1e6"``: foot forces with a root wrench whose scale anneals
-    from 1 to 0, then foot forces only (a field is ``assist=``, ``cap=`` or a bare assist)."""
+    ``"footroot:3e6:cap=0.2>0,foot:1e6"``: foot forces with a root wrench whose limit anneals
+    from 0.2 body weights to 0, then foot forces only (a field is ``assist=``, ``cap=`` or a bare assist)."""
     out = []
     for part in text.split(","):
         fields = part.strip().split(":")
@@ -482,7 +482,8 @@ class Trainer:
                 "hours": round(self.wall / 3600, 3)}
         if "root_cap" in stats:
             line["root_cap"] = round(stats["root_cap"], 3)
-            line["root_bw"] = round(float(np.abs(batch.actions[:, -6:]).mean()) * stats["root_cap"], 4)
+            cap = stats["root_cap"]
+            line["root_bw"] = round(float(np.abs(np.clip(batch.actions[:, -6:], -cap, cap)).mean()), 4)
         print(json.dumps(line), flush=True)
         with open(self.out / "progress.jsonl", "a") as fh:
             fh.write(json.dumps(line) + "\n")

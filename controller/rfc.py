@@ -6,10 +6,13 @@
   point in the geom's frame (3, scaled to the geom's bounding box), a direction in the geom's
   frame (3, normalised) and a magnitude (1, body weights, negative = 0); applied only while
   that geom touches the ground, which is checked at every physics substep.
-- ``footroot``: the foot forces (first 140 numbers) plus the root wrench (last 6), the latter
-  scaled by ``root_cap`` in [0, 1]: a training curriculum from RFC-Root to RFC-Foot (the cap
-  anneals to 0 while the policy learns to do without; ``controller.ppo`` stages). Its foot
-  numbers are laid out as RFC-Foot's, so the head truncates to RFC-Foot's.
+- ``footroot``: the foot forces (first 140 numbers) plus the root wrench (last 6), each of
+  the latter's numbers clipped to +-``root_cap`` body weights: a training curriculum from
+  RFC-Root to RFC-Foot (the cap anneals to 0 while the policy learns to do without;
+  ``controller.ppo`` stages). A clip, not a scale, so the wrenches the policy already uses keep
+  their meaning until the cap reaches them (RFC-Root's policy pushes ~0.03-0.07 body weights,
+  99% of the time below 0.3). Its foot numbers are laid out as RFC-Foot's, so the head
+  truncates to RFC-Foot's.
 - ``all``: a wrench on every one of the 24 bodies (the paper's oracle, RFC-All), each scaled
   by its segment's weight (``ALL_FORCE_SCALE`` times m_i*g, torque arm ``ALL_TORQUE_ARM_M``):
   a hand must not get the pelvis's force.
@@ -72,19 +75,28 @@ def foot_wrenches(rfcs: "list[ResidualForces]", actions: np.ndarray,
     wrench = np.zeros((E, len(FOOT_GEOMS), 6))
     if not magnitude.any():
         return wrench, magnitude.reshape(E, -1)
-    center = np.stack([r.aabb_center for r in rfcs])[:, :, None]
-    half = np.stack([r.aabb_half for r in rfcs])[:, :, None]
-    weight = np.array([r.weight_n for r in rfcs])[:, None, None]
+    if E == 1:              # one environment (ImitationEnv.step): no stacking of lists
+        r, dt = rfcs[0], datas[0]
+        center, half = r.aabb_center[None, :, None], r.aabb_half[None, :, None]
+        weight = r.weight_n
+        R = dt.geom_xmat[r.foot_geoms].reshape(1, -1, 3, 3)
+        offset = (dt.geom_xpos[r.foot_geoms] - dt.xipos[r.foot_bodies])[None]
+    else:
+        center = np.stack([r.aabb_center for r in rfcs])[:, :, None]
+        half = np.stack([r.aabb_half for r in rfcs])[:, :, None]
+        weight = np.array([r.weight_n for r in rfcs])[:, None, None]
+        R = np.stack([dt.geom_xmat[r.foot_geoms] for r, dt in zip(rfcs, datas)]).reshape(E, -1, 3, 3)
+        offset = np.stack([dt.geom_xpos[r.foot_geoms] - dt.xipos[r.foot_bodies]
+                           for r, dt in zip(rfcs, datas)])
     point = center + f[..., :3] * half                  # geom frames, a in [-1, 1] of the box
     d = f[..., 3:6]
     scale = magnitude * weight / np.sqrt(np.maximum((d * d).sum(axis=-1), 1e-12))
     force = d * scale[..., None]                        # (E, 4, 5, 3) N, geom frames
     # sum in each geom's frame, then rotate once: R p x R f = R (p x f)
-    local = np.stack([force.sum(axis=2), cross(point, force).sum(axis=2)], axis=-1)   # (E, 4, 3, 2)
-    R = np.stack([dt.geom_xmat[r.foot_geoms] for r, dt in zip(rfcs, datas)]).reshape(E, -1, 3, 3)
+    local = np.empty((E, len(FOOT_GEOMS), 3, 2))
+    local[..., 0] = force.sum(axis=2)
+    local[..., 1] = cross(point, force).sum(axis=2)
     world = R @ local
-    offset = np.stack([dt.geom_xpos[r.foot_geoms] - dt.xipos[r.foot_bodies]
-                       for r, dt in zip(rfcs, datas)])
     wrench[..., :3] = world[..., 0]
     wrench[..., 3:] = world[..., 1] + cross(offset, world[..., 0])
     return wrench, magnitude.reshape(E, -1)
@@ -113,7 +125,7 @@ class ResidualForces:
         self._root_wrench = np.zeros((model.nbody, 6))    # footroot: the capped root wrench
         self._background = np.zeros((model.nbody, 6))     # foot modes: base + root wrench
         self.root_cap = 1.0
-        """``footroot`` only: the root wrench's scale in [0, 1] (the curriculum's cap)."""
+        """``footroot`` only: the root wrench's limit (body weights; torque x 1 m), the curriculum's cap."""
         self.base = np.zeros((model.nbody, 6))
         """Wrenches (world frame, at each body's COM) added under the residual forces every
         substep: the environment's training assist (``controller.assist``); zero otherwise."""
@@ -160,11 +172,12 @@ class ResidualForces:
 
     def set_root_wrench(self, action: np.ndarray, heading: np.ndarray) -> None:
         """``footroot``: take the root wrench's 6 numbers in [-1, 1] (heading frame, body
-        weights; torque x 1 m), scaled by ``root_cap``; call after ``set_foot_wrench``. The
-        magnitudes become the foot forces' 20 and the capped wrench's 6."""
+        weights; torque x 1 m), each clipped to +-``root_cap``; call after ``set_foot_wrench``.
+        The magnitudes become the foot forces' 20 and the capped wrench's 6."""
         if self.mode != "footroot":
             raise ValueError(f"a root wrench beside foot forces needs rfc 'footroot', not {self.mode!r}")
-        w = np.asarray(action, dtype=np.float64) * self.root_cap
+        cap = self.root_cap
+        w = np.minimum(np.maximum(np.asarray(action, dtype=np.float64), -cap), cap)
         root = self.body_ids[0]
         self._root_wrench[root, :3] = (heading @ w[:3]) * self.weight_n
         self._root_wrench[root, 3:] = (heading @ w[3:]) * self.weight_n

@@ -46,7 +46,7 @@ class CollectTask:
     seed: int = 0
     new_design_prob: float = 0.25        # an episode builds a new body, else reuses a recent one
     assist: float = 0.0                  # strength of the training guide forces (controller.assist)
-    root_cap: float = 1.0                # scale of the root wrench in rfc footroot
+    root_cap: float = 1.0                # limit of the root wrench in rfc footroot (body weights)
     recent_designs: list = field(default_factory=list)  # the worker's design pool to start from
 
 

@@ -431,10 +431,11 @@ def test_relative_positions_measure_errors_in_base_body_heights(library):
 
 def test_footroot_is_foot_forces_plus_a_capped_root_wrench(library):
     """rfc footroot: its first 140 RFC numbers act as RFC-Foot's, its last 6 as RFC-Root's
-    wrench times ``root_cap``; at cap 0 it steps exactly as RFC-Foot."""
+    wrench clipped to +-``root_cap``; at cap 0 it steps exactly as RFC-Foot."""
     clip = library["humanoid3d_walk"]
     rng = np.random.default_rng(3)
     act = rng.uniform(-1.0, 1.0, action_dim("footroot"))
+    act[-6:] = [0.9, -0.2, 0.05, -0.7, 0.3, -0.45]    # some past the 0.5 cap, some inside
     foot_act = act[:action_dim("foot")]
     root_act = np.concatenate([act[:BASE_ACTION_DIM], act[-6:]])
     envs = {m: ImitationEnv([clip], config=EnvConfig(rfc=m, random_start=False)) for m in ("foot", "root")}
@@ -450,11 +451,12 @@ def test_footroot_is_foot_forces_plus_a_capped_root_wrench(library):
     assert np.all(fr[0.0].body.rfc.magnitudes[20:] == 0.0)
     H = fr[0.5].heading.copy()      # the wrench is given in the heading frame of the step's start
     fr[0.5].step(act)
-    np.testing.assert_allclose(fr[0.5].body.rfc.magnitudes[20:], 0.5 * act[-6:])
+    capped = np.clip(act[-6:], -0.5, 0.5)
+    np.testing.assert_allclose(fr[0.5].body.rfc.magnitudes[20:], capped)
     # the root wrench sits in the background of every substep, the foot forces on top
     rfc = fr[0.5].body.rfc
     pelvis = rfc.body_ids[0]
-    np.testing.assert_allclose(rfc._root_wrench[pelvis, :3], H @ (0.5 * act[-6:-3]) * rfc.weight_n)
+    np.testing.assert_allclose(rfc._root_wrench[pelvis, :3], H @ capped[:3] * rfc.weight_n)
     d = fr[0.5].body.data
     np.testing.assert_allclose(d.xfrc_applied[pelvis], rfc._root_wrench[pelvis])
     with pytest.raises(ValueError, match="footroot"):
