@@ -234,6 +234,31 @@ def _test_split(info: dict, limit: int | None) -> list:
     return [library[n] for n in names[:limit]]
 
 
+KEEP_CATEGORIES = ("walk", "run")
+
+
+def _keep_clips(info: dict, args: argparse.Namespace, targets: Sequence = ()) -> list:
+    """With ``--keep-weight`` > 0: the ``--keep-clips`` shortest training-split clips of the
+    categories walk and run (unmirrored; half walks, half runs, ties by name), the general
+    motion a found body should still do (targets left out). The test split stays for
+    measuring that (Table 3)."""
+    if args.keep_weight <= 0:
+        return []
+    if args.keep_clips < 1:
+        raise ValueError(f"--keep-clips must be >= 1 with --keep-weight, got {args.keep_clips}")
+    split = info.get("split") or {}
+    library = _search_library(info, None)
+    per_cat = []
+    for cat in KEEP_CATEGORIES:
+        clips = [c for c in library.category(cat) if not c.mirrored and split.get(c.name) == "train"
+                 and c.name not in {t.name for t in targets}]
+        per_cat.append(sorted(clips, key=lambda c: (c.n_frames, c.name)))
+    picked = [c for k in range(args.keep_clips) for c in per_cat[k % 2][k // 2:k // 2 + 1]]
+    if not picked:
+        raise ValueError("--keep-weight: the checkpoint's training split has no walk or run clips")
+    return picked
+
+
 def _clip_specs(specs: Sequence[str], library_getter) -> list:
     """Clips from names (looked up in the library) and paths (files or folders, imported)."""
     from controller.library import import_paths
@@ -320,11 +345,12 @@ def _method_config(args: argparse.Namespace, method: str, seed: int):
     from evo_design.design_ppo import PpoConfig
     if method == "cma":
         return CmaConfig(budget=args.budget, sigma0=args.sigma0, popsize=args.popsize,
-                         symmetric=args.symmetric, seed=seed, objective=args.objective)
+                         symmetric=args.symmetric, seed=seed, objective=args.objective,
+                         keep_weight=args.keep_weight)
     if method == "ppo":
         return PpoConfig(budget=args.budget, batch_size=args.popsize or PpoConfig.batch_size,
                          sigma0=args.sigma0, symmetric=args.symmetric, seed=seed,
-                         objective=args.objective)
+                         objective=args.objective, keep_weight=args.keep_weight)
     raise ValueError(f"method must be one of {tuple(_STATE_FILES)}, got {method!r}")
 
 
@@ -345,7 +371,7 @@ def _state_path(out: Path, method: str, resume: bool, *, quiet: bool = False) ->
 
 
 def _run_search(method: str, targets: list, config, *, evaluator, state_path: Path, resume: bool,
-                history_csv: Path, progress: bool, desc: str):
+                history_csv: Path, progress: bool, desc: str, keep: Sequence = ()):
     """One search (``cma_search`` or ``ppo_search``) with a progress bar over the budget;
     DIR/history.csv every 10 generations and at the end."""
     from tqdm import tqdm
@@ -367,7 +393,7 @@ def _run_search(method: str, targets: list, config, *, evaluator, state_path: Pa
 
     try:
         result = search(targets, evaluator=evaluator, config=config, state_path=state_path,
-                        resume=resume, on_start=bar.update, on_result=on_result,
+                        resume=resume, keep_clips=keep, on_start=bar.update, on_result=on_result,
                         on_generation=on_generation)
     finally:
         bar.close()
@@ -407,12 +433,15 @@ def cmd_search(args: argparse.Namespace) -> int:
         if not targets:
             raise ValueError("no target clips")
         tests = _test_split(info, args.test_clips)
+        keep = _keep_clips(info, args, targets)
         print(f"searching ({_METHOD_NAMES[method]}) for a body for {len(targets)} clip(s): "
               f"{', '.join(c.name for c in targets[:6])}{' ...' if len(targets) > 6 else ''}; "
-              f"budget {config.budget} control steps", file=sys.stderr)
+              f"budget {config.budget} control steps"
+              + (f"; keeping {', '.join(c.name for c in keep)} (weight {config.keep_weight})"
+                 if keep else ""), file=sys.stderr)
         result = _run_search(method, targets, config, evaluator=ev, state_path=state_path,
                              resume=args.resume, history_csv=out / "history.csv",
-                             progress=not args.no_progress, desc=method)
+                             progress=not args.no_progress, desc=method, keep=keep)
         print(f"search done: {result.stop}; {result.steps} control steps, {len(result.history)} "
               f"designs, {result.generations} generations; return {result.base_objective:.3f} "
               f"(base) -> {result.best_objective:.3f} (found)", file=sys.stderr)
@@ -452,7 +481,8 @@ def cmd_search(args: argparse.Namespace) -> int:
                    "stop": result.stop, "search_seconds": result.seconds,
                    "base_objective": result.base_objective, "best_objective": result.best_objective,
                    "checkpoint": str(args.checkpoint),
-                   "test_clips": [c.name for c in tests], "config": asdict(config)}
+                   "test_clips": [c.name for c in tests], "keep_clips": [c.name for c in keep],
+                   "keep_weight": config.keep_weight, "config": asdict(config)}
     document = {**report, "search": search_info, "best_design": result.best.as_flat()}
     if method == "ppo":
         document["policy_mean_design"] = result.mean_design.as_flat()
@@ -491,6 +521,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     ev_config = _evaluator_config(args)
     with Evaluator(ev_config) as ev:
         targets = _target_clips(args, ev.controller_info)
+        keep = _keep_clips(ev.controller_info, args, targets)
     if not targets:
         raise ValueError("no target clips")
     print(f"comparing {', '.join(compare.METHODS)} on {len(targets)} clip(s): "
@@ -505,7 +536,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
             result = _run_search(method, targets, configs[run], evaluator=ev,
                                  state_path=states[run], resume=args.resume,
                                  history_csv=folder / "history.csv",
-                                 progress=not args.no_progress, desc=f"{method} seed {seed}")
+                                 progress=not args.no_progress, desc=f"{method} seed {seed}",
+                                 keep=keep)
         result.best.save(folder / "best_design.json")
         if method == "ppo":
             _write_updates_csv(folder / "ppo_updates.csv", result.updates)
@@ -523,6 +555,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
               f"run; mean ± std over seeds 0..{args.seeds - 1}")
     document = {"clips": [c.name for c in targets], "budget": args.budget, "seeds": args.seeds,
                 "objective": args.objective, "symmetric": args.symmetric,
+                "keep_clips": [c.name for c in keep], "keep_weight": args.keep_weight,
                 "checkpoint": str(args.checkpoint), "base_return": base, "summary": summary,
                 "runs": rows, "seconds": time.perf_counter() - t0}
     out.mkdir(parents=True, exist_ok=True)
@@ -801,6 +834,13 @@ def build_parser() -> argparse.ArgumentParser:
     search.add_argument("--test-clips", type=int, default=None, metavar="N",
                         help="evaluate base and found body on only the first N clips of the "
                              "test split (unset: all; 0: none)")
+    search.add_argument("--keep-weight", type=float, default=0.0, metavar="W",
+                        help="add W x the return on general motion (--keep-clips walk and run "
+                             "clips of the training split) to the objective, so the found body "
+                             "still walks and runs (0: the targets only, the paper's)")
+    search.add_argument("--keep-clips", type=int, default=4, metavar="N",
+                        help="with --keep-weight: the N shortest training walks and runs, "
+                             "alternating (each design costs their frames too)")
     search.add_argument("--no-progress", action="store_true", help="no progress bar")
     _compute_options(search)
     search.set_defaults(func=cmd_search)
@@ -827,6 +867,13 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--symmetric", action="store_true", help="search the symmetric half")
     cmp.add_argument("--objective", choices=("episode", "clip"), default="episode",
                      help="a clip's return: until its first failure, or over the whole clip")
+    cmp.add_argument("--keep-weight", type=float, default=0.0, metavar="W",
+                     help="add W x the return on general motion (--keep-clips walk and run "
+                          "clips of the training split) to the objective, so the found body "
+                          "still walks and runs (0: the targets only, the paper's)")
+    cmp.add_argument("--keep-clips", type=int, default=4, metavar="N",
+                     help="with --keep-weight: the N shortest training walks and runs, "
+                          "alternating (each design costs their frames too)")
     cmp.add_argument("--no-progress", action="store_true", help="no progress bars")
     _compute_options(cmp)
     cmp.set_defaults(func=cmd_compare, clips=None)

@@ -3,7 +3,10 @@
 The search starts from the base body (x0 = ``Design.default().normalized()``), samples each
 generation with ``cma`` (bounds [-1, 1], so every candidate is a valid design), scores every
 candidate with the frozen controller on the target clips (``evo_design.evaluator``) and
-maximises the imitation return summed over them (``cma`` minimises its negative). The budget
+maximises the imitation return summed over them (``cma`` minimises its negative), plus, with
+``keep_weight`` > 0, that weight times the return on ``keep_clips`` (general motion, e.g. the
+training split's walks and runs: a body that still walks, the paper's Table 3 check, made part
+of the objective instead of only measured after). The budget
 is counted in simulated control steps (a pair costs the clip's frames - 1; the base design's
 evaluation counts too); the search stops before a generation that would pass it.
 
@@ -19,7 +22,7 @@ import os
 import pickle
 import time
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -46,10 +49,12 @@ class CmaConfig:
     symmetric: bool = False        # search the symmetric half (every R_ field tied to its L_ twin)
     seed: int = 0                  # seeds cma's sampling (cma seeds numpy's global generator)
     objective: str = "episode"     # a pair's return: evaluator.OBJECTIVES
+    keep_weight: float = 0.0       # weight of the keep clips' return beside the targets'
 
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
+        check_keep_weight(self.keep_weight)
         if not self.sigma0 > 0:
             raise ValueError(f"sigma0 must be > 0, got {self.sigma0}")
         if self.popsize is not None and self.popsize < 2:
@@ -65,7 +70,7 @@ class Evaluation:
     index: int             # 0: the base design, then in order of evaluation
     generation: int        # -1 for the base design
     steps: int             # control steps spent so far, this evaluation included
-    objective: float       # imitation return summed over the target clips
+    objective: float       # imitation return summed over the target clips (+ keep_weight x keep_return)
     success_rate: float    # fraction of target clips imitated successfully
     mpjpe: float           # mm, mean over the clips that ran
     mpjpe_g: float         # mm
@@ -73,6 +78,8 @@ class Evaluation:
     errors: int            # pairs that could not run or diverged
     error: str             # the first pair's reason, if any
     x: list[float]         # the design in the search space (normalised, maybe the symmetric half)
+    keep_return: float = 0.0           # return summed over the keep clips (none: 0)
+    keep_success: float = math.nan     # success rate on the keep clips (none: NaN)
 
 
 @dataclass
@@ -99,14 +106,41 @@ def _design(x: np.ndarray, symmetric: bool) -> Design:
     return Design.from_normalized(np.asarray(x, dtype=float), symmetric=symmetric, clip=True)
 
 
+def check_keep_weight(weight: float) -> None:
+    if not (math.isfinite(weight) and weight >= 0.0):
+        raise ValueError(f"keep_weight must be a finite number >= 0, got {weight}")
+
+
+def search_clips(clips: Sequence[Clip], keep_clips: Sequence[Clip], keep_weight: float) -> list[Clip]:
+    """The clips every design is evaluated on: the targets, then the keep clips (checked
+    against ``keep_weight``: keep clips without a weight would spend budget for nothing)."""
+    clips, keep = list(clips), list(keep_clips)
+    if not clips:
+        raise ValueError("a search needs at least one target clip")
+    if bool(keep) != (keep_weight > 0):
+        raise ValueError(f"keep clips ({len(keep)}) and keep_weight ({keep_weight}) go together: "
+                         "give both or neither")
+    short = [c.name for c in clips + keep if c.n_frames < 2]
+    if short:           # a one-frame clip costs no steps: the budget would never run out
+        raise ValueError(f"search clips need >= 2 frames to be imitated; too short: {short[:5]}")
+    return clips + keep
+
+
 def _score(index: int, generation: int, steps: int, x: np.ndarray, row: Sequence[PairResult],
-           objective: str) -> Evaluation:
-    s = summarize_pairs(row, objective=objective)
+           objective: str, *, n_target: int | None = None, keep_weight: float = 0.0) -> Evaluation:
+    """A design's Evaluation from its pairs: the first ``n_target`` (default all) on the
+    target clips, the rest on the keep clips."""
+    n = len(row) if n_target is None else n_target
+    s = summarize_pairs(row[:n], objective=objective)
+    keep = summarize_pairs(row[n:], objective=objective) if len(row) > n else None
     errors = [r.error for r in row if r.error]
-    return Evaluation(index=index, generation=generation, steps=steps, objective=s["return"],
+    keep_return = keep["return"] if keep else 0.0
+    return Evaluation(index=index, generation=generation, steps=steps,
+                      objective=s["return"] + keep_weight * keep_return,
                       success_rate=s["success_rate"], mpjpe=s["mpjpe"], mpjpe_g=s["mpjpe_g"],
                       accel=s["accel"], errors=len(errors), error=errors[0] if errors else "",
-                      x=[float(v) for v in x])
+                      x=[float(v) for v in x], keep_return=keep_return,
+                      keep_success=keep["success_rate"] if keep else math.nan)
 
 
 def _save(path: Path, state: dict) -> None:
@@ -159,7 +193,7 @@ def _revive(es) -> None:
 
 
 def load_state(path: Path, *, fmt: str, kind: str, config, clips: Sequence[Clip],
-               checkpoint: str) -> dict:
+               checkpoint: str, keep_clips: Sequence[Clip] = ()) -> dict:
     """A search's pickled state (``fmt``), checked against this search's settings, clips and
     controller so that a resume goes on with the same search (shared by CMA-ES and PPO)."""
     try:
@@ -170,52 +204,57 @@ def load_state(path: Path, *, fmt: str, kind: str, config, clips: Sequence[Clip]
     if not isinstance(state, dict) or state.get("format") != fmt:
         raise SearchStateError(f"{path}: not an evo-design {kind} search state")
     saved = state["config"]
+    defaults = {f.name: f.default for f in fields(config)}   # settings newer than the state
     for key, value in asdict(config).items():
-        if key != "budget" and saved.get(key) != value:
+        if key != "budget" and saved.get(key, defaults[key]) != value:
             raise SearchStateError(f"{path}: the saved search has {key} = {saved.get(key)!r}, "
                                    f"this one {value!r}; resume with the same settings")
     names = [c.name for c in clips]
     if state["clips"] != names:
         raise SearchStateError(f"{path}: the saved search targets clips {state['clips'][:5]}, "
                                f"this one {names[:5]}")
+    keep = [c.name for c in keep_clips]
+    if state.get("keep_clips", []) != keep:
+        raise SearchStateError(f"{path}: the saved search keeps clips {state.get('keep_clips', [])[:5]}, "
+                               f"this one {keep[:5]}")
     if state["checkpoint"] != str(checkpoint):
         raise SearchStateError(f"{path}: the saved search used controller {state['checkpoint']}, "
                                f"this one {checkpoint}")
     return state
 
 
-def _load(path: Path, *, config: CmaConfig, clips: Sequence[Clip], checkpoint: str) -> dict:
+def _load(path: Path, *, config: CmaConfig, clips: Sequence[Clip], checkpoint: str,
+          keep_clips: Sequence[Clip] = ()) -> dict:
     state = load_state(path, fmt=STATE_FORMAT, kind="CMA-ES", config=config, clips=clips,
-                       checkpoint=checkpoint)
+                       checkpoint=checkpoint, keep_clips=keep_clips)
     _revive(state["es"])
     return state
 
 
 def cma_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: CmaConfig | None = None,
-               state_path: str | Path, resume: bool = False,
+               state_path: str | Path, resume: bool = False, keep_clips: Sequence[Clip] = (),
                on_start: Callable[[int], None] | None = None,
                on_result: Callable[[PairResult], None] | None = None,
                on_generation: Callable[[list[Evaluation]], None] | None = None) -> SearchResult:
     """Run (or, with ``resume``, continue) a CMA-ES search for ``clips``. ``on_start`` gets
     the control steps a resumed search had spent, ``on_result`` every pair as it finishes (a
-    resumed generation's stored pairs too), ``on_generation`` the history after a generation."""
+    resumed generation's stored pairs too), ``on_generation`` the history after a generation.
+    ``keep_clips``: general motion whose return counts with ``config.keep_weight``."""
     with warnings.catch_warnings():          # cma warns that matplotlib (its plots) is missing
         warnings.simplefilter("ignore")
         import cma
 
     config = config or CmaConfig()
-    clips = list(clips)
-    if not clips:
-        raise ValueError("a search needs at least one target clip")
-    short = [c.name for c in clips if c.n_frames < 2]
-    if short:           # a one-frame clip costs no steps: the budget would never run out
-        raise ValueError(f"target clips need >= 2 frames to be imitated; too short: {short[:5]}")
+    clips, keep_clips = list(clips), list(keep_clips)
+    scored = search_clips(clips, keep_clips, config.keep_weight)
     state_path = Path(state_path)
-    cost = sum(c.n_frames - 1 for c in clips)     # control steps per design
+    cost = sum(c.n_frames - 1 for c in scored)    # control steps per design
+    score = lambda *a: _score(*a, config.objective, n_target=len(clips), keep_weight=config.keep_weight)
     t_start = time.perf_counter()
 
     if resume and state_path.exists():
-        state = _load(state_path, config=config, clips=clips, checkpoint=evaluator.config.checkpoint)
+        state = _load(state_path, config=config, clips=clips, checkpoint=evaluator.config.checkpoint,
+                      keep_clips=keep_clips)
     else:
         if state_path.exists():
             raise SearchStateError(f"{state_path}: a search is saved here; resume it or start "
@@ -226,6 +265,7 @@ def cma_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: CmaConfig
             opts["popsize"] = config.popsize
         es = cma.CMAEvolutionStrategy(x0, config.sigma0, opts)
         state = {"format": STATE_FORMAT, "config": asdict(config), "clips": [c.name for c in clips],
+                 "keep_clips": [c.name for c in keep_clips],
                  "checkpoint": str(evaluator.config.checkpoint), "es": es, "pending": None,
                  "generation": 0, "history": [], "random_state": np.random.get_state(),
                  "seconds": 0.0, "x0": x0}
@@ -245,8 +285,8 @@ def cma_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: CmaConfig
 
     if not history:                                      # the base design, evaluated first
         x0 = state["x0"]
-        row = evaluator.evaluate([_design(x0, config.symmetric)], clips, on_result=on_result)[0]
-        history.append(_score(0, -1, cost, x0, row, config.objective))
+        row = evaluator.evaluate([_design(x0, config.symmetric)], scored, on_result=on_result)[0]
+        history.append(score(0, -1, cost, x0, row))
         _save(state_path, {**state, "seconds": seconds()})
 
     stop = "budget"
@@ -264,11 +304,10 @@ def cma_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: CmaConfig
             _save(state_path, {**state, "seconds": seconds()})
         pending = state["pending"]
         designs = [_design(x, config.symmetric) for x in pending]
-        grid = evaluator.evaluate(designs, clips, on_result=on_result)
+        grid = evaluator.evaluate(designs, scored, on_result=on_result)
         generation = state["generation"]
         for x, row in zip(pending, grid):
-            history.append(_score(len(history), generation, history[-1].steps + cost, x, row,
-                                  config.objective))
+            history.append(score(len(history), generation, history[-1].steps + cost, x, row))
         es.tell(pending, [-e.objective for e in history[-len(pending):]])
         state.update(pending=None, generation=generation + 1)
         _save(state_path, {**state, "seconds": seconds()})
@@ -294,11 +333,13 @@ def write_history_csv(path: str | Path, history: Sequence[Evaluation], *, symmet
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["index", "generation", "steps", "objective", "best_objective", "success_rate",
-                    "mpjpe", "mpjpe_g", "accel", "errors", "error"] + [f.key for f in FIELDS])
+                    "mpjpe", "mpjpe_g", "accel", "errors", "error", "keep_return", "keep_success"]
+                   + [f.key for f in FIELDS])
         for e in history:
             best = max(best, e.objective)
             values = _design(np.array(e.x), symmetric).array()
             w.writerow([e.index, e.generation, e.steps, f"{e.objective:.6g}", f"{best:.6g}",
                         f"{e.success_rate:.4g}", f"{e.mpjpe:.4g}", f"{e.mpjpe_g:.4g}",
-                        f"{e.accel:.4g}", e.errors, e.error] + [f"{v:.6g}" for v in values])
+                        f"{e.accel:.4g}", e.errors, e.error, f"{e.keep_return:.6g}",
+                        f"{e.keep_success:.4g}"] + [f"{v:.6g}" for v in values])
     os.replace(tmp, path)

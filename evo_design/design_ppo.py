@@ -44,7 +44,8 @@ the exact KL of the old and new Gaussians (checked before every step). The defau
 (lr 3e-3, no target_kl) did best there; ``ppo_updates.csv`` records each update's KL.
 
 Budget, base design and outputs are CMA-ES's (``cma_search``): the base design is evaluated
-first, every design costs the clips' frames - 1 control steps, the search stops before a batch
+first, every design costs the clips' frames - 1 control steps (keep clips included: the
+objective is CMA-ES's, ``keep_weight`` too), the search stops before a batch
 that would pass the budget, and the result is a ``SearchResult`` whose ``best`` is the best
 design evaluated. Resumable like CMA-ES: after sampling a batch and after every update the
 networks, optimisers, the sampling generator, the pending batch and the history are pickled
@@ -68,7 +69,8 @@ from torch import nn
 from bodies import Design
 from controller.clip import Clip
 from evo_design.cma_search import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchStateError,
-                                   _design, _save, _score, load_state)
+                                   _design, _save, _score, check_keep_weight, load_state,
+                                   search_clips)
 from evo_design.evaluator import OBJECTIVES, Evaluator, PairResult
 
 STATE_FORMAT = "evo-design ppo state 1"
@@ -87,6 +89,7 @@ class PpoConfig:
     symmetric: bool = False          # search the symmetric half (R_ fields tied to L_)
     seed: int = 0                    # seeds the networks' initialisation and the sampling
     objective: str = "episode"       # a pair's return: evaluator.OBJECTIVES
+    keep_weight: float = 0.0         # weight of the keep clips' return beside the targets'
     update_epochs: int = 10          # PPO epochs over each batch
     minibatches: int = 1             # minibatches per epoch (a batch is a handful of designs)
     clip_coef: float = 0.2           # PPO's ratio clip
@@ -103,6 +106,7 @@ class PpoConfig:
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
+        check_keep_weight(self.keep_weight)
         if self.budget < 1:
             raise ValueError(f"budget must be >= 1 control step, got {self.budget}")
         if self.batch_size < 2:
@@ -379,32 +383,35 @@ class PpoSearchResult(SearchResult):
     updates: list[dict] = field(default_factory=list)    # per PPO update: loss, KL, sigma, ...
 
 
-def _load(path: Path, *, config: PpoConfig, clips: Sequence[Clip], checkpoint: str) -> dict:
+def _load(path: Path, *, config: PpoConfig, clips: Sequence[Clip], checkpoint: str,
+          keep_clips: Sequence[Clip] = ()) -> dict:
     return load_state(path, fmt=STATE_FORMAT, kind="PPO", config=config, clips=clips,
-                      checkpoint=checkpoint)
+                      checkpoint=checkpoint, keep_clips=keep_clips)
 
 
 def ppo_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: PpoConfig | None = None,
-               state_path: str | Path, resume: bool = False,
+               state_path: str | Path, resume: bool = False, keep_clips: Sequence[Clip] = (),
                on_start: Callable[[int], None] | None = None,
                on_result: Callable[[PairResult], None] | None = None,
                on_generation: Callable[[list[Evaluation]], None] | None = None) -> PpoSearchResult:
     """Run (or, with ``resume``, continue) a PPO design search for ``clips``. The callbacks are
     ``cma_search``'s: ``on_start`` gets the control steps a resumed search had spent,
-    ``on_result`` every pair as it finishes, ``on_generation`` the history after an update."""
+    ``on_result`` every pair as it finishes, ``on_generation`` the history after an update;
+    ``keep_clips`` as there (the design policy still sees only the targets' first frames)."""
     config = config or PpoConfig()
-    clips = list(clips)
-    if not clips:
-        raise ValueError("a search needs at least one target clip")
+    clips, keep_clips = list(clips), list(keep_clips)
+    scored = search_clips(clips, keep_clips, config.keep_weight)
     state_path = Path(state_path)
     checkpoint = str(evaluator.config.checkpoint)
-    cost = sum(c.n_frames - 1 for c in clips)     # control steps per design
+    cost = sum(c.n_frames - 1 for c in scored)    # control steps per design
+    score = lambda *a: _score(*a, config.objective, n_target=len(clips), keep_weight=config.keep_weight)
     n = config.batch_size
     per_batch = n + int(config.eval_mean)          # designs evaluated per update
     t_start = time.perf_counter()
 
     if resume and state_path.exists():
-        state = _load(state_path, config=config, clips=clips, checkpoint=checkpoint)
+        state = _load(state_path, config=config, clips=clips, checkpoint=checkpoint,
+                      keep_clips=keep_clips)
     else:
         if state_path.exists():
             raise SearchStateError(f"{state_path}: a search is saved here; resume it or start "
@@ -418,7 +425,7 @@ def ppo_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: PpoConfig
         agent = DesignAgent.create(features.shape[1], x0, config)
         generator = torch.Generator().manual_seed(config.seed)
         state = {"format": STATE_FORMAT, "config": asdict(config), "clips": [c.name for c in clips],
-                 "checkpoint": checkpoint, "checkpoint_sha256": checkpoint_digest(checkpoint),
+                 "keep_clips": [c.name for c in keep_clips], "checkpoint": checkpoint, "checkpoint_sha256": checkpoint_digest(checkpoint),
                  "features": features, "x0": x0, "agent": agent.state_dict(),
                  "generator": generator.get_state(), "pending": None, "mean_pending": False,
                  "generation": 0,
@@ -442,8 +449,8 @@ def ppo_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: PpoConfig
         _save(state_path, {**state, "seconds": seconds()})
 
     if not history:                                      # the base design, evaluated first
-        row = evaluator.evaluate([_design(x0, config.symmetric)], clips, on_result=on_result)[0]
-        history.append(_score(0, -1, cost, x0, row, config.objective))
+        row = evaluator.evaluate([_design(x0, config.symmetric)], scored, on_result=on_result)[0]
+        history.append(score(0, -1, cost, x0, row))
         save()
 
     def policy_mean() -> np.ndarray:
@@ -464,10 +471,9 @@ def ppo_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: PpoConfig
         if state["pending"] is not None:                 # the control stage, then the update
             batch: DesignBatch = state["pending"]
             grid = evaluator.evaluate([_design(x, config.symmetric) for x in batch.designs],
-                                      clips, on_result=on_result)
+                                      scored, on_result=on_result)
             for x, row in zip(batch.designs, grid):
-                history.append(_score(len(history), generation, history[-1].steps + cost, x, row,
-                                      config.objective))
+                history.append(score(len(history), generation, history[-1].steps + cost, x, row))
             # rounded to 1e-9: the rollouts' last bits differ between runs (seen: 1e-15
             # relative, same design, another process); unrounded, PPO's update would carry
             # that into the next designs' exact values and the search would not repeat
@@ -480,9 +486,8 @@ def ppo_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: PpoConfig
             save()
         if state["mean_pending"]:                        # the updated policy's own design
             x = policy_mean()
-            row = evaluator.evaluate([_design(x, config.symmetric)], clips, on_result=on_result)[0]
-            history.append(_score(len(history), generation, history[-1].steps + cost, x, row,
-                                  config.objective))
+            row = evaluator.evaluate([_design(x, config.symmetric)], scored, on_result=on_result)[0]
+            history.append(score(len(history), generation, history[-1].steps + cost, x, row))
             state["mean_pending"] = False
         state["generation"] = generation + 1
         save()

@@ -244,3 +244,30 @@ def test_categories_command(tiny_controller):
     proc = run("categories", "--checkpoint", str(tiny_controller))
     cats = json.loads(proc.stdout.strip().splitlines()[-1])
     assert cats == {"run": ["humanoid3d_run"], "walk": ["humanoid3d_walk"]}
+
+
+def test_keep_clips_add_their_weighted_return_and_their_steps(tiny_controller, clips, tmp_path):
+    """keep_weight x the return on the keep clips joins the objective; every design costs the
+    keep clips' steps too; target metrics stay the targets'; a resume must keep the same clips."""
+    from evo_design.cma_search import CmaConfig, SearchStateError, cma_search, search_clips
+    from evo_design.evaluator import summarize_pairs
+    walk, keep = clips[:1], clips[1:]
+    per_design = sum(c.n_frames - 1 for c in walk + keep)
+    config = CmaConfig(budget=per_design * 5, popsize=4, seed=3, keep_weight=0.5)
+    ev = _evaluator(tiny_controller)
+    result = cma_search(walk, evaluator=ev, config=config, state_path=tmp_path / "s.pkl",
+                        keep_clips=keep)
+    assert [e.steps for e in result.history] == [per_design * (k + 1) for k in range(5)]
+    base = result.history[0]
+    row = ev.evaluate([Design.default()], walk + keep)[0]
+    target, kept = summarize_pairs(row[:1]), summarize_pairs(row[1:])
+    assert base.keep_return == pytest.approx(kept["return"]) and kept["return"] > 0
+    assert base.objective == pytest.approx(target["return"] + 0.5 * kept["return"])
+    assert base.mpjpe == pytest.approx(target["mpjpe"]) and base.keep_success == kept["success_rate"]
+    with pytest.raises(SearchStateError, match="keeps clips"):
+        cma_search(walk, evaluator=ev, config=config, state_path=tmp_path / "s.pkl", resume=True,
+                   keep_clips=walk)
+    with pytest.raises(ValueError, match="go together"):
+        search_clips(walk, keep, 0.0)
+    with pytest.raises(ValueError, match="keep_weight must be"):
+        CmaConfig(keep_weight=-1.0)
