@@ -234,28 +234,32 @@ def _test_split(info: dict, limit: int | None) -> list:
     return [library[n] for n in names[:limit]]
 
 
-KEEP_CATEGORIES = ("walk", "run")
-
-
 def _keep_clips(info: dict, args: argparse.Namespace, targets: Sequence = ()) -> list:
-    """With ``--keep-weight`` > 0: the ``--keep-clips`` shortest training-split clips of the
-    categories walk and run (unmirrored; half walks, half runs, ties by name), the general
-    motion a found body should still do (targets left out). The test split stays for
-    measuring that (Table 3)."""
+    """With ``--keep-weight`` > 0: ``--keep-clips`` training-split clips (unmirrored, targets
+    left out) that stand for general motion, as the test split does (the paper's Table 3
+    check, which stays for measuring): round-robin over the training split's categories, the
+    most common first, the shortest clip of each (ties by name), so a design costs few steps."""
     if args.keep_weight <= 0:
         return []
     if args.keep_clips < 1:
         raise ValueError(f"--keep-clips must be >= 1 with --keep-weight, got {args.keep_clips}")
     split = info.get("split") or {}
     library = _search_library(info, None)
-    per_cat = []
-    for cat in KEEP_CATEGORIES:
-        clips = [c for c in library.category(cat) if not c.mirrored and split.get(c.name) == "train"
-                 and c.name not in {t.name for t in targets}]
-        per_cat.append(sorted(clips, key=lambda c: (c.n_frames, c.name)))
-    picked = [c for k in range(args.keep_clips) for c in per_cat[k % 2][k // 2:k // 2 + 1]]
-    if not picked:
-        raise ValueError("--keep-weight: the checkpoint's training split has no walk or run clips")
+    skip = {t.name for t in targets}
+    by_cat: dict[str, list] = {}
+    for name in library.names():
+        c = library[name]
+        if not c.mirrored and split.get(name) == "train" and name not in skip:
+            by_cat.setdefault(c.category, []).append(c)
+    if not by_cat:
+        raise ValueError("--keep-weight: the checkpoint records no training split to keep clips from")
+    queues = [sorted(v, key=lambda c: (c.n_frames, c.name))
+              for _, v in sorted(by_cat.items(), key=lambda kv: (-len(kv[1]), kv[0]))]
+    picked = []
+    while len(picked) < args.keep_clips and any(queues):
+        for q in queues:
+            if q and len(picked) < args.keep_clips:
+                picked.append(q.pop(0))
     return picked
 
 
@@ -835,12 +839,13 @@ def build_parser() -> argparse.ArgumentParser:
                         help="evaluate base and found body on only the first N clips of the "
                              "test split (unset: all; 0: none)")
     search.add_argument("--keep-weight", type=float, default=0.0, metavar="W",
-                        help="add W x the return on general motion (--keep-clips walk and run "
-                             "clips of the training split) to the objective, so the found body "
-                             "still walks and runs (0: the targets only, the paper's)")
-    search.add_argument("--keep-clips", type=int, default=4, metavar="N",
-                        help="with --keep-weight: the N shortest training walks and runs, "
-                             "alternating (each design costs their frames too)")
+                        help="add W x the return on general motion (--keep-clips clips of the "
+                             "training split) to the objective, so the found body keeps what "
+                             "the base body can do (0: the targets only, the paper's)")
+    search.add_argument("--keep-clips", type=int, default=6, metavar="N",
+                        help="with --keep-weight: N training clips, the shortest of each "
+                             "category in turn, most common first (each design costs their "
+                             "frames too)")
     search.add_argument("--no-progress", action="store_true", help="no progress bar")
     _compute_options(search)
     search.set_defaults(func=cmd_search)
@@ -868,12 +873,11 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--objective", choices=("episode", "clip"), default="episode",
                      help="a clip's return: until its first failure, or over the whole clip")
     cmp.add_argument("--keep-weight", type=float, default=0.0, metavar="W",
-                     help="add W x the return on general motion (--keep-clips walk and run "
-                          "clips of the training split) to the objective, so the found body "
-                          "still walks and runs (0: the targets only, the paper's)")
-    cmp.add_argument("--keep-clips", type=int, default=4, metavar="N",
-                     help="with --keep-weight: the N shortest training walks and runs, "
-                          "alternating (each design costs their frames too)")
+                     help="add W x the return on general motion (--keep-clips clips of the "
+                          "training split) to the objective (0: the targets only)")
+    cmp.add_argument("--keep-clips", type=int, default=6, metavar="N",
+                     help="with --keep-weight: N training clips, the shortest of each "
+                          "category in turn, most common first")
     cmp.add_argument("--no-progress", action="store_true", help="no progress bars")
     _compute_options(cmp)
     cmp.set_defaults(func=cmd_compare, clips=None)
