@@ -38,7 +38,7 @@ from controller.per_clip import PerClip
 from controller.pd import ACTUATED, PDServos
 from controller.reference import Reference, fitted_root, heading_frames, make_reference
 from controller.rewards import RewardWeights, get_reward
-from controller.rfc import FOOT_DIM, FOOT_MODES, ResidualForces, check_mode, rfc_action_dim
+from controller.rfc import FOOT_DIM, FOOT_GATES, FOOT_MODES, ResidualForces, check_mode, rfc_action_dim
 
 N_JOINTS_PD = len(ACTUATED)
 _DIVERGED = np.array([mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
@@ -63,9 +63,12 @@ class EnvConfig:
     body_cache: int = 8                  # compiled bodies kept per environment
     velocity_feedforward: bool = False   # servos damp towards the reference's joint velocity
     relative_positions: bool = False     # position errors in base-body heights (see _Body)
+    foot_gate: str = "contact"           # foot forces act while touching ("near": UHC's height test)
 
     def __post_init__(self) -> None:
         check_mode(self.rfc)
+        if self.foot_gate not in FOOT_GATES:
+            raise ValueError(f"foot_gate must be one of {FOOT_GATES}, got {self.foot_gate!r}")
         if self.substeps < 1:
             raise ValueError(f"substeps must be >= 1, got {self.substeps}")
         if self.window < 2:
@@ -113,7 +116,7 @@ class _Body:
         self.model = m
         self.data = mujoco.MjData(m)
         self.pd = PDServos(m)
-        self.rfc = ResidualForces(m, config.rfc)
+        self.rfc = ResidualForces(m, config.rfc, gate=config.foot_gate)
         self.body_ids = humanoid.body_ids
         self.segment_mass = m.body_mass[self.body_ids].copy()
         self.design_vec = humanoid.design.normalized()

@@ -106,6 +106,7 @@ class TrainConfig:
     window: int = 300                         # most frames per episode
     substeps: int = 6                         # physics steps per control step
     velocity_feedforward: bool = True         # servos damp towards the reference's joint velocity
+    foot_gate: str = "contact"                # foot forces while touching; "near": UHC's 0.12 m test
     gamma: float = 0.95                       # discount
     lam: float = 0.95                         # GAE lambda
     clip: float = 0.2                         # PPO ratio clip
@@ -134,7 +135,7 @@ class TrainConfig:
 
     def env_config(self, rfc: str) -> EnvConfig:
         return EnvConfig(rfc=rfc, substeps=self.substeps, window=self.window,
-                         velocity_feedforward=self.velocity_feedforward)
+                         velocity_feedforward=self.velocity_feedforward, foot_gate=self.foot_gate)
 
 
 class HardNegatives:

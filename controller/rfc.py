@@ -5,7 +5,10 @@
 - ``foot`` (the paper's): 5 forces on each foot geom (L/R ankle and toe), each = a contact
   point in the geom's frame (3, scaled to the geom's bounding box), a direction in the geom's
   frame (3, normalised) and a magnitude (1, body weights, negative = 0); applied only while
-  that geom touches the ground, which is checked at every physics substep.
+  that geom touches the ground, which is checked at every physics substep (``gate="contact"``,
+  the paper's and the default; ``gate="near"`` is UHC's code instead: a foot segment whose body
+  origin is within ``NEAR_FOOT_M`` of the floor, touching or not — an experiment, see
+  docs/results.md).
 - ``footroot``: the foot forces (first 140 numbers) plus the root wrench (last 6), each of
   the latter's numbers clipped to +-``root_cap`` body weights: a training curriculum from
   RFC-Root to RFC-Foot (the cap anneals to 0 while the policy learns to do without;
@@ -31,6 +34,10 @@ from controller.vecmath import cross
 
 RFC_MODES = ("none", "root", "foot", "all", "footroot")
 FOOT_MODES = ("foot", "footroot")
+FOOT_GATES = ("contact", "near")
+NEAR_FOOT_M = 0.12
+"""``gate="near"``: foot forces act while the segment's body origin is this low (m; UHC's
+``foot_pos <= 0.12`` in ``rfc_explicit``)."""
 """Modes whose foot forces are gated by each substep's contacts."""
 FOOT_GEOMS = FOOT_CONTACT_GEOMS
 FORCES_PER_GEOM = 5
@@ -105,9 +112,11 @@ def foot_wrenches(rfcs: "list[ResidualForces]", actions: np.ndarray,
 class ResidualForces:
     """Turns the RFC part of an action into ``xfrc_applied`` on one model's data."""
 
-    def __init__(self, model: mujoco.MjModel, mode: str) -> None:
+    def __init__(self, model: mujoco.MjModel, mode: str, *, gate: str = "contact") -> None:
         check_mode(mode)
-        self.model, self.mode = model, mode
+        if gate not in FOOT_GATES:
+            raise ValueError(f"foot force gate must be one of {FOOT_GATES}, got {gate!r}")
+        self.model, self.mode, self.gate = model, mode, gate
         self.weight_n = float(model.body_mass.sum() * -model.opt.gravity[2])
         self.body_ids = np.array([model.body(n).id for n in JOINTS])
         self.floor = model.geom("floor").id
@@ -216,7 +225,10 @@ class ResidualForces:
     def touching(self, data: mujoco.MjData) -> tuple[bool, ...]:
         """Which of the four foot geoms touch the floor: the model's contact sensors, computed
         by MuJoCo in the same step as ``data``'s contacts (``touching_from_contacts`` is the
-        slow reference that scans the contact list)."""
+        slow reference that scans the contact list). With ``gate="near"``: which are within
+        ``NEAR_FOOT_M`` of the floor (body origins, from the same step's kinematics)."""
+        if self.gate == "near":
+            return tuple((data.xpos[self.foot_bodies, 2] <= NEAR_FOOT_M).tolist())
         if self._sensor_adr is None:
             return self.touching_from_contacts(data)
         a, b = self._sensor_adr

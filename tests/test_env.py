@@ -461,3 +461,30 @@ def test_footroot_is_foot_forces_plus_a_capped_root_wrench(library):
     np.testing.assert_allclose(d.xfrc_applied[pelvis], rfc._root_wrench[pelvis])
     with pytest.raises(ValueError, match="footroot"):
         envs["foot"].body.rfc.set_root_wrench(np.zeros(6), np.eye(3))
+
+
+def test_near_gate_acts_a_little_above_the_floor_and_not_higher():
+    """gate="near" (UHC's code): foot forces while a foot segment's origin is within 0.12 m of
+    the floor, touching or not; the default contact gate needs the touch."""
+    from controller.rfc import NEAR_FOOT_M
+    h = build_humanoid(Design.default())
+    m = h.model
+    d = mujoco.MjData(m)
+    near, contact = ResidualForces(m, "foot", gate="near"), ResidualForces(m, "foot")
+    action = np.zeros(near.dim).reshape(4, 5, 7)
+    action[..., 5], action[..., 6] = 1.0, 0.1
+    for lift, want_near in ((0.03, True), (0.5, False)):
+        d.qpos[:] = m.qpos0
+        d.qpos[2] += lift
+        mujoco.mj_forward(m, d)
+        z = d.xpos[near.foot_bodies, 2]
+        assert np.all((z <= NEAR_FOOT_M) == want_near)
+        assert not any(contact.touching(d))          # lifted: nothing touches
+        near.set_action(action.ravel(), d, np.eye(3))
+        near.apply(d)
+        force = np.linalg.norm(d.xfrc_applied[near.foot_bodies, :3], axis=1)
+        np.testing.assert_allclose(force, 5 * 0.1 * near.weight_n if want_near else 0.0)
+    with pytest.raises(ValueError, match="gate"):
+        ResidualForces(m, "foot", gate="air")
+    with pytest.raises(ValueError, match="foot_gate"):
+        EnvConfig(foot_gate="air")
