@@ -51,6 +51,12 @@ def action_dim(rfc: str) -> int:
     return BASE_ACTION_DIM + rfc_action_dim(rfc)
 
 
+FAIL_ON = ("mean", "max")
+"""How the joint distances to the reference make the one that ends an episode: their mean (ours,
+and what evaluation always uses) or their largest (UHC's ``calc_body_diff``), which ends an
+episode earlier, while a tipping body may still be recoverable."""
+
+
 @dataclass
 class EnvConfig:
     rfc: str = "foot"                    # residual forces: none, root, foot, all, footroot
@@ -58,6 +64,7 @@ class EnvConfig:
     window: int = 300                    # most frames per episode
     random_start: bool = True            # reference state initialisation at a random frame
     fail_distance_m: float = FAIL_DISTANCE_M  # mean joint distance that ends an episode
+    fail_on: str = "mean"                # ... over the joints, or "max" (UHC's; training only)
     reward: str = "imitation"            # a name in controller.rewards.REWARDS
     weights: RewardWeights = field(default_factory=RewardWeights)
     body_cache: int = 8                  # compiled bodies kept per environment
@@ -67,6 +74,8 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         check_mode(self.rfc)
+        if self.fail_on not in FAIL_ON:
+            raise ValueError(f"fail_on must be one of {FAIL_ON}, got {self.fail_on!r}")
         if self.foot_gate not in FOOT_GATES:
             raise ValueError(f"foot_gate must be one of {FOOT_GATES}, got {self.foot_gate!r}")
         if self.substeps < 1:
@@ -274,7 +283,8 @@ class ImitationEnv(gym.Env):
                                        qvel_ref=ref.qvel[t], xpos=k * self.xpos, xpos_ref=k * ref.xpos[t],
                                        residual=residual, weights=self.config.weights)
         dx = self.xpos - ref.xpos[t]
-        distance = k * float(np.sqrt((dx * dx).sum(axis=1)).mean())
+        joint = np.sqrt((dx * dx).sum(axis=1))
+        distance = k * float(joint.max() if self.config.fail_on == "max" else joint.mean())
         return self._outcome(float(reward), {k: float(v) for k, v in terms.items()}, distance,
                              self._obs())
 

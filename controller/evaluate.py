@@ -57,7 +57,7 @@ def rollout(controller: Controller, clip: Clip, *, design: Design | None = None,
     ``relative_positions`` (default: the controller's setting) measures the position reward and
     the failure distance in base-body heights (``EnvConfig.relative_positions``)."""
     config = replace(controller.env, random_start=False, window=max(clip.n_frames, 2),
-                     rfc=rfc or controller.env.rfc)
+                     rfc=rfc or controller.env.rfc, fail_on="mean")   # one success rule for all
     if relative_positions is not None:
         config = replace(config, relative_positions=relative_positions)
     env = ImitationEnv([clip], design=design or Design.default(), config=config)

@@ -107,6 +107,7 @@ class TrainConfig:
     substeps: int = 6                         # physics steps per control step
     velocity_feedforward: bool = True         # servos damp towards the reference's joint velocity
     foot_gate: str = "contact"                # foot forces while touching; "near": UHC's 0.12 m test
+    fail_on: str = "mean"                     # episodes end on the mean joint distance, or "max"
     gamma: float = 0.95                       # discount
     lam: float = 0.95                         # GAE lambda
     clip: float = 0.2                         # PPO ratio clip
@@ -135,7 +136,8 @@ class TrainConfig:
 
     def env_config(self, rfc: str) -> EnvConfig:
         return EnvConfig(rfc=rfc, substeps=self.substeps, window=self.window,
-                         velocity_feedforward=self.velocity_feedforward, foot_gate=self.foot_gate)
+                         velocity_feedforward=self.velocity_feedforward, foot_gate=self.foot_gate,
+                         fail_on=self.fail_on)
 
 
 class HardNegatives:

@@ -488,3 +488,35 @@ def test_near_gate_acts_a_little_above_the_floor_and_not_higher():
         ResidualForces(m, "foot", gate="air")
     with pytest.raises(ValueError, match="foot_gate"):
         EnvConfig(foot_gate="air")
+
+
+def test_fail_on_max_ends_on_the_farthest_joint_and_evaluation_keeps_the_mean(library):
+    """fail_on="max" (UHC's): one joint 0.6 m off fails the step while the mean is far below
+    0.5 m; batched steps agree; evaluation rollouts always judge by the mean."""
+    from dataclasses import replace
+    from controller.evaluate import rollout
+    from controller.vec_env import step_all
+    clip = library["humanoid3d_walk"]
+    envs = {k: ImitationEnv([clip], config=EnvConfig(rfc="none", random_start=False, fail_on=k))
+            for k in ("mean", "max")}
+    batch = ImitationEnv([clip], config=EnvConfig(rfc="none", random_start=False, fail_on="max"))
+    outs = {}
+    for k, e in [*envs.items(), ("batch", batch)]:
+        e.reset(options={"start": 3})
+        xpos = e.ref.xpos.copy()                       # (the reference may share a cached array)
+        xpos[1, 10] += [0.6, 0.0, 0.0]                 # next frame: the reference's joint 10 moved away
+        e.ref = replace(e.ref, xpos=xpos)
+        outs[k] = e.step(np.zeros(e.action_dim)) if k != "batch" else step_all([e], np.zeros((1, e.action_dim)))[0]
+    assert outs["mean"][4]["distance_m"] < 0.1 and not outs["mean"][2]
+    assert outs["max"][4]["distance_m"] > 0.5 and outs["max"][2]
+    assert outs["batch"][4]["distance_m"] == pytest.approx(outs["max"][4]["distance_m"], abs=1e-12)
+    with pytest.raises(ValueError, match="fail_on"):
+        EnvConfig(fail_on="median")
+    from controller.checkpoint import Controller
+    ctrl = Controller.load()
+    ctrl.env = replace(ctrl.env, fail_on="max")
+    a = rollout(ctrl, clip)
+    ctrl.env = replace(ctrl.env, fail_on="mean")
+    b = rollout(ctrl, clip)
+    assert a.resets == b.resets
+    np.testing.assert_array_equal(a.pred, b.pred)
