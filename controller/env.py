@@ -57,6 +57,13 @@ and what evaluation always uses) or their largest (UHC's ``calc_body_diff``), wh
 episode earlier, while a tipping body may still be recoverable."""
 
 
+def joint_distance(dx: np.ndarray, fail_on: str) -> np.ndarray:
+    """The distance (m) that ``fail_on`` judges failure by, from joint offsets (..., 24, 3) to
+    the reference: their norms' mean or largest over the joints."""
+    joint = np.sqrt((dx * dx).sum(axis=-1))
+    return joint.max(axis=-1) if fail_on == "max" else joint.mean(axis=-1)
+
+
 @dataclass
 class EnvConfig:
     rfc: str = "foot"                    # residual forces: none, root, foot, all, footroot
@@ -283,8 +290,7 @@ class ImitationEnv(gym.Env):
                                        qvel_ref=ref.qvel[t], xpos=k * self.xpos, xpos_ref=k * ref.xpos[t],
                                        residual=residual, weights=self.config.weights)
         dx = self.xpos - ref.xpos[t]
-        joint = np.sqrt((dx * dx).sum(axis=1))
-        distance = k * float(joint.max() if self.config.fail_on == "max" else joint.mean())
+        distance = k * float(joint_distance(dx, self.config.fail_on))
         return self._outcome(float(reward), {k: float(v) for k, v in terms.items()}, distance,
                              self._obs())
 
@@ -317,12 +323,10 @@ class ImitationEnv(gym.Env):
             b.rfc.base[:] = 0.0
         b.rfc.root_cap = self.root_cap
         if not foot_forces_set:
-            residual = b.rfc.set_action(a[BASE_ACTION_DIM:], d, self.heading)
-        elif b.rfc.mode == "footroot":
+            b.rfc.set_action(a[BASE_ACTION_DIM:], d, self.heading)
+        elif b.rfc.mode == "footroot":      # the batched foot forces are set; the root is not
             b.rfc.set_root_wrench(a[BASE_ACTION_DIM + FOOT_DIM:], self.heading)
-            residual = b.rfc.magnitudes
-        else:
-            residual = b.rfc.magnitudes
+        residual = b.rfc.magnitudes
         if b.rfc.mode in FOOT_MODES:          # gated by each substep's contacts
             for _ in range(self.config.substeps):
                 b.rfc.apply(d)

@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 
 from controller.clip import CONTROL_FPS
-from controller.env import BASE_ACTION_DIM, ImitationEnv
+from controller.env import BASE_ACTION_DIM, ImitationEnv, joint_distance
 from controller.features import observation
 from controller.reference import heading_frames
 from controller.rfc import FOOT_DIM, FOOT_MODES, foot_wrenches
@@ -66,8 +66,7 @@ def step_all(envs: Sequence[ImitationEnv], actions: np.ndarray) -> list[tuple]:
         xpos_ref=scale * ref_x, residual=np.stack([residuals[i] for i in live]),
         weights=E[0].config.weights)
     dx = X - ref_x
-    joint = np.sqrt((dx * dx).sum(axis=-1))
-    distance = scale[:, 0, 0] * (joint.max(axis=-1) if E[0].config.fail_on == "max" else joint.mean(axis=-1))
+    distance = scale[:, 0, 0] * joint_distance(dx, E[0].config.fail_on)
     obs = observation(
         heading=H, xpos=X, xmat=R, xvel=V, root_ang_vel=qvel[:, 3:6], hinges=hinges,
         hinge_vel=hinge_vel, ref_xpos=np.stack([e.ref.xpos[k] for e, k in zip(E, nxt)]),

@@ -126,6 +126,13 @@ def search_clips(clips: Sequence[Clip], keep_clips: Sequence[Clip], keep_weight:
     return clips + keep
 
 
+def scorer(config, n_target: int) -> Callable[..., Evaluation]:
+    """``_score`` with a search's objective and keep weight bound (CMA-ES's and PPO's config):
+    (index, generation, steps, x, row) -> Evaluation, the row's first ``n_target`` pairs the
+    targets'."""
+    return lambda *a: _score(*a, config.objective, n_target=n_target, keep_weight=config.keep_weight)
+
+
 def _score(index: int, generation: int, steps: int, x: np.ndarray, row: Sequence[PairResult],
            objective: str, *, n_target: int | None = None, keep_weight: float = 0.0) -> Evaluation:
     """A design's Evaluation from its pairs: the first ``n_target`` (default all) on the
@@ -249,7 +256,7 @@ def cma_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: CmaConfig
     scored = search_clips(clips, keep_clips, config.keep_weight)
     state_path = Path(state_path)
     cost = sum(c.n_frames - 1 for c in scored)    # control steps per design
-    score = lambda *a: _score(*a, config.objective, n_target=len(clips), keep_weight=config.keep_weight)
+    score = scorer(config, len(clips))
     t_start = time.perf_counter()
 
     if resume and state_path.exists():

@@ -69,7 +69,7 @@ from torch import nn
 from bodies import Design
 from controller.clip import Clip
 from evo_design.cma_search import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchStateError,
-                                   _design, _save, _score, check_keep_weight, load_state,
+                                   _design, _save, check_keep_weight, load_state, scorer,
                                    search_clips)
 from evo_design.evaluator import OBJECTIVES, Evaluator, PairResult
 
@@ -404,7 +404,7 @@ def ppo_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: PpoConfig
     state_path = Path(state_path)
     checkpoint = str(evaluator.config.checkpoint)
     cost = sum(c.n_frames - 1 for c in scored)    # control steps per design
-    score = lambda *a: _score(*a, config.objective, n_target=len(clips), keep_weight=config.keep_weight)
+    score = scorer(config, len(clips))
     n = config.batch_size
     per_batch = n + int(config.eval_mean)          # designs evaluated per update
     t_start = time.perf_counter()
