@@ -38,7 +38,7 @@ from controller.per_clip import PerClip
 from controller.pd import ACTUATED, PDServos
 from controller.reference import Reference, fitted_root, heading_frames, make_reference
 from controller.rewards import RewardWeights, get_reward
-from controller.rfc import FOOT_DIM, FOOT_GATES, FOOT_MODES, ResidualForces, check_mode, rfc_action_dim
+from controller.rfc import FOOT_DIM, FOOT_GATES, GATED_MODES, ResidualForces, check_mode, rfc_action_dim
 
 N_JOINTS_PD = len(ACTUATED)
 _DIVERGED = np.array([mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
@@ -66,7 +66,7 @@ def joint_distance(dx: np.ndarray, fail_on: str) -> np.ndarray:
 
 @dataclass
 class EnvConfig:
-    rfc: str = "foot"                    # residual forces: none, root, foot, all, footroot
+    rfc: str = "foot"                    # residual forces: none, root, foot, all, footroot, relay
     substeps: int = 6                    # physics steps per 30 Hz control step
     window: int = 300                    # most frames per episode
     random_start: bool = True            # reference state initialisation at a random frame
@@ -327,7 +327,7 @@ class ImitationEnv(gym.Env):
         elif b.rfc.mode == "footroot":      # the batched foot forces are set; the root is not
             b.rfc.set_root_wrench(a[BASE_ACTION_DIM + FOOT_DIM:], self.heading)
         residual = b.rfc.magnitudes
-        if b.rfc.mode in FOOT_MODES:          # gated by each substep's contacts
+        if b.rfc.mode in GATED_MODES:         # gated by each substep's contacts
             for _ in range(self.config.substeps):
                 b.rfc.apply(d)
                 mujoco.mj_step(m, d)

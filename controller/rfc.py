@@ -16,6 +16,17 @@
   their meaning until the cap reaches them (RFC-Root's policy pushes ~0.03-0.07 body weights,
   99% of the time below 0.3). Its foot numbers are laid out as RFC-Foot's, so the head
   truncates to RFC-Foot's.
+- ``relay``: RFC-Root's 6 numbers (a wrench on the pelvis, heading frame, body weights;
+  torque x 1 m), relayed through the feet so that the only external forces are on foot
+  geoms that touch the ground, as in RFC-Foot: each substep the wrench is split evenly
+  over the touching foot geoms, moved to their bodies (same force, the torque plus the lever
+  between the pelvis's COM and the geom body's), and the motors of the chain from each of
+  those bodies up to the pelvis get the torques ``-J^T w`` that pass it on (``J`` the geom
+  body's COM Jacobian over the chain's joints, ``w`` its share). External wrench at the foot
+  plus those torques is, as generalised forces, the pelvis wrench exactly, so with a foot on
+  the ground the body moves as under RFC-Root while the torques stay within the motors'
+  limits (they go through the servos' clamp); with no foot on the ground there is no
+  residual force at all. The residual term penalises the 6 numbers, as RFC-Root's.
 - ``all``: a wrench on every one of the 24 bodies (the paper's oracle, RFC-All), each scaled
   by its segment's weight (``ALL_FORCE_SCALE`` times m_i*g, torque arm ``ALL_TORQUE_ARM_M``):
   a hand must not get the pelvis's force.
@@ -32,13 +43,15 @@ import numpy as np
 from bodies.skeleton import FOOT_CONTACT_GEOMS, JOINTS
 from controller.vecmath import cross
 
-RFC_MODES = ("none", "root", "foot", "all", "footroot")
+RFC_MODES = ("none", "root", "foot", "all", "footroot", "relay")
 FOOT_MODES = ("foot", "footroot")
+"""Modes with the 140 foot-force numbers (batched in ``controller.vec_env``)."""
+GATED_MODES = FOOT_MODES + ("relay",)
+"""Modes whose forces are gated by each substep's foot contacts."""
 FOOT_GATES = ("contact", "near")
 NEAR_FOOT_M = 0.12
 """``gate="near"``: foot forces act while the segment's body origin is this low (m; UHC's
 ``foot_pos <= 0.12`` in ``rfc_explicit``)."""
-"""Modes whose foot forces are gated by each substep's contacts."""
 FOOT_GEOMS = FOOT_CONTACT_GEOMS
 FORCES_PER_GEOM = 5
 FOOT_FORCE_DIM = 7
@@ -53,7 +66,7 @@ def rfc_blocks(mode: str) -> list[tuple[str, int]]:
     """The RFC part of a mode's action, in order, as named blocks of numbers: a head can carry
     a block over between modes that share it (``controller.ppo.swap_rfc_head``)."""
     check_mode(mode)
-    return {"none": [], "root": [("root", 6)], "foot": [("foot", FOOT_DIM)],
+    return {"none": [], "root": [("root", 6)], "relay": [("root", 6)], "foot": [("foot", FOOT_DIM)],
             "all": [("all", 6 * len(JOINTS))],
             "footroot": [("foot", FOOT_DIM), ("root", 6)]}[mode]
 
@@ -138,6 +151,14 @@ class ResidualForces:
         self.base = np.zeros((model.nbody, 6))
         """Wrenches (world frame, at each body's COM) added under the residual forces every
         substep: the environment's training assist (``controller.assist``); zero otherwise."""
+        if mode == "relay":
+            self._act_dof = model.jnt_dofadr[model.actuator_trnid[:, 0]]
+            self._gear = model.actuator_gear[:, 0]
+            self._jacp = np.zeros((3, model.nv))
+            self._jacr = np.zeros((3, model.nv))
+            self._relay_wrench = np.zeros((len(self.foot_geoms), 6))   # world, at the bodies' COMs
+            self._relay_ctrl = np.zeros((len(self.foot_geoms), model.nu))  # servo target offsets
+            self._ctrl_base = np.zeros(model.nu)
         if mode == "all":
             seg = model.body_mass[self.body_ids] / model.body_mass.sum()
             self._scale = ALL_FORCE_SCALE * seg[:, None] * np.array([1.0, 1.0, 1.0] + [ALL_TORQUE_ARM_M] * 3)
@@ -165,12 +186,35 @@ class ResidualForces:
             self._wrench[ids, :3] += (w[:, :3] @ heading.T) * self.weight_n
             self._wrench[ids, 3:] += (w[:, 3:] @ heading.T) * self.weight_n
             self.magnitudes = w.ravel()
+        elif self.mode == "relay":
+            self.set_relay(a, data, heading)
         else:
             w, mag = foot_wrenches([self], a[None, :FOOT_DIM], [data])
             self.set_foot_wrench(w[0], mag[0])
             if self.mode == "footroot":
                 self.set_root_wrench(a[FOOT_DIM:], heading)
         return self.magnitudes
+
+    def set_relay(self, action: np.ndarray, data: mujoco.MjData, heading: np.ndarray) -> None:
+        """``relay``: the pelvis wrench of ``action`` (6 numbers, heading frame, body weights;
+        torque x 1 m) as a wrench on each foot geom's body and the servo target offsets that
+        pass it up the leg, for whichever geoms will touch (``apply`` splits it). Reads
+        ``data.ctrl`` as this step's servo targets, so call it after setting them."""
+        m = self.model
+        force = (heading @ action[:3]) * self.weight_n
+        torque = (heading @ action[3:]) * self.weight_n
+        pelvis = data.xipos[self.body_ids[0]]
+        kp = self._gear * m.actuator_gainprm[:, 0]        # N*m per radian of servo target
+        for k, b in enumerate(self.foot_bodies):
+            w = self._relay_wrench[k]
+            w[:3] = force
+            w[3:] = torque + np.cross(pelvis - data.xipos[b], force)
+            mujoco.mj_jacBodyCom(m, data, self._jacp, self._jacr, int(b))
+            tau = -(self._jacp.T @ w[:3] + self._jacr.T @ w[3:])   # the chain's joints only
+            self._relay_ctrl[k] = tau[self._act_dof] / kp
+        self._ctrl_base[:] = data.ctrl
+        self.magnitudes = np.array(action, dtype=np.float64)
+        self._last_touching = None
 
     def set_foot_wrench(self, wrench: np.ndarray, magnitudes: np.ndarray) -> None:
         """Take this step's foot wrenches ((4, 6) world frame at the foot bodies' COMs, from
@@ -198,7 +242,16 @@ class ResidualForces:
         i.e. those MuJoCo found at the start of the previous substep (``mj_step`` keeps them):
         one substep (1/180 s) late, which spares splitting every step into ``mj_step1`` and
         ``mj_step2``."""
-        if self.mode in FOOT_MODES:
+        if self.mode == "relay":
+            touching = self.touching(data)
+            if touching != self._last_touching:
+                on = np.array(touching, dtype=float)
+                share = on / on.sum() if on.any() else on
+                data.xfrc_applied[:] = self.base
+                data.xfrc_applied[self.foot_bodies] += share[:, None] * self._relay_wrench
+                data.ctrl[:] = self._ctrl_base + share @ self._relay_ctrl
+                self._last_touching = touching
+        elif self.mode in FOOT_MODES:
             touching = self.touching(data)
             if touching != self._last_touching:
                 if self._last_touching is None:

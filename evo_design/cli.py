@@ -15,6 +15,7 @@ import numpy as np
 
 from bodies import BodyBuildError, Design, DesignError, FIELDS, build_humanoid
 from bodies.design import parse_assignments
+from controller.rfc import RFC_MODES
 
 
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -769,7 +770,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="a split of the library the checkpoint was trained on")
     ev.add_argument("--mirrored", action="store_true", help="with --split: include mirrored copies")
     ev.add_argument("--design", default=None, metavar="FILE", help="design JSON (default: base body)")
-    ev.add_argument("--rfc", default=None, choices=("none", "root", "foot", "all"),
+    ev.add_argument("--rfc", default=None, choices=RFC_MODES,
                     help="residual forces (default: the checkpoint's)")
     ev.add_argument("--checkpoint", default=str(SHIPPED), metavar="FILE")
     ev.add_argument("--jobs", type=int, default=2, help="processes")
@@ -782,7 +783,7 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument("--out", required=True, metavar="FILE.mp4|FILE.png")
     play.add_argument("--library", default=None, metavar="DIR")
     play.add_argument("--design", default=None, metavar="FILE")
-    play.add_argument("--rfc", default=None, choices=("none", "root", "foot", "all"))
+    play.add_argument("--rfc", default=None, choices=RFC_MODES)
     play.add_argument("--checkpoint", default=str(SHIPPED), metavar="FILE")
     play.set_defaults(func=cmd_controller_play)
 

@@ -520,3 +520,38 @@ def test_fail_on_max_ends_on_the_farthest_joint_and_evaluation_keeps_the_mean(li
     b = rollout(ctrl, clip)
     assert a.resets == b.resets
     np.testing.assert_array_equal(a.pred, b.pred)
+
+
+def test_relay_moves_the_body_as_the_root_wrench_with_forces_only_on_touching_feet(library):
+    """rfc relay: the pelvis wrench passed through the touching foot geoms (their wrench share
+    plus the leg motors' ``-J^T w``) gives the same accelerations as RFC-Root's wrench on the
+    pelvis, while the only external forces are on feet that touch; in the air it is nothing."""
+    clip = library["humanoid3d_walk"]
+    wrench = np.array([0.04, -0.03, 0.02, 0.03, -0.05, 0.02])     # body weights, heading frame
+    qacc, envs = {}, {}
+    for mode in ("root", "relay", "none"):
+        env = ImitationEnv([clip], config=EnvConfig(rfc=mode, random_start=False))
+        env.reset(options={"start": 6})             # the right heel on the floor
+        b, d = env.body, env.body.data
+        d.ctrl[:] = d.qpos[b.pd.qpos_adr]            # servo targets where the joints are
+        b.rfc.set_action(wrench if mode != "none" else np.zeros(0), d, env.heading)
+        b.rfc.apply(d)
+        mujoco.mj_forward(b.model, d)
+        qacc[mode], envs[mode] = d.qacc.copy(), env
+    rfc, d = envs["relay"].body.rfc, envs["relay"].body.data
+    touching = np.array(rfc.touching(d))
+    assert touching.any() and not touching.all()
+    np.testing.assert_allclose(qacc["relay"], qacc["root"], rtol=1e-5, atol=1e-4 * np.abs(qacc["root"]).max())
+    assert np.abs(qacc["root"] - qacc["none"]).max() > 1.0     # the wrench does move the body
+    others = np.setdiff1d(np.arange(envs["relay"].body.model.nbody), rfc.foot_bodies[touching])
+    assert np.all(d.xfrc_applied[others] == 0.0)
+    share = d.xfrc_applied[rfc.foot_bodies[touching], :3].sum(axis=0)
+    np.testing.assert_allclose(share, envs["relay"].heading @ wrench[:3] * rfc.weight_n, rtol=1e-9)
+    np.testing.assert_allclose(rfc.magnitudes, wrench)
+    d.qpos[2] += 0.3                                 # in the air: no residual, servos untouched
+    mujoco.mj_forward(envs["relay"].body.model, d)
+    d.ctrl[:] = 0.1
+    rfc.set_action(wrench, d, envs["relay"].heading)
+    rfc.apply(d)
+    assert not any(rfc.touching(d))
+    assert np.all(d.xfrc_applied == 0.0) and np.all(d.ctrl == 0.1)
