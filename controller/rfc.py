@@ -19,7 +19,8 @@
 - ``relay``: RFC-Root's 6 numbers (a wrench on the pelvis, heading frame, body weights;
   torque x 1 m), relayed through the feet so that the only external forces are on foot
   geoms that touch the ground, as in RFC-Foot: each substep the wrench is split evenly
-  over the touching foot geoms, moved to their bodies (same force, the torque plus the lever
+  over the feet on the floor (within a foot through its ankle geom when that touches, else
+  its toe: ``relay_shares``), moved to their bodies (same force, the torque plus the lever
   between the pelvis's COM and the geom body's), and the motors of the chain from each of
   those bodies up to the pelvis get the torques ``-J^T w`` that pass it on (``J`` the geom
   body's COM Jacobian over the chain's joints, ``w`` its share). External wrench at the foot
@@ -122,6 +123,32 @@ def foot_wrenches(rfcs: "list[ResidualForces]", actions: np.ndarray,
     return wrench, magnitude.reshape(E, -1)
 
 
+def relay_shares(touching: tuple[bool, ...]) -> np.ndarray:
+    """``relay``: the part of the wrench each foot geom (FOOT_GEOMS order: L ankle, L toe, R
+    ankle, R toe) passes on, given which touch: even over the feet on the floor, and within a
+    foot through its ankle geom when that touches, so that the toe's motor (the weakest of the
+    leg, 60 N*m on the base body against the ankle's 200) carries it only when the toe alone
+    is down. Zeros when no foot touches."""
+    return _RELAY_SHARES[touching]
+
+
+def _relay_share_table() -> dict[tuple[bool, ...], np.ndarray]:
+    table = {}
+    for bits in range(16):
+        on = tuple(bool(bits >> k & 1) for k in range(4))
+        use = np.zeros(4)
+        for ankle, toe in ((0, 1), (2, 3)):
+            if on[ankle]:
+                use[ankle] = 1.0
+            elif on[toe]:
+                use[toe] = 1.0
+        table[on] = use / use.sum() if use.any() else use
+    return table
+
+
+_RELAY_SHARES = _relay_share_table()
+
+
 class ResidualForces:
     """Turns the RFC part of an action into ``xfrc_applied`` on one model's data."""
 
@@ -154,8 +181,7 @@ class ResidualForces:
         if mode == "relay":
             self._act_dof = model.jnt_dofadr[model.actuator_trnid[:, 0]]
             self._gear = model.actuator_gear[:, 0]
-            self._jacp = np.zeros((3, model.nv))
-            self._jacr = np.zeros((3, model.nv))
+            self._jac = np.zeros((len(self.foot_geoms), 6, model.nv))   # COM Jacobians
             self._relay_wrench = np.zeros((len(self.foot_geoms), 6))   # world, at the bodies' COMs
             self._relay_ctrl = np.zeros((len(self.foot_geoms), model.nu))  # servo target offsets
             self._ctrl_base = np.zeros(model.nu)
@@ -203,15 +229,14 @@ class ResidualForces:
         m = self.model
         force = (heading @ action[:3]) * self.weight_n
         torque = (heading @ action[3:]) * self.weight_n
-        pelvis = data.xipos[self.body_ids[0]]
-        kp = self._gear * m.actuator_gainprm[:, 0]        # N*m per radian of servo target
-        for k, b in enumerate(self.foot_bodies):
-            w = self._relay_wrench[k]
-            w[:3] = force
-            w[3:] = torque + np.cross(pelvis - data.xipos[b], force)
-            mujoco.mj_jacBodyCom(m, data, self._jacp, self._jacr, int(b))
-            tau = -(self._jacp.T @ w[:3] + self._jacr.T @ w[3:])   # the chain's joints only
-            self._relay_ctrl[k] = tau[self._act_dof] / kp
+        w = self._relay_wrench
+        w[:, :3] = force
+        w[:, 3:] = torque + cross(data.xipos[self.body_ids[0]] - data.xipos[self.foot_bodies], force)
+        jac = self._jac
+        for k, b in enumerate(self.foot_bodies.tolist()):
+            mujoco.mj_jacBodyCom(m, data, jac[k, :3], jac[k, 3:], b)
+        tau = np.einsum("kiv,ki->kv", jac[:, :, self._act_dof], w)   # the chain's joints only
+        self._relay_ctrl[:] = tau / (-self._gear * m.actuator_gainprm[:, 0])   # / (-kp): rad
         self._ctrl_base[:] = data.ctrl
         self.magnitudes = np.array(action, dtype=np.float64)
         self._last_touching = None
@@ -245,8 +270,7 @@ class ResidualForces:
         if self.mode == "relay":
             touching = self.touching(data)
             if touching != self._last_touching:
-                on = np.array(touching, dtype=float)
-                share = on / on.sum() if on.any() else on
+                share = relay_shares(touching)
                 data.xfrc_applied[:] = self.base
                 data.xfrc_applied[self.foot_bodies] += share[:, None] * self._relay_wrench
                 data.ctrl[:] = self._ctrl_base + share @ self._relay_ctrl

@@ -117,7 +117,7 @@ def replay(env: ImitationEnv, inputs: list) -> float:
 
 def measure_env(*, clip: str = "humanoid3d_walk", steps: int = 600, repeats: int = 3,
                 substeps: int = EnvConfig.substeps, batch: int = 16,
-                modes: tuple[str, ...] = ("none", "root", "foot", "all")) -> list[dict]:
+                modes: tuple[str, ...] = ("none", "root", "foot", "all", "relay")) -> list[dict]:
     """Per RFC mode: control steps/s of one environment and of batched ones (per
     environment), each beside bare ``mj_step`` replaying the same inputs (same simulated
     time), timed in alternating blocks."""

@@ -64,6 +64,8 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--max-clips", type=int, default=None, help="only the first N locomotion clips")
+    p.add_argument("--rfc", default=None, help="residual-force mode (default: the checkpoint's; "
+                   "another mode with the same action layout, e.g. root -> relay)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
     ctrl = Controller.load(args.checkpoint)
@@ -73,7 +75,7 @@ def main() -> None:
     clips = clips[:args.max_clips] if args.max_clips else clips
     rows, outcomes = [], []
     for k, (design, height, mass) in enumerate(adult_designs(args.designs, args.seed)):
-        s = summarize(evaluate(args.checkpoint, clips, design=design, jobs=args.jobs))
+        s = summarize(evaluate(args.checkpoint, clips, design=design, rfc=args.rfc, jobs=args.jobs))
         outcomes += [r["success"] for r in s["per_clip"]]
         rows.append({"design": k, "height_m": round(height, 3), "mass_kg": round(mass, 1),
                      "success_rate": s["success_rate"], "mpjpe": s["mpjpe"]})

@@ -37,7 +37,7 @@ def test_layouts():
     assert OBS_DIM == sum(n for _, n in OBS_LAYOUT) == 843
     s = obs_slices()
     assert s["design"].stop == OBS_DIM and s["design"].stop - s["design"].start == 121
-    assert [action_dim(m) for m in ("none", "root", "foot", "all", "footroot")] == [115, 121, 255, 259, 261]
+    assert [action_dim(m) for m in ("none", "root", "foot", "all", "footroot", "relay")] == [115, 121, 255, 259, 261, 121]
     assert rfc_action_dim("foot") == 4 * 5 * 7
     with pytest.raises(ValueError, match="rfc mode must be one of"):
         EnvConfig(rfc="hands")
@@ -375,7 +375,7 @@ def test_batched_steps_equal_single_steps(library):
     """controller.vec_env.step_all (features and rewards batched) against ImitationEnv.step."""
     from controller.vec_env import step_all
     clips = [library["humanoid3d_walk"], library["humanoid3d_cartwheel"], library["humanoid3d_run"]]
-    for mode in ("foot", "all", "footroot"):
+    for mode in ("foot", "all", "footroot", "relay"):
         single = [ImitationEnv(clips, config=EnvConfig(rfc=mode)) for _ in range(3)]
         batch = [ImitationEnv(clips, config=EnvConfig(rfc=mode)) for _ in range(3)]
         for k, (a, b) in enumerate(zip(single, batch)):
