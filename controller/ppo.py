@@ -290,7 +290,8 @@ class Trainer:
         self.norm.load_state_dict(st["obs_norm"])
         self.hard.load_state_dict(st["hard"])
         self.stage, self.stage_samples, self.samples = st["stage"], st["stage_samples"], st["samples"]
-        self.samples_per_stage = list(st["samples_per_stage"])
+        done = list(st["samples_per_stage"])      # --stages may add stages after the saved ones
+        self.samples_per_stage = done + [0] * (len(self.stages) - len(done))
         self.iteration, self.wall = st["iteration"], st["wall_seconds"]
         self.design_pools = [[Design.from_array(d) for d in pool] for pool in st.get("design_pools", [])]
         self.lineage = list(st.get("lineage", []))
