@@ -27,6 +27,7 @@ sys.path.insert(0, str(ROOT))
 
 from controller.env import EnvConfig, ImitationEnv  # noqa: E402
 from controller.library import MotionLibrary  # noqa: E402
+from controller.rfc import RFC_MODES  # noqa: E402
 from controller.vec_env import step_all  # noqa: E402
 
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -153,17 +154,19 @@ def main() -> None:
     p.add_argument("--clip", default="humanoid3d_walk")
     p.add_argument("--substeps", type=int, default=EnvConfig.substeps)
     p.add_argument("--batch", type=int, default=16, help="environments per batched step")
+    p.add_argument("--modes", nargs="+", default=["none", "root", "foot", "all", "relay"],
+                   choices=RFC_MODES, help="RFC modes to measure")
     args = p.parse_args()
     print(f"one environment ({args.steps} steps x {args.repeats}) | batched: {args.batch} "
           f"environments stepped together (per environment); clip {args.clip}, "
           f"{args.substeps} substeps")
-    print(f"{'rfc':5s} {'env steps/s':>12s} {'raw steps/s':>12s} {'ratio':>6s} "
+    print(f"{'rfc':8s} {'env steps/s':>12s} {'raw steps/s':>12s} {'ratio':>6s} "
           f"{'batched/s':>12s} {'raw steps/s':>12s} {'ratio':>6s}")
     for m in measure_env(clip=args.clip, steps=args.steps, repeats=args.repeats,
-                         substeps=args.substeps, batch=args.batch):
+                         substeps=args.substeps, batch=args.batch, modes=tuple(args.modes)):
         env_rate, raw_rate = m["env_steps_per_s"], m["raw_steps_per_s"]
         vec_rate, raw_vec_rate = m["batched_steps_per_s"], m["raw_batched_steps_per_s"]
-        print(f"{m['rfc']:5s} {env_rate:12.0f} {raw_rate:12.0f} {env_rate / raw_rate:6.2f} "
+        print(f"{m['rfc']:8s} {env_rate:12.0f} {raw_rate:12.0f} {env_rate / raw_rate:6.2f} "
               f"{vec_rate:12.0f} {raw_vec_rate:12.0f} {vec_rate / raw_vec_rate:6.2f}")
 
 

@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from controller.checkpoint import SHIPPED, Controller  # noqa: E402
-from controller.env import ImitationEnv  # noqa: E402
+from controller.env import ImitationEnv, action_dim  # noqa: E402
 from controller.library import MotionLibrary, default_motion_paths  # noqa: E402
 
 
@@ -54,7 +54,7 @@ def main() -> None:
     p.add_argument("--max-clips", type=int, default=None)
     args = p.parse_args()
     ctrl = Controller.load(args.checkpoint)
-    if ctrl.net.act_dim != 121:
+    if ctrl.net.act_dim != action_dim("relay"):
         raise SystemExit(f"{args.checkpoint}: rfc {ctrl.rfc!r}; relay needs a 6-number wrench head")
     lib, _ = MotionLibrary.load(ctrl.info.get("motions") or default_motion_paths(), mirrored=False)
     split = ctrl.info.get("split") or lib.split             # the checkpoint's, as controller eval

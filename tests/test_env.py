@@ -555,3 +555,12 @@ def test_relay_moves_the_body_as_the_root_wrench_with_forces_only_on_touching_fe
     rfc.apply(d)
     assert not any(rfc.touching(d))
     assert np.all(d.xfrc_applied == 0.0) and np.all(d.ctrl == 0.1)
+
+
+def test_relay_shares_go_through_the_ankle_unless_only_the_toe_is_down():
+    from controller.rfc import relay_shares
+    np.testing.assert_array_equal(relay_shares((True, True, False, False)), [1, 0, 0, 0])
+    np.testing.assert_array_equal(relay_shares((False, True, False, False)), [0, 1, 0, 0])
+    np.testing.assert_array_equal(relay_shares((True, True, False, True)), [0.5, 0, 0, 0.5])
+    np.testing.assert_array_equal(relay_shares((True, False, True, True)), [0.5, 0, 0.5, 0])
+    np.testing.assert_array_equal(relay_shares((False,) * 4), [0, 0, 0, 0])

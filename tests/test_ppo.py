@@ -194,6 +194,17 @@ def test_resume_continues_exactly(tmp_path):
     np.testing.assert_array_equal(resumed.norm.mean, straight.norm.mean)
 
 
+def test_resume_may_add_a_stage_after_the_finished_ones(tmp_path):
+    done = Trainer(_short_config(tmp_path, stages="root:512"))
+    done.run()
+    assert done.samples == 512 and done.stage == 1
+    more = Trainer(_short_config(tmp_path, stages="root:512,relay:512"), resume=True)
+    assert more.samples_per_stage == [512, 0]
+    more.run()
+    assert more.samples == 1024 and more.samples_per_stage == [512, 512]
+    assert more.net.act_dim == action_dim("relay")       # same 6-number head: carried on
+
+
 def test_shipped_checkpoint_round_trip_and_evaluation(tmp_path):
     trainer = Trainer(_short_config(tmp_path, stages="foot:1e6", hidden=[32, 32]))
     trainer.run(max_iterations=1)
