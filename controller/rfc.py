@@ -225,7 +225,9 @@ class ResidualForces:
         """``relay``: the pelvis wrench of ``action`` (6 numbers, heading frame, body weights;
         torque x 1 m) as a wrench on each foot geom's body and the servo target offsets that
         pass it up the leg, for whichever geoms will touch (``apply`` splits it). Reads
-        ``data.ctrl`` as this step's servo targets, so call it after setting them."""
+        ``data.ctrl`` as this step's servo targets, so call it after setting them. The
+        Jacobians come from ``data``'s last dynamics pass (at most one 1/180 s substep old,
+        as the foot forces' placement); the step keeps them, as a foot in contact hardly moves."""
         m = self.model
         force = (heading @ action[:3]) * self.weight_n
         torque = (heading @ action[3:]) * self.weight_n
