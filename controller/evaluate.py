@@ -8,7 +8,7 @@ MPJPE covers the whole clip as in UHC's evaluation. Clips run in parallel (jobli
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -51,11 +51,13 @@ class Rollout:
 
 
 def rollout(controller: Controller, clip: Clip, *, design: Design | None = None,
-            rfc: str | None = None, relative_positions: bool | None = None) -> Rollout:
+            rfc: str | None = None, relative_positions: bool | None = None,
+            on_step: Callable[[ImitationEnv], None] | None = None) -> Rollout:
     """Play ``clip`` on ``design`` (default: the base body) with ``controller``'s mean action;
     ``rfc`` overrides the residual-force mode only when the action layout allows (same size);
     ``relative_positions`` (default: the controller's setting) measures the position reward and
-    the failure distance in base-body heights (``EnvConfig.relative_positions``)."""
+    the failure distance in base-body heights (``EnvConfig.relative_positions``); ``on_step``
+    sees the environment after each control step (before a failure resets it), for diagnostics."""
     config = replace(controller.env, random_start=False, window=max(clip.n_frames, 2),
                      rfc=rfc or controller.env.rfc, fail_on="mean")   # one success rule for all
     if relative_positions is not None:
@@ -73,6 +75,8 @@ def rollout(controller: Controller, clip: Clip, *, design: Design | None = None,
     for t in range(1, T):
         obs, rewards[t - 1], failed, _trunc, info = env.step(controller.act(obs))
         residual[t - 1] = float(np.abs(env.body.rfc.magnitudes).sum())
+        if on_step is not None:
+            on_step(env)
         if failed:
             resets.append(t)
             obs = env.set_state_to_reference(t)

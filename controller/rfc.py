@@ -183,6 +183,7 @@ class ResidualForces:
             self._gear = model.actuator_gear[:, 0]
             self._jac = np.zeros((len(self.foot_geoms), 6, model.nv))   # COM Jacobians
             self._relay_wrench = np.zeros((len(self.foot_geoms), 6))   # world, at the bodies' COMs
+            self._relay_torque = np.zeros((len(self.foot_geoms), model.nu))  # N*m per motor
             self._relay_ctrl = np.zeros((len(self.foot_geoms), model.nu))  # servo target offsets
             self._ctrl_base = np.zeros(model.nu)
         if mode == "all":
@@ -237,8 +238,9 @@ class ResidualForces:
         jac = self._jac
         for k, b in enumerate(self.foot_bodies.tolist()):
             mujoco.mj_jacBodyCom(m, data, jac[k, :3], jac[k, 3:], b)
-        tau = np.einsum("kiv,ki->kv", jac[:, :, self._act_dof], w)   # the chain's joints only
-        self._relay_ctrl[:] = tau / (-self._gear * m.actuator_gainprm[:, 0])   # / (-kp): rad
+        # -J^T w on the chain's joints (J is zero off the chain), as servo target offsets
+        np.negative(np.einsum("kiv,ki->kv", jac[:, :, self._act_dof], w), out=self._relay_torque)
+        self._relay_ctrl[:] = self._relay_torque / (self._gear * m.actuator_gainprm[:, 0])  # / kp: rad
         self._ctrl_base[:] = data.ctrl
         self.magnitudes = np.array(action, dtype=np.float64)
         self._last_touching = None
@@ -269,25 +271,43 @@ class ResidualForces:
         i.e. those MuJoCo found at the start of the previous substep (``mj_step`` keeps them):
         one substep (1/180 s) late, which spares splitting every step into ``mj_step1`` and
         ``mj_step2``."""
-        if self.mode == "relay":
+        if self.mode in GATED_MODES:
             touching = self.touching(data)
             if touching != self._last_touching:
-                share = relay_shares(touching)
-                data.xfrc_applied[:] = self.base
-                data.xfrc_applied[self.foot_bodies] += share[:, None] * self._relay_wrench
-                data.ctrl[:] = self._ctrl_base + share @ self._relay_ctrl
-                self._last_touching = touching
-        elif self.mode in FOOT_MODES:
-            touching = self.touching(data)
-            if touching != self._last_touching:
-                if self._last_touching is None:
-                    np.add(self.base, self._root_wrench, out=self._background)
-                    data.xfrc_applied[:] = self._background
-                feet = self.foot_bodies
-                data.xfrc_applied[feet] = self._background[feet] + self._foot_wrench * np.array(touching)[:, None]
+                if self.mode == "relay":
+                    self._write_relay(data, touching)
+                else:
+                    self._write_feet(data, touching)
                 self._last_touching = touching
         else:
             data.xfrc_applied[:] = self._wrench
+
+    def _write_feet(self, data: mujoco.MjData, touching: tuple[bool, ...]) -> None:
+        if self._last_touching is None:
+            np.add(self.base, self._root_wrench, out=self._background)
+            data.xfrc_applied[:] = self._background
+        feet = self.foot_bodies
+        data.xfrc_applied[feet] = self._background[feet] + self._foot_wrench * np.array(touching)[:, None]
+
+    def _write_relay(self, data: mujoco.MjData, touching: tuple[bool, ...]) -> None:
+        share = relay_shares(touching)
+        data.xfrc_applied[:] = self.base
+        data.xfrc_applied[self.foot_bodies] += share[:, None] * self._relay_wrench
+        data.ctrl[:] = self._ctrl_base + share @ self._relay_ctrl
+
+    def relay_torques(self, touching: tuple[bool, ...] | None = None) -> np.ndarray:
+        """``relay``: the motor torques (N*m, one per actuator) that pass this step's wrench up
+        the legs for the foot geoms ``touching`` (default: those of the last substep applied),
+        before the servos' clamp."""
+        if self.mode != "relay":
+            raise ValueError(f"relay torques need rfc 'relay', not {self.mode!r}")
+        touching = self._last_touching if touching is None else touching
+        return relay_shares(tuple(touching or (False,) * len(self.foot_geoms))) @ self._relay_torque
+
+    @property
+    def last_touching(self) -> tuple[bool, ...] | None:
+        """Which foot geoms the last applied substep gated on (None before the first)."""
+        return self._last_touching
 
     @staticmethod
     def _contact_sensors(model: mujoco.MjModel) -> tuple[int, int] | None:

@@ -1,8 +1,8 @@
 """What rfc ``relay`` asks of the feet and the motors: per control step of the frozen
-controller's rollouts (base body, mean action), whether a foot geom touches the floor (no
-touch: no residual force at all), the wrench passed through the feet (force in body weights,
-torque in body weights x 1 m), and the motor torques that pass it up the legs against each
-motor's limit (its gear).
+controller's rollouts (``evaluate.rollout``: base body, mean action), whether a foot geom
+touches the floor at its last substep (no touch: no residual force at all), the wrench passed
+through the feet (force in body weights, torque in body weights x 1 m), and the motor torques
+that pass it up the legs against each motor's limit (its gear).
 
     python scripts/relay_stats.py [--checkpoint FILE] [--split test|train] [--max-clips N]
 """
@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -20,30 +19,28 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from controller.checkpoint import SHIPPED, Controller  # noqa: E402
-from controller.env import ImitationEnv, action_dim  # noqa: E402
+from controller.env import action_dim  # noqa: E402
+from controller.evaluate import rollout  # noqa: E402
 from controller.library import MotionLibrary, default_motion_paths  # noqa: E402
 
 
 def clip_stats(ctrl: Controller, clip) -> dict[str, list]:
-    config = replace(ctrl.env, rfc="relay", random_start=False, window=clip.n_frames, fail_on="mean")
-    env = ImitationEnv([clip], config=config)
-    obs, _ = env.reset(options={"start": 0})
-    rfc, m, d = env.body.rfc, env.body.model, env.body.data
+    """Per control step of ``clip``'s rollout: whether a foot geom touched at the step's last
+    substep, the wrench passed through the feet then, and the relay's largest motor torque as a
+    fraction of that motor's limit."""
     out: dict[str, list] = {"touch": [], "force_bw": [], "torque_bw": [], "motor_frac": []}
-    for t in range(1, env.ref.n_frames):
-        touching = np.array(rfc.touching(d))
-        obs, _, failed, _, _ = env.step(ctrl.act(obs))
+
+    def record(env) -> None:
+        rfc, gear = env.body.rfc, env.body.model.actuator_gear[:, 0]
+        down = any(rfc.last_touching or ())
         w = rfc.magnitudes
-        out["touch"].append(bool(touching.any()))
-        out["force_bw"].append(float(np.linalg.norm(w[:3])) if touching.any() else 0.0)
-        out["torque_bw"].append(float(np.linalg.norm(w[3:])) if touching.any() else 0.0)
-        if touching.any():
-            share = touching / touching.sum()
-            kp = m.actuator_gear[:, 0] * m.actuator_gainprm[:, 0]
-            tau = np.abs(share @ rfc._relay_ctrl * kp)          # N*m per motor
-            out["motor_frac"].append(float((tau / m.actuator_gear[:, 0]).max()))
-        if failed:
-            obs = env.set_state_to_reference(t)
+        out["touch"].append(down)
+        out["force_bw"].append(float(np.linalg.norm(w[:3])) if down else 0.0)
+        out["torque_bw"].append(float(np.linalg.norm(w[3:])) if down else 0.0)
+        if down:
+            out["motor_frac"].append(float((np.abs(rfc.relay_torques()) / gear).max()))
+
+    rollout(ctrl, clip, rfc="relay", on_step=record)
     return out
 
 

@@ -548,6 +548,10 @@ def test_relay_moves_the_body_as_the_root_wrench_with_forces_only_on_touching_fe
     share = d.xfrc_applied[rfc.foot_bodies[touching], :3].sum(axis=0)
     np.testing.assert_allclose(share, envs["relay"].heading @ wrench[:3] * rfc.weight_n, rtol=1e-9)
     np.testing.assert_allclose(rfc.magnitudes, wrench)
+    m = envs["relay"].body.model                     # the torques are the servo offsets x kp
+    kp = m.actuator_gear[:, 0] * m.actuator_gainprm[:, 0]
+    np.testing.assert_allclose(rfc.relay_torques(), (d.ctrl - d.qpos[envs["relay"].body.pd.qpos_adr]) * kp,
+                               atol=1e-9)
     d.qpos[2] += 0.3                                 # in the air: no residual, servos untouched
     mujoco.mj_forward(envs["relay"].body.model, d)
     d.ctrl[:] = 0.1
