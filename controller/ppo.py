@@ -37,6 +37,8 @@ class Stage:
     assist_end: float = 0.0    # ... and at its end, linear in between
     cap_start: float = 1.0     # rfc footroot: the root wrench's limit (body weights) at the stage's start
     cap_end: float = 1.0       # ... and at its end, linear in between
+    log_std_start: float | None = None  # the policy's fixed action log-std at the stage's start; None: keep it
+    log_std_end: float | None = None    # ... and at its end, linear in between
 
     def __post_init__(self) -> None:
         check_mode(self.rfc)
@@ -50,6 +52,11 @@ class Stage:
                 raise ValueError(f"root caps are in [0, 1], got {a}")
         if (self.cap_start, self.cap_end) != (1.0, 1.0) and self.rfc != "footroot":
             raise ValueError(f"a root cap needs rfc 'footroot', this stage has {self.rfc!r}")
+        if (self.log_std_start is None) != (self.log_std_end is None):
+            raise ValueError("a stage's log-std needs both its start and end (or neither)")
+        for a in (self.log_std_start, self.log_std_end):
+            if a is not None and not -7.0 <= a <= 1.0:
+                raise ValueError(f"action log-stds are in [-7, 1], got {a}")
 
     def _at(self, done: int, start: float, end: float) -> float:
         f = min(max(done / self.samples, 0.0), 1.0)
@@ -62,6 +69,13 @@ class Stage:
     def root_cap(self, done: int) -> float:
         """The root wrench's limit (rfc footroot, body weights) after ``done`` of the stage's samples."""
         return self._at(done, self.cap_start, self.cap_end)
+
+    def log_std(self, done: int) -> float | None:
+        """The policy's fixed action log-std after ``done`` of the stage's samples (None: the
+        stage leaves it as it is): lowering it late trades exploration for precise tracking."""
+        if self.log_std_start is None:
+            return None
+        return self._at(done, self.log_std_start, self.log_std_end)
 
 
 def _ramp(text: str, part: str) -> tuple[float, float]:
@@ -76,20 +90,23 @@ def parse_stages(text: str) -> list[Stage]:
     """``"foot:2e6:1>0,foot:8e6"`` -> RFC-Foot for 2e6 samples with guide forces annealed
     from 1 to 0, then 8e6 samples without; ``MODE:SAMPLES[:A]`` holds the strength at A.
     ``"footroot:3e6:cap=0.2>0,foot:1e6"``: foot forces with a root wrench whose limit anneals
-    from 0.2 body weights to 0, then foot forces only (a field is ``assist=``, ``cap=`` or a bare assist)."""
+    from 0.2 body weights to 0, then foot forces only; ``"relay:2e6:logstd=-2.3>-2.9"``: the
+    policy's fixed action log-std lowered from -2.3 to -2.9 over the stage (a field is
+    ``assist=``, ``cap=``, ``logstd=`` or a bare assist)."""
     out = []
     for part in text.split(","):
         fields = part.strip().split(":")
         if len(fields) < 2:
             raise ValueError(f"a stage is MODE:SAMPLES[:ASSIST[>END]][:cap=CAP[>END]], got {part!r}")
-        ramps = {"assist": (0.0, 0.0), "cap": (1.0, 1.0)}
+        ramps = {"assist": (0.0, 0.0), "cap": (1.0, 1.0), "logstd": (None, None)}
         for extra in fields[2:]:
             key, eq, value = extra.partition("=")
             key, value = (key, value) if eq else ("assist", extra)
             if key not in ramps:
-                raise ValueError(f"unknown stage field {key!r} in {part!r} (expected assist= or cap=)")
+                raise ValueError(f"unknown stage field {key!r} in {part!r} (expected assist=, cap= or logstd=)")
             ramps[key] = _ramp(value, part)
-        out.append(Stage(fields[0], int(float(fields[1])), *ramps["assist"], *ramps["cap"]))
+        out.append(Stage(fields[0], int(float(fields[1])), *ramps["assist"], *ramps["cap"],
+                         *ramps["logstd"]))
     return out
 
 
@@ -423,6 +440,9 @@ class Trainer:
                 self._switch_stage()
             t0 = time.time()
             assist, cap = stage.assist(self.stage_samples), stage.root_cap(self.stage_samples)
+            log_std = stage.log_std(self.stage_samples)
+            if log_std is not None:
+                self.net.log_std.fill_(log_std)
             batches = collect_parallel(self._tasks(stage.rfc, assist, cap), n_jobs=c.n_workers,
                                        scheduler=c.scheduler)
             self.design_pools = [list(b.recent_designs) for b in batches]
@@ -441,6 +461,7 @@ class Trainer:
             self.wall += dt
             stats["collect_s"], stats["update_s"] = t_collect, dt - t_collect
             stats["assist"] = assist
+            stats["log_std"] = float(self.net.log_std.mean())
             if stage.rfc == "footroot":
                 stats["root_cap"] = cap
             self._log(batch, stats, n / dt, n / max(t_collect, 1e-9), stage.rfc)
@@ -483,6 +504,7 @@ class Trainer:
                 "clipfrac": round(stats["clipfrac"], 3), "v_loss": round(stats["v_loss"], 4),
                 "s_mean": round(float(self.hard.s.mean()), 3), "collect_s": round(stats["collect_s"], 1),
                 "update_s": round(stats["update_s"], 1), "assist": round(stats["assist"], 3),
+                "log_std": round(stats["log_std"], 3),
                 "hours": round(self.wall / 3600, 3)}
         if "root_cap" in stats:
             line["root_cap"] = round(stats["root_cap"], 3)

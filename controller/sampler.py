@@ -196,7 +196,8 @@ def collect(task: CollectTask) -> Batch:
         env.assist = task.assist
         env.root_cap = task.root_cap
     E, T, D, A = len(envs), task.n_steps, net.obs_dim, net.act_dim
-    std = float(np.exp(task.policy["net"]["log_std"]))
+    log_std = net.log_std.numpy().astype(np.float64)     # the weights' (a stage may lower it)
+    std = np.exp(log_std)
     obs_buf = np.zeros((T, E, D), np.float32)
     act_buf = np.zeros((T, E, A), np.float32)
     logp_buf, val_buf, rew_buf = (np.zeros((T, E)) for _ in range(3))
@@ -220,7 +221,7 @@ def collect(task: CollectTask) -> Batch:
         noise = rng.standard_normal((E, A))
         action = mu + std * noise
         obs_buf[t], act_buf[t] = obs, action
-        logp_buf[t] = -0.5 * (noise ** 2).sum(axis=1) - A * (np.log(std) + 0.5 * np.log(2 * np.pi))
+        logp_buf[t] = -0.5 * (noise ** 2).sum(axis=1) - (log_std.sum() + 0.5 * A * np.log(2 * np.pi))
         val_buf[t] = value
         finals = {}
         for i, (env, (o, r, failed, truncated, info)) in enumerate(zip(envs, step_all(envs, action))):

@@ -205,6 +205,29 @@ def test_resume_may_add_a_stage_after_the_finished_ones(tmp_path):
     assert more.net.act_dim == action_dim("relay")       # same 6-number head: carried on
 
 
+def test_a_stage_may_lower_the_action_log_std(tmp_path):
+    """``logstd=A>B`` ramps the fixed exploration noise over a stage; without the field a stage
+    keeps the net's; the workers sample with the new one (its spread shows in the actions)."""
+    st = parse_stages("relay:100:logstd=-2.3>-2.9, relay:50")
+    assert [round(st[0].log_std(k), 6) for k in (0, 50, 100)] == [-2.3, -2.6, -2.9]
+    assert st[1].log_std(10) is None
+    with pytest.raises(ValueError, match="log-stds"):
+        parse_stages("relay:100:logstd=3")
+    done = Trainer(_short_config(tmp_path, stages="root:512"))
+    done.run()
+    more = Trainer(_short_config(tmp_path, stages="root:512,root:512:logstd=-3.5"), resume=True)
+    more.run()
+    assert more.samples_per_stage == [512, 512]
+    torch.testing.assert_close(more.net.log_std, torch.full((action_dim("root"),), -3.5))
+    rows = [json.loads(line) for line in open(tmp_path / "progress.jsonl")]
+    assert [r["log_std"] for r in rows] == [-2.3, -3.5]
+    batch = collect(more._tasks("root")[0])
+    with torch.no_grad():
+        mu = more.net.actor(torch.as_tensor(more.norm.normalize(batch.obs), dtype=torch.float32))
+    spread = float(np.std(batch.actions - mu.numpy()))
+    assert abs(spread / np.exp(-3.5) - 1.0) < 0.1, spread
+
+
 def test_shipped_checkpoint_round_trip_and_evaluation(tmp_path):
     trainer = Trainer(_short_config(tmp_path, stages="foot:1e6", hidden=[32, 32]))
     trainer.run(max_iterations=1)
