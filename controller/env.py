@@ -38,7 +38,7 @@ from controller.per_clip import PerClip
 from controller.pd import ACTUATED, PDServos
 from controller.reference import Reference, fitted_root, heading_frames, make_reference
 from controller.rewards import RewardWeights, get_reward
-from controller.rfc import FOOT_DIM, FOOT_GATES, GATED_MODES, ResidualForces, check_mode, rfc_action_dim
+from controller.rfc import FOOT_DIM, FOOT_GATES, ResidualForces, check_mode, rfc_action_dim
 
 N_JOINTS_PD = len(ACTUATED)
 _DIVERGED = np.array([mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
@@ -294,11 +294,13 @@ class ImitationEnv(gym.Env):
         return self._outcome(float(reward), {k: float(v) for k, v in terms.items()}, distance,
                              self._obs())
 
-    def physics_step(self, action: np.ndarray, *, foot_forces_set: bool = False) -> np.ndarray | None:
+    def physics_step(self, action: np.ndarray, *, servos_set: bool = False,
+                     residuals_set: bool = False) -> np.ndarray | None:
         """Apply ``action`` and advance one control step; the residual force magnitudes
         (body weights), or ``None`` when the simulation diverged. (``step`` is this plus the
         features and reward; ``controller.vec_env`` does those for many environments at once,
-        and the foot forces too: ``foot_forces_set`` says they are already in ``body.rfc``.)"""
+        and the servos' gains and targets and the foot or relay forces too: ``servos_set`` and
+        ``residuals_set`` say they are already in ``body.pd``/``data.ctrl`` and ``body.rfc``.)"""
         if self.ref is None:
             raise RuntimeError("call reset() before step()")
         a = np.asarray(action, dtype=np.float64)
@@ -310,10 +312,11 @@ class ImitationEnv(gym.Env):
         m, d = b.model, b.data
         target = self.t + 1
         h = N_HINGES
-        b.pd.set_gains_from_action(a[h:BASE_ACTION_DIM])
-        d.ctrl[:] = b.pd.targets(ref.qpos[target, b.pd.qpos_adr] + a[:h],
-                                 ref.qvel[target, b.pd.dof_adr] if self.config.velocity_feedforward
-                                 else None)
+        if not servos_set:
+            b.pd.set_gains_from_action(a[h:BASE_ACTION_DIM])
+            d.ctrl[:] = b.pd.targets(ref.qpos[target, b.pd.qpos_adr] + a[:h],
+                                     ref.qvel[target, b.pd.dof_adr] if self.config.velocity_feedforward
+                                     else None)
         if self.assist > 0.0:
             b.rfc.base[b.body_ids] = guide_wrench(
                 strength=self.assist, mass=b.segment_mass, xpos=self.xpos, xvel=self.xvel,
@@ -322,18 +325,12 @@ class ImitationEnv(gym.Env):
         elif b.rfc.base.any():
             b.rfc.base[:] = 0.0
         b.rfc.root_cap = self.root_cap
-        if not foot_forces_set:
+        if not residuals_set:
             b.rfc.set_action(a[BASE_ACTION_DIM:], d, self.heading)
         elif b.rfc.mode == "footroot":      # the batched foot forces are set; the root is not
             b.rfc.set_root_wrench(a[BASE_ACTION_DIM + FOOT_DIM:], self.heading)
         residual = b.rfc.magnitudes
-        if b.rfc.mode in GATED_MODES:         # gated by each substep's contacts
-            for _ in range(self.config.substeps):
-                b.rfc.apply(d)
-                mujoco.mj_step(m, d)
-        else:
-            b.rfc.apply(d)
-            mujoco.mj_step(m, d, self.config.substeps)
+        b.rfc.step(d, self.config.substeps)     # foot and relay forces: gated at every substep
         self.t = target
         if d.warning.number[_DIVERGED].any():   # NaN/huge qpos, qvel or qacc: MuJoCo reset it
             return None

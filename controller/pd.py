@@ -84,10 +84,7 @@ class PDServos:
     def set_gains_from_action(self, a: np.ndarray) -> None:
         """Meta-PD: per joint, kp scale 1 + a[:23] and kd scale 1 + a[23:46], clipped to
         ``META_PD_RANGE`` (the environment's fast path of ``set_gains``)."""
-        lo, hi = META_PD_RANGE
-        sc = np.minimum(np.maximum(a + 1.0, lo), hi)[self._both]
-        n = len(self.base_kp)
-        self._write(self.base_kp * sc[:n], self.base_kd * sc[n:])
+        set_gains_from_actions([self], a[None])
 
     def targets(self, q_target: np.ndarray, qvel_target: np.ndarray | None = None) -> np.ndarray:
         """(69,) ``ctrl`` for hinge targets (rad) at the current gains; with ``qvel_target``
@@ -113,6 +110,37 @@ class PDServos:
         if kd_scale is not None:
             kd = kd * np.clip(np.asarray(kd_scale), *META_PD_RANGE)[self.joint_of_hinge]
         return kp, kd
+
+
+def set_gains_from_actions(servos: "list[PDServos]", actions: np.ndarray) -> np.ndarray:
+    """``PDServos.set_gains_from_action`` for several bodies at once, ``actions`` (E, 46)
+    (``controller.vec_env``: numpy's per-call cost dominates on 69 numbers); returns the
+    (E, 69) ``kv_over_kp`` each servo set now has (``targets``'s velocity term)."""
+    lo, hi = META_PD_RANGE
+    s0 = servos[0]
+    sc = np.minimum(np.maximum(actions + 1.0, lo), hi)[:, s0._both]
+    n = len(s0.base_kp)
+    if len(servos) == 1:
+        base_kp, base_kd, inv_gear, neg_inv_gear2 = s0.base_kp, s0.base_kd, s0._inv_gear, s0._neg_inv_gear2
+    else:
+        base_kp = np.stack([s.base_kp for s in servos])
+        base_kd = np.stack([s.base_kd for s in servos])
+        inv_gear = np.stack([s._inv_gear for s in servos])
+        neg_inv_gear2 = np.stack([s._neg_inv_gear2 for s in servos])
+    kp, kd = base_kp * sc[:, :n], base_kd * sc[:, n:]
+    dt = s0.dt
+    kv_over_kp = kd / kp + dt
+    gain = kp * inv_gear
+    bias1 = kp * neg_inv_gear2
+    bias2 = (kd + kp * dt) * neg_inv_gear2
+    for e, s in enumerate(servos):
+        if s.dt != dt:
+            raise ValueError(f"servos of one batch need one timestep, got {s.dt} and {dt}")
+        s.kv_over_kp = kv_over_kp[e]
+        s._gain[:, 0] = gain[e]
+        s._bias[:, 1] = bias1[e]
+        s._bias[:, 2] = bias2[e]
+    return kv_over_kp
 
 
 def spd_reference(model: mujoco.MjModel, data: mujoco.MjData, targets: np.ndarray,

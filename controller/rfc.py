@@ -149,6 +149,47 @@ def _relay_share_table() -> dict[tuple[bool, ...], np.ndarray]:
 _RELAY_SHARES = _relay_share_table()
 
 
+def relay_wrenches(rfcs: "list[ResidualForces]", actions: np.ndarray,
+                   datas: list[mujoco.MjData], headings: np.ndarray) -> None:
+    """``relay`` for several environments at once (numpy's per-call cost dominates on a few
+    dozen numbers): ``actions`` (E, 6) pelvis wrenches (heading frames ``headings`` (E, 3, 3),
+    body weights; torque x 1 m) become each environment's wrench on every foot geom's body
+    (world frame, at the body's COM: the force, and the torque plus the lever between the
+    pelvis's COM and that body's) and the motor torques ``-J^T w`` (N*m) that pass it up the
+    chain. The Jacobians come from each ``data``'s last dynamics pass (at most one 1/180 s
+    substep old, as the foot forces' placement); the step keeps them, as a foot in contact
+    hardly moves. Bodies share the skeleton, so one einsum serves them all."""
+    E = len(rfcs)
+    r0 = rfcs[0]
+    w = np.empty((E, len(FOOT_GEOMS), 6))
+    if E == 1:              # one environment (ImitationEnv.step): no stacking of lists
+        ft = (actions[0, :6].reshape(2, 3) @ headings[0].T) * r0.weight_n     # (2, 3) world
+        lever = datas[0].xipos[r0.body_ids[0]] - datas[0].xipos[r0.foot_bodies]
+        fx, fy, fz = ft[0].tolist()
+        skew = np.array([[0.0, -fz, fy], [fz, 0.0, -fx], [-fy, fx, 0.0]])   # row l: l @ skew = l x f
+        w[0, :, :3] = ft[0]
+        w[0, :, 3:] = ft[1] + lever @ skew
+    else:
+        ft = (headings[:, None] @ actions[:, :6].reshape(E, 2, 3, 1))[..., 0]    # (E, 2, 3) world
+        ft *= np.array([r.weight_n for r in rfcs])[:, None, None]
+        lever = np.stack([d.xipos[r.body_ids[0]] - d.xipos[r.foot_bodies] for r, d in zip(rfcs, datas)])
+        w[..., :3] = ft[:, None, 0]
+        w[..., 3:] = ft[:, None, 1] + cross(lever, ft[:, None, 0])
+    jac = np.empty((E, len(FOOT_GEOMS), 6, r0.model.nv))
+    for e, (r, d) in enumerate(zip(rfcs, datas)):
+        m = r.model
+        for k, b in enumerate(r._foot_body_list):
+            mujoco.mj_jacBodyCom(m, d, jac[e, k, :3], jac[e, k, 3:], b)
+    # -J^T w on the chain's joints (J is zero off the chain)
+    tau = (w[:, :, None, :] @ jac)[:, :, 0, r0._act_dof]
+    np.negative(tau, out=tau)
+    for e, r in enumerate(rfcs):
+        r._relay_wrench[:] = w[e]
+        r._relay_torque[:] = tau[e]
+        r.magnitudes = actions[e, :6].copy()
+        r._last_touching = None
+
+
 class ResidualForces:
     """Turns the RFC part of an action into ``xfrc_applied`` on one model's data."""
 
@@ -184,8 +225,12 @@ class ResidualForces:
             self._jac = np.zeros((len(self.foot_geoms), 6, model.nv))   # COM Jacobians
             self._relay_wrench = np.zeros((len(self.foot_geoms), 6))   # world, at the bodies' COMs
             self._relay_torque = np.zeros((len(self.foot_geoms), model.nu))  # N*m per motor
-            self._relay_ctrl = np.zeros((len(self.foot_geoms), model.nu))  # servo target offsets
-            self._ctrl_base = np.zeros(model.nu)
+            self._ctrl_base = np.zeros(model.nu)      # this step's servo targets
+            self._relay_ctrl = np.zeros((len(self.foot_geoms), model.nu))  # ... their offsets (rad)
+        self._foot_body_list = self.foot_bodies.tolist()
+        self._gainprm = model.actuator_gainprm
+        self._bound: mujoco.MjData | None = None     # the data whose array views are kept
+        self._sensors = self._xfrc = self._ctrl = None
         if mode == "all":
             seg = model.body_mass[self.body_ids] / model.body_mass.sum()
             self._scale = ALL_FORCE_SCALE * seg[:, None] * np.array([1.0, 1.0, 1.0] + [ALL_TORQUE_ARM_M] * 3)
@@ -224,26 +269,10 @@ class ResidualForces:
 
     def set_relay(self, action: np.ndarray, data: mujoco.MjData, heading: np.ndarray) -> None:
         """``relay``: the pelvis wrench of ``action`` (6 numbers, heading frame, body weights;
-        torque x 1 m) as a wrench on each foot geom's body and the servo target offsets that
-        pass it up the leg, for whichever geoms will touch (``apply`` splits it). Reads
-        ``data.ctrl`` as this step's servo targets, so call it after setting them. The
-        Jacobians come from ``data``'s last dynamics pass (at most one 1/180 s substep old,
-        as the foot forces' placement); the step keeps them, as a foot in contact hardly moves."""
-        m = self.model
-        force = (heading @ action[:3]) * self.weight_n
-        torque = (heading @ action[3:]) * self.weight_n
-        w = self._relay_wrench
-        w[:, :3] = force
-        w[:, 3:] = torque + cross(data.xipos[self.body_ids[0]] - data.xipos[self.foot_bodies], force)
-        jac = self._jac
-        for k, b in enumerate(self.foot_bodies.tolist()):
-            mujoco.mj_jacBodyCom(m, data, jac[k, :3], jac[k, 3:], b)
-        # -J^T w on the chain's joints (J is zero off the chain), as servo target offsets
-        np.negative(np.einsum("kiv,ki->kv", jac[:, :, self._act_dof], w), out=self._relay_torque)
-        self._relay_ctrl[:] = self._relay_torque / (self._gear * m.actuator_gainprm[:, 0])  # / kp: rad
-        self._ctrl_base[:] = data.ctrl
-        self.magnitudes = np.array(action, dtype=np.float64)
-        self._last_touching = None
+        torque x 1 m) as a wrench on each foot geom's body and the motor torques that pass it
+        up the leg, for whichever geoms will touch (``apply`` splits it): ``relay_wrenches``
+        for one environment."""
+        relay_wrenches([self], np.asarray(action, dtype=np.float64)[None], [data], heading[None])
 
     def set_foot_wrench(self, wrench: np.ndarray, magnitudes: np.ndarray) -> None:
         """Take this step's foot wrenches ((4, 6) world frame at the foot bodies' COMs, from
@@ -267,33 +296,56 @@ class ResidualForces:
         self._last_touching = None
 
     def apply(self, data: mujoco.MjData) -> None:
-        """Write this substep's ``xfrc_applied``. Foot forces are gated by ``data``'s contacts,
-        i.e. those MuJoCo found at the start of the previous substep (``mj_step`` keeps them):
-        one substep (1/180 s) late, which spares splitting every step into ``mj_step1`` and
-        ``mj_step2``."""
-        if self.mode in GATED_MODES:
-            touching = self.touching(data)
-            if touching != self._last_touching:
-                if self.mode == "relay":
-                    self._write_relay(data, touching)
-                else:
-                    self._write_feet(data, touching)
-                self._last_touching = touching
-        else:
+        """Write this substep's ``xfrc_applied`` (and, ``relay``, the servo targets). Foot
+        forces are gated by ``data``'s contacts, i.e. those MuJoCo found at the start of the
+        previous substep (``mj_step`` keeps them): one substep (1/180 s) late, which spares
+        splitting every step into ``mj_step1`` and ``mj_step2``; they are rewritten only when
+        those contacts change."""
+        if self.mode not in GATED_MODES:
             data.xfrc_applied[:] = self._wrench
+            return
+        if data is not self._bound:           # views of data's arrays, taken once per data
+            self._bind(data)
+        if self._sensors is not None and self.gate == "contact":
+            touching = tuple((self._sensors > 0.0).tolist())
+        else:
+            touching = self.touching(data)
+        if touching == self._last_touching:
+            return
+        xfrc, feet = self._xfrc, self.foot_bodies
+        if self.mode == "relay":
+            if self._last_touching is None:      # the step's first substep: its targets and gains
+                self._ctrl_base[:] = self._ctrl
+                # torques (N*m) -> servo target offsets (rad): / kp
+                np.divide(self._relay_torque, self._gear * self._gainprm[:, 0], out=self._relay_ctrl)
+                xfrc[:] = self.base
+            share = relay_shares(touching)
+            xfrc[feet] = self.base[feet] + share[:, None] * self._relay_wrench
+            np.add(self._ctrl_base, share @ self._relay_ctrl, out=self._ctrl)
+        else:
+            if self._last_touching is None:
+                np.add(self.base, self._root_wrench, out=self._background)
+                xfrc[:] = self._background
+            xfrc[feet] = self._background[feet] + self._foot_wrench * np.array(touching)[:, None]
+        self._last_touching = touching
 
-    def _write_feet(self, data: mujoco.MjData, touching: tuple[bool, ...]) -> None:
-        if self._last_touching is None:
-            np.add(self.base, self._root_wrench, out=self._background)
-            data.xfrc_applied[:] = self._background
-        feet = self.foot_bodies
-        data.xfrc_applied[feet] = self._background[feet] + self._foot_wrench * np.array(touching)[:, None]
+    def step(self, data: mujoco.MjData, substeps: int) -> None:
+        """Advance ``data`` one control step of ``substeps`` physics steps under these residual
+        forces: the gated modes ``apply`` them before every substep, the others write them
+        once and step in one call."""
+        m = self.model
+        if self.mode not in GATED_MODES:
+            data.xfrc_applied[:] = self._wrench
+            mujoco.mj_step(m, data, substeps)
+            return
+        for _ in range(substeps):
+            self.apply(data)
+            mujoco.mj_step(m, data)
 
-    def _write_relay(self, data: mujoco.MjData, touching: tuple[bool, ...]) -> None:
-        share = relay_shares(touching)
-        data.xfrc_applied[:] = self.base
-        data.xfrc_applied[self.foot_bodies] += share[:, None] * self._relay_wrench
-        data.ctrl[:] = self._ctrl_base + share @ self._relay_ctrl
+    def _bind(self, data: mujoco.MjData) -> None:
+        self._bound = data
+        self._xfrc, self._ctrl = data.xfrc_applied, data.ctrl
+        self._sensors = None if self._sensor_adr is None else data.sensordata[slice(*self._sensor_adr)]
 
     def relay_torques(self, touching: tuple[bool, ...] | None = None) -> np.ndarray:
         """``relay``: the motor torques (N*m, one per actuator) that pass this step's wrench up

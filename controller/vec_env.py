@@ -1,8 +1,9 @@
-"""Many imitation environments stepped together: the foot residual forces of all of them in
-one batch, physics one by one (each body is its own MuJoCo model), then features, rewards and
-termination for all of them in one batch of numpy operations, which costs a fraction of doing
-it per environment. ``ImitationEnv.step`` is the
-reference this is tested against (same observations, rewards and flags).
+"""Many imitation environments stepped together: the servos' meta-PD gains and targets and
+the foot (or relay) residual forces of all of them in one batch, physics one by one (each body
+is its own MuJoCo model), then features, rewards and termination for all of them in one batch
+of numpy operations, which costs a fraction of doing it per environment (numpy's per-call
+cost, not the arithmetic, dominates on arrays of a few dozen numbers). ``ImitationEnv.step``
+is the reference this is tested against (same observations, rewards and flags).
 """
 from __future__ import annotations
 
@@ -12,10 +13,25 @@ import mujoco
 import numpy as np
 
 from controller.clip import CONTROL_FPS
-from controller.env import BASE_ACTION_DIM, ImitationEnv, joint_distance
+from controller.env import BASE_ACTION_DIM, N_HINGES, ImitationEnv, joint_distance
 from controller.features import observation
+from controller.pd import set_gains_from_actions
 from controller.reference import heading_frames
-from controller.rfc import FOOT_DIM, FOOT_MODES, foot_wrenches
+from controller.rfc import FOOT_DIM, FOOT_MODES, foot_wrenches, relay_wrenches
+
+
+def _set_servos(envs: Sequence[ImitationEnv], actions: np.ndarray) -> None:
+    """Meta-PD gains and servo targets (``ImitationEnv.physics_step``'s) of every environment
+    from the first ``BASE_ACTION_DIM`` numbers of their actions, in one batch."""
+    a = np.minimum(np.maximum(actions, -1.0), 1.0)
+    kv_over_kp = set_gains_from_actions([e.body.pd for e in envs], a[:, N_HINGES:])
+    q = np.stack([e.ref.qpos[e.t + 1, e.body.pd.qpos_adr] for e in envs]) + a[:, :N_HINGES]
+    feedforward = [e.config.velocity_feedforward for e in envs]
+    if any(feedforward):
+        qd = np.stack([e.ref.qvel[e.t + 1, e.body.pd.dof_adr] for e in envs])
+        q += np.where(np.array(feedforward)[:, None], kv_over_kp * qd, 0.0)
+    for e, qe in zip(envs, q):
+        e.body.data.ctrl[:] = qe
 
 
 def step_all(envs: Sequence[ImitationEnv], actions: np.ndarray) -> list[tuple]:
@@ -24,18 +40,28 @@ def step_all(envs: Sequence[ImitationEnv], actions: np.ndarray) -> list[tuple]:
     if len(envs) != len(actions):
         raise ValueError(f"{len(envs)} environments but {len(actions)} actions")
     actions = np.asarray(actions, dtype=np.float64)
-    foot = [i for i, env in enumerate(envs)
-            if env.body is not None and env.body.rfc.mode in FOOT_MODES and env.ref is not None]
-    if foot and actions.ndim == 2 and actions.shape[1] == envs[foot[0]].action_dim:
-        rfcs = [envs[i].body.rfc for i in foot]
-        a = np.minimum(np.maximum(actions[foot, BASE_ACTION_DIM:BASE_ACTION_DIM + FOOT_DIM], -1.0), 1.0)
-        wrench, magnitude = foot_wrenches(rfcs, a, [envs[i].body.data for i in foot])
-        for rfc, w, mag in zip(rfcs, wrench, magnitude):
-            rfc.set_foot_wrench(w, mag)
-    else:
-        foot = []
-    batched = set(foot)
-    residuals = [env.physics_step(a, foot_forces_set=i in batched)
+    ready = [i for i, env in enumerate(envs) if env.body is not None and env.ref is not None]
+    foot = [i for i in ready if envs[i].body.rfc.mode in FOOT_MODES]
+    relay = [i for i in ready if envs[i].body.rfc.mode == "relay"]
+    batched = set()
+    servos = ready if actions.ndim == 2 and ready and actions.shape[1] == envs[ready[0]].action_dim else []
+    if servos:
+        _set_servos([envs[i] for i in servos], actions[servos, :BASE_ACTION_DIM])
+    if actions.ndim == 2:
+        if foot and actions.shape[1] == envs[foot[0]].action_dim:
+            rfcs = [envs[i].body.rfc for i in foot]
+            a = np.minimum(np.maximum(actions[foot, BASE_ACTION_DIM:BASE_ACTION_DIM + FOOT_DIM], -1.0), 1.0)
+            wrench, magnitude = foot_wrenches(rfcs, a, [envs[i].body.data for i in foot])
+            for rfc, w, mag in zip(rfcs, wrench, magnitude):
+                rfc.set_foot_wrench(w, mag)
+            batched.update(foot)
+        if relay and actions.shape[1] == envs[relay[0]].action_dim:
+            a = np.minimum(np.maximum(actions[relay, BASE_ACTION_DIM:], -1.0), 1.0)
+            relay_wrenches([envs[i].body.rfc for i in relay], a, [envs[i].body.data for i in relay],
+                           np.stack([envs[i].heading for i in relay]))
+            batched.update(relay)
+    servos = set(servos)
+    residuals = [env.physics_step(a, servos_set=i in servos, residuals_set=i in batched)
                  for i, (env, a) in enumerate(zip(envs, actions))]
     out: list = [None] * len(envs)
     live = []

@@ -10,7 +10,7 @@ Both are timed in alternating blocks (this machine is noisy) and the ratio
 is printed; the issue's bar is >= 0.75. The training sampler steps its environments with
 ``controller.vec_env.step_all`` (features and rewards batched), also timed here per environment.
 
-    python scripts/bench_env.py [--steps 600] [--repeats 3] [--clip humanoid3d_walk]
+    python scripts/bench_env.py [--steps 600] [--repeats 3] [--clip humanoid3d_walk] [--clock wall|cpu]
 """
 from __future__ import annotations
 
@@ -31,6 +31,10 @@ from controller.rfc import RFC_MODES  # noqa: E402
 from controller.vec_env import step_all  # noqa: E402
 
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+CLOCKS = {"wall": time.perf_counter, "cpu": time.thread_time}
+"""``cpu``: this thread's CPU time, which leaves out the time other processes take the core
+(a busy machine: training in the background); ``wall``: elapsed time."""
+clock = CLOCKS["wall"]
 
 
 def run_env(env: ImitationEnv, steps: int, rng: np.random.Generator) -> float:
@@ -39,9 +43,9 @@ def run_env(env: ImitationEnv, steps: int, rng: np.random.Generator) -> float:
     env.reset(seed=int(rng.integers(2**31)), options={"start": 0})
     for _ in range(steps):
         a = rng.normal(0.0, 0.1, env.action_dim)
-        t0 = time.perf_counter()
+        t0 = clock()
         _, _, term, trunc, _ = env.step(a)
-        spent += time.perf_counter() - t0
+        spent += clock() - t0
         if term or trunc:
             env.reset(seed=int(rng.integers(2**31)), options={"start": 0})
     return spent
@@ -62,9 +66,9 @@ def run_vec(envs: list[ImitationEnv], steps: int, rng: np.random.Generator) -> t
             mujoco.mj_getState(e.body.model, e.body.data, st, _STATE)
             states.append(st)
         acts = rng.normal(0.0, 0.1, (len(envs), envs[0].action_dim))
-        t0 = time.perf_counter()
+        t0 = clock()
         results = step_all(envs, acts)
-        spent += time.perf_counter() - t0
+        spent += clock() - t0
         for e, st, (_, _, term, trunc, _) in zip(envs, states, results):
             m, d = e.body.model, e.body.data
             inputs.append((e, st, d.ctrl.copy(), m.actuator_gainprm[:, 0].copy(),
@@ -110,9 +114,9 @@ def replay(env: ImitationEnv, inputs: list) -> float:
         m.actuator_gainprm[:, 0] = gain
         m.actuator_biasprm[:, 1:3] = bias
         d.xfrc_applied[:] = xfrc
-        t0 = time.perf_counter()
+        t0 = clock()
         mujoco.mj_step(m, d, n)
-        spent += time.perf_counter() - t0
+        spent += clock() - t0
     return spent
 
 
@@ -156,10 +160,14 @@ def main() -> None:
     p.add_argument("--batch", type=int, default=16, help="environments per batched step")
     p.add_argument("--modes", nargs="+", default=["none", "root", "foot", "all", "relay"],
                    choices=RFC_MODES, help="RFC modes to measure")
+    p.add_argument("--clock", choices=sorted(CLOCKS), default="wall",
+                   help="time spent as elapsed time, or as this thread's CPU time (a busy machine)")
     args = p.parse_args()
+    global clock
+    clock = CLOCKS[args.clock]
     print(f"one environment ({args.steps} steps x {args.repeats}) | batched: {args.batch} "
           f"environments stepped together (per environment); clip {args.clip}, "
-          f"{args.substeps} substeps")
+          f"{args.substeps} substeps; {args.clock} clock")
     print(f"{'rfc':8s} {'env steps/s':>12s} {'raw steps/s':>12s} {'ratio':>6s} "
           f"{'batched/s':>12s} {'raw steps/s':>12s} {'ratio':>6s}")
     for m in measure_env(clip=args.clip, steps=args.steps, repeats=args.repeats,

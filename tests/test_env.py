@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from bodies import Design, build_humanoid
 from controller.clip import CONTROL_FPS
 from controller.env import BASE_ACTION_DIM, EnvConfig, ImitationEnv, action_dim
-from controller.features import OBS_DIM, OBS_LAYOUT, obs_slices
+from controller.features import N_HINGES, OBS_DIM, OBS_LAYOUT, obs_slices
 from controller.library import MotionLibrary
 from controller.pd import PDServos, spd_reference
 from controller.reference import heading_frames, heading_yaw, yaw_matrix
@@ -568,3 +568,37 @@ def test_relay_shares_go_through_the_ankle_unless_only_the_toe_is_down():
     np.testing.assert_array_equal(relay_shares((True, True, False, True)), [0.5, 0, 0, 0.5])
     np.testing.assert_array_equal(relay_shares((True, False, True, True)), [0.5, 0, 0.5, 0])
     np.testing.assert_array_equal(relay_shares((False,) * 4), [0, 0, 0, 0])
+
+
+def test_batched_relay_and_servos_equal_one_body_at_a_time(library):
+    """``rfc.relay_wrenches`` and ``pd.set_gains_from_actions`` over three different bodies
+    give each body what its own call gives (the batch stacks bodies of different masses,
+    gears and segment sizes)."""
+    from controller.design_sampler import DesignDistribution
+    from controller.pd import set_gains_from_actions
+    from controller.rfc import relay_wrenches
+    rng = np.random.default_rng(3)
+    designs = [DesignDistribution(p_base=0.0, p_near=0.0, p_shape=0.0, p_far=1.0).sample(rng) for _ in range(3)]
+    pair = [[ImitationEnv([library["humanoid3d_walk"]], design=d, config=EnvConfig(rfc="relay"))
+             for d in designs] for _ in range(2)]
+    for one, many in zip(*pair):
+        one.reset(seed=0, options={"start": 6})
+        many.reset(seed=0, options={"start": 6})
+    acts = rng.uniform(-1.0, 1.0, (3, action_dim("relay")))
+    for e, a in zip(pair[0], acts):
+        e.body.pd.set_gains_from_action(a[N_HINGES:BASE_ACTION_DIM])
+        e.body.rfc.set_relay(a[BASE_ACTION_DIM:], e.body.data, e.heading)
+    kv = set_gains_from_actions([e.body.pd for e in pair[1]], acts[:, N_HINGES:BASE_ACTION_DIM])
+    relay_wrenches([e.body.rfc for e in pair[1]], acts[:, BASE_ACTION_DIM:],
+                   [e.body.data for e in pair[1]], np.stack([e.heading for e in pair[1]]))
+    masses = {round(float(e.body.model.body_mass.sum()), 3) for e in pair[0]}
+    assert len(masses) == 3
+    for k, (one, many) in enumerate(zip(*pair)):
+        m1, m2 = one.body.model, many.body.model
+        np.testing.assert_allclose(m2.actuator_gainprm[:, 0], m1.actuator_gainprm[:, 0], rtol=1e-12)
+        np.testing.assert_allclose(m2.actuator_biasprm[:, 1:3], m1.actuator_biasprm[:, 1:3], rtol=1e-12)
+        np.testing.assert_allclose(kv[k], one.body.pd.kv_over_kp, rtol=1e-12)
+        np.testing.assert_allclose(many.body.rfc.relay_torques((True,) * 4),
+                                   one.body.rfc.relay_torques((True,) * 4), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(many.body.rfc.magnitudes, acts[k, BASE_ACTION_DIM:])
+        assert np.abs(one.body.rfc.relay_torques((True,) * 4)).max() > 1.0   # the wrench is real
