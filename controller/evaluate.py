@@ -50,14 +50,13 @@ class Rollout:
     threshold_m: float = FAIL_DISTANCE_M  # the failure distance on this body, m
 
 
-def rollout(controller: Controller, clip: Clip, *, design: Design | None = None,
-            rfc: str | None = None, relative_positions: bool | None = None,
-            on_step: Callable[[ImitationEnv], None] | None = None) -> Rollout:
-    """Play ``clip`` on ``design`` (default: the base body) with ``controller``'s mean action;
-    ``rfc`` overrides the residual-force mode only when the action layout allows (same size);
-    ``relative_positions`` (default: the controller's setting) measures the position reward and
-    the failure distance in base-body heights (``EnvConfig.relative_positions``); ``on_step``
-    sees the environment after each control step (before a failure resets it), for diagnostics."""
+PLAY_ERRORS = (ValueError, RuntimeError, FloatingPointError)
+"""What a clip that cannot be played raises (a body that does not build is a RuntimeError,
+``bodies.BodyBuildError``); anything else is a bug and propagates."""
+
+
+def _rollout_env(controller: Controller, clip: Clip, design: Design | None, rfc: str | None,
+                 relative_positions: bool | None) -> ImitationEnv:
     config = replace(controller.env, random_start=False, window=max(clip.n_frames, 2),
                      rfc=rfc or controller.env.rfc, fail_on="mean")   # one success rule for all
     if relative_positions is not None:
@@ -66,6 +65,97 @@ def rollout(controller: Controller, clip: Clip, *, design: Design | None = None,
     if env.action_dim != controller.net.act_dim:
         raise ValueError(f"the controller acts for rfc {controller.rfc!r} ({controller.net.act_dim} "
                          f"numbers); rfc {config.rfc!r} needs {env.action_dim}")
+    return env
+
+
+def rollouts(controller: Controller, clips: Sequence[Clip], *,
+             design: Design | Sequence[Design] | None = None, rfc: str | None = None,
+             relative_positions: bool | None = None,
+             on_step: Callable[[ImitationEnv], None] | None = None) -> list["Rollout | Exception"]:
+    """``rollout`` for several clips on one design (or ``design[i]`` for ``clips[i]``: a
+    batch of pairs), played in lockstep: each frame, one policy
+    call for every clip still playing and one batched environment step
+    (``controller.vec_env.step_all``), which costs a fraction of as many single calls (the
+    policy's forward pass for one observation takes about as long as the physics of its
+    step). A clip that cannot be played (too short, an action layout that does not fit, a body
+    that does not build) is the exception in its place of the list, and the others go on; if
+    a step fails part-way, the clips are played again one by one, so that only the one at
+    fault fails."""
+    from controller.vec_env import step_all
+
+    designs = list(design) if isinstance(design, Sequence) else [design] * len(clips)
+    if len(designs) != len(clips):
+        raise ValueError(f"{len(clips)} clips but {len(designs)} designs")
+    envs: dict[int, ImitationEnv] = {}
+    out: list[Rollout | Exception | None] = [None] * len(clips)
+    obs: dict[int, np.ndarray] = {}
+    for i, clip in enumerate(clips):
+        try:
+            env = _rollout_env(controller, clip, designs[i], rfc, relative_positions)
+            obs[i], _ = env.reset(options={"start": 0})
+            envs[i] = env
+        except PLAY_ERRORS as err:     # the caller names the reason per clip
+            out[i] = err
+    T = {i: env.ref.n_frames for i, env in envs.items()}
+    pred = {i: np.zeros((T[i], 24, 3)) for i in envs}
+    qpos = {i: np.zeros((T[i], env.body.model.nq)) for i, env in envs.items()}
+    resets: dict[int, list[int]] = {i: [] for i in envs}
+    residual = {i: np.zeros(T[i] - 1) for i in envs}
+    rewards = {i: np.zeros(T[i] - 1) for i in envs}
+    try:
+        for i, env in envs.items():
+            pred[i][0], qpos[i][0] = env.xpos, env.body.data.qpos
+        for t in range(1, max(T.values(), default=0)):
+            live = [i for i in envs if t < T[i]]
+            actions = controller.act(np.stack([obs[i] for i in live]))
+            for i, (o, r, failed, _trunc, _info) in zip(live, step_all([envs[i] for i in live], actions)):
+                env = envs[i]
+                rewards[i][t - 1] = r
+                residual[i][t - 1] = float(np.abs(env.body.rfc.magnitudes).sum())
+                if on_step is not None:
+                    on_step(env)
+                if failed:
+                    resets[i].append(t)
+                    o = env.set_state_to_reference(t)
+                obs[i] = o
+                pred[i][t], qpos[i][t] = env.xpos, env.body.data.qpos
+    except PLAY_ERRORS:                # find the clip at fault, one by one
+        for i in envs:
+            try:
+                out[i] = rollout_reference(controller, clips[i], design=designs[i], rfc=rfc,
+                                           relative_positions=relative_positions, on_step=on_step)
+            except PLAY_ERRORS as err:
+                out[i] = err
+        return out
+    for i, env in envs.items():
+        out[i] = Rollout(pred=pred[i], ref=env.ref.xpos.copy(), qpos=qpos[i], ref_qpos=env.ref.qpos.copy(),
+                         resets=resets[i], residual=residual[i], rewards=rewards[i],
+                         threshold_m=env.config.fail_distance_m / env.body.length_scale)
+    return out
+
+
+def rollout(controller: Controller, clip: Clip, *, design: Design | None = None,
+            rfc: str | None = None, relative_positions: bool | None = None,
+            on_step: Callable[[ImitationEnv], None] | None = None) -> Rollout:
+    """Play ``clip`` on ``design`` (default: the base body) with ``controller``'s mean action;
+    ``rfc`` overrides the residual-force mode only when the action layout allows (same size);
+    ``relative_positions`` (default: the controller's setting) measures the position reward and
+    the failure distance in base-body heights (``EnvConfig.relative_positions``); ``on_step``
+    sees the environment after each control step (before a failure resets it), for diagnostics.
+    (``rollouts`` of one clip; ``rollout_reference`` is the same played with ``env.step``.)"""
+    r = rollouts(controller, [clip], design=design, rfc=rfc, relative_positions=relative_positions,
+                 on_step=on_step)[0]
+    if isinstance(r, Exception):
+        raise r
+    return r
+
+
+def rollout_reference(controller: Controller, clip: Clip, *, design: Design | None = None,
+                      rfc: str | None = None, relative_positions: bool | None = None,
+                      on_step: Callable[[ImitationEnv], None] | None = None) -> Rollout:
+    """``rollout`` the slow way, one ``ImitationEnv.step`` and one policy call per frame: the
+    reference the lockstep ``rollouts`` are tested against."""
+    env = _rollout_env(controller, clip, design, rfc, relative_positions)
     obs, _ = env.reset(options={"start": 0})
     T = env.ref.n_frames
     pred = np.zeros((T, 24, 3))
@@ -73,7 +163,7 @@ def rollout(controller: Controller, clip: Clip, *, design: Design | None = None,
     pred[0], qpos[0] = env.xpos, env.body.data.qpos
     resets, residual, rewards = [], np.zeros(T - 1), np.zeros(T - 1)
     for t in range(1, T):
-        obs, rewards[t - 1], failed, _trunc, info = env.step(controller.act(obs))
+        obs, rewards[t - 1], failed, _trunc, _info = env.step(controller.act(obs))
         residual[t - 1] = float(np.abs(env.body.rfc.magnitudes).sum())
         if on_step is not None:
             on_step(env)
@@ -83,25 +173,37 @@ def rollout(controller: Controller, clip: Clip, *, design: Design | None = None,
         pred[t], qpos[t] = env.xpos, env.body.data.qpos
     return Rollout(pred=pred, ref=env.ref.xpos.copy(), qpos=qpos, ref_qpos=env.ref.qpos.copy(),
                    resets=resets, residual=residual, rewards=rewards,
-                   threshold_m=config.fail_distance_m / env.body.length_scale)
+                   threshold_m=env.config.fail_distance_m / env.body.length_scale)
 
 
 def evaluate_clip(controller: Controller, clip: Clip, *, design: Design | None = None,
                   rfc: str | None = None, relative_positions: bool | None = None) -> ClipResult:
     """One clip's metrics; a clip that cannot be run is a failed result naming the reason."""
-    try:
-        r = rollout(controller, clip, design=design, rfc=rfc, relative_positions=relative_positions)
-    except (ValueError, RuntimeError) as err:
-        return ClipResult(clip=clip.name, category=clip.category, frames=clip.n_frames, success=False,
-                          mpjpe=float("nan"), mpjpe_g=float("nan"), accel=float("nan"), resets=0,
-                          first_failure=0, residual_bw=float("nan"), error=str(err))
-    m = imitation_metrics(r.pred, r.ref, fell=bool(r.resets), threshold_m=r.threshold_m)
-    return ClipResult(clip=clip.name, category=clip.category, frames=clip.n_frames,
-                      success=bool(m["success"]), mpjpe=m["mpjpe"], mpjpe_g=m["mpjpe_g"],
-                      accel=m["accel"], resets=len(r.resets),
-                      first_failure=r.resets[0] if r.resets else -1,
-                      residual_bw=float(r.residual.mean()) if r.residual.size else 0.0,
-                      ret=float(r.rewards.sum()))
+    return evaluate_clips(controller, [clip], design=design, rfc=rfc,
+                          relative_positions=relative_positions)[0]
+
+
+def evaluate_clips(controller: Controller, clips: Sequence[Clip], *, design: Design | None = None,
+                   rfc: str | None = None, relative_positions: bool | None = None) -> list[ClipResult]:
+    """Each clip's metrics, the clips played in lockstep (``rollouts``); a clip that cannot be
+    run is a failed result naming the reason."""
+    out = []
+    for clip, r in zip(clips, rollouts(controller, clips, design=design, rfc=rfc,
+                                       relative_positions=relative_positions)):
+        if isinstance(r, Exception):
+            out.append(ClipResult(clip=clip.name, category=clip.category, frames=clip.n_frames,
+                                  success=False, mpjpe=float("nan"), mpjpe_g=float("nan"),
+                                  accel=float("nan"), resets=0, first_failure=0,
+                                  residual_bw=float("nan"), error=str(r)))
+            continue
+        m = imitation_metrics(r.pred, r.ref, fell=bool(r.resets), threshold_m=r.threshold_m)
+        out.append(ClipResult(clip=clip.name, category=clip.category, frames=clip.n_frames,
+                              success=bool(m["success"]), mpjpe=m["mpjpe"], mpjpe_g=m["mpjpe_g"],
+                              accel=m["accel"], resets=len(r.resets),
+                              first_failure=r.resets[0] if r.resets else -1,
+                              residual_bw=float(r.residual.mean()) if r.residual.size else 0.0,
+                              ret=float(r.rewards.sum())))
+    return out
 
 
 def _evaluate_many(controller_path: str, clips: list[Clip], design: Design | None,
@@ -109,8 +211,7 @@ def _evaluate_many(controller_path: str, clips: list[Clip], design: Design | Non
     import torch
     torch.set_num_threads(1)
     controller = Controller.load(controller_path)
-    return [evaluate_clip(controller, c, design=design, rfc=rfc, relative_positions=relative_positions)
-            for c in clips]
+    return evaluate_clips(controller, clips, design=design, rfc=rfc, relative_positions=relative_positions)
 
 
 def evaluate(controller_path: str, clips: Sequence[Clip], *, design: Design | None = None,

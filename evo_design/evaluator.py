@@ -188,16 +188,35 @@ def evaluate_pair(controller: Controller, design: Design, clip: Clip, *, key: st
                   rfc: str | None = None, relative_positions: bool = True) -> PairResult:
     """Roll ``clip`` on ``design``; failures to build or to simulate become failed results.
     ``relative_positions``: see ``EnvConfig.relative_positions`` (the search default)."""
-    from controller.evaluate import rollout
+    return evaluate_pairs(controller, [(key or design_key(design), design, clip)], rfc=rfc,
+                          relative_positions=relative_positions)[0]
 
-    key = key or design_key(design)
+
+def evaluate_pairs(controller: Controller, pairs: Sequence[tuple[str, Design, Clip]], *,
+                   rfc: str | None = None, relative_positions: bool = True) -> list[PairResult]:
+    """``evaluate_pair`` for (key, design, clip) pairs, played in lockstep
+    (``controller.evaluate.rollouts``: one policy call per frame for all of them, which costs
+    about as much as one pair's physics); each pair's ``seconds`` is its share of the batch's
+    wall-clock, by steps."""
+    from controller.evaluate import rollouts
+
+    if not pairs:
+        return []
+    clips = [clip for _, _, clip in pairs]
     t0 = time.perf_counter()
-    try:
-        r = rollout(controller, clip, design=design, rfc=rfc, relative_positions=relative_positions)
-    except BodyBuildError as err:
-        return failed_result(key, clip, f"design does not compile: {err}")
-    except (ValueError, RuntimeError, FloatingPointError) as err:
-        return failed_result(key, clip, f"rollout failed: {err}")
+    played = rollouts(controller, clips, design=[d for _, d, _ in pairs], rfc=rfc,
+                      relative_positions=relative_positions)
+    seconds = time.perf_counter() - t0
+    steps = sum(max(c.n_frames - 1, 1) for c in clips)
+    return [_pair_result(key, clip, r, seconds * max(clip.n_frames - 1, 1) / steps)
+            for (key, _, clip), r in zip(pairs, played)]
+
+
+def _pair_result(key: str, clip: Clip, r, seconds: float) -> PairResult:
+    if isinstance(r, BodyBuildError):
+        return failed_result(key, clip, f"design does not compile: {r}")
+    if isinstance(r, Exception):
+        return failed_result(key, clip, f"rollout failed: {r}")
     # A diverged step is a reset whose reward is exactly 0 (``ImitationEnv.diverged_result``;
     # every other step's reward is a sum of exponentials, > 0); non-finite numbers count too.
     bad = ~np.isfinite(r.rewards) | ~np.isfinite(r.pred[1:]).all(axis=(1, 2))
@@ -216,20 +235,28 @@ def evaluate_pair(controller: Controller, design: Design, clip: Clip, *, key: st
                       mpjpe_g=m["mpjpe_g"], accel=m["accel"], resets=len(r.resets),
                       first_failure=first, ret=float(rewards.sum()),
                       episode_return=float(rewards[:first].sum() if first > 0 else rewards.sum()),
-                      diverged=bool(diverged), error=error,
-                      seconds=time.perf_counter() - t0)
+                      diverged=bool(diverged), error=error, seconds=seconds)
 
 
-def run_task(checkpoint: str | CheckpointBlob, rfc: str | None, key: str, spec: DesignSpec,
-             clips: Sequence[Clip], relative_positions: bool = True) -> list[PairResult]:
-    """One task in a worker: one design on some clips."""
-    try:
-        design = spec if isinstance(spec, Design) else Design(dict(spec))
-    except DesignError as err:
-        return [failed_result(key, c, f"invalid design: {err}") for c in clips]
-    controller = worker_controller(checkpoint)
-    return [evaluate_pair(controller, design, c, key=key, rfc=rfc, relative_positions=relative_positions)
-            for c in clips]
+Task = list[tuple[str, DesignSpec, list[Clip]]]
+"""One worker call: (design key, design, its clips) items, all played in lockstep."""
+
+
+def run_task(checkpoint: str | CheckpointBlob, rfc: str | None, task: Task,
+             relative_positions: bool = True) -> list[PairResult]:
+    """One task in a worker: some designs, each on some clips, played together."""
+    out, pairs = [], []
+    for key, spec, clips in task:
+        try:
+            design = spec if isinstance(spec, Design) else Design(dict(spec))
+        except DesignError as err:
+            out.extend(failed_result(key, c, f"invalid design: {err}") for c in clips)
+            continue
+        pairs.extend((key, design, c) for c in clips)
+    if pairs:
+        out.extend(evaluate_pairs(worker_controller(checkpoint), pairs, rfc=rfc,
+                                  relative_positions=relative_positions))
+    return out
 
 
 # ---- the store ------------------------------------------------------------------------------
@@ -330,8 +357,13 @@ class Evaluator:
                 c.checkpoint)
 
     def _tasks(self, keyed: list[tuple[str, DesignSpec]], clips: Sequence[Clip],
-               todo: set[tuple[str, str]]) -> list[tuple[str, DesignSpec, list[Clip]]]:
-        tasks = []
+               todo: set[tuple[str, str]]) -> list[Task]:
+        """Each design's unfinished clips in tasks of up to ``task_steps`` control steps, one
+        design per task: a pair's numbers then depend only on the design's own clips played
+        beside it, never on which designs shared a worker call (a policy call for one
+        observation rounds differently from one for several, ~1e-7), so they do not change
+        with the number of workers or after a resume."""
+        tasks: list[Task] = []
         for key, spec in keyed:
             chunk, steps = [], 0
             for clip in sorted(clips, key=lambda c: -c.n_frames):
@@ -340,10 +372,10 @@ class Evaluator:
                 chunk.append(clip)
                 steps += clip.n_frames - 1
                 if steps >= self.config.task_steps:
-                    tasks.append((key, spec, chunk))
+                    tasks.append([(key, spec, chunk)])
                     chunk, steps = [], 0
             if chunk:
-                tasks.append((key, spec, chunk))
+                tasks.append([(key, spec, chunk)])
         return tasks
 
     def evaluate(self, designs: Sequence[DesignSpec], clips: Sequence[Clip], *,
@@ -389,8 +421,8 @@ class Evaluator:
         if not tasks:
             return
         if not c.scheduler and c.jobs <= 1:
-            for key, spec, chunk in tasks:
-                yield from run_task(c.checkpoint, self.rfc, key, spec, chunk, c.relative_positions)
+            for task in tasks:
+                yield from run_task(c.checkpoint, self.rfc, task, c.relative_positions)
             return
         deaths = worker_death_errors()
         left = list(tasks)
@@ -402,13 +434,15 @@ class Evaluator:
                     yield result
                 return
             except deaths as err:
-                left = [(key, spec, [cl for cl in chunk if (key, cl.name) not in done])
-                        for key, spec, chunk in left]
-                left = [task for task in left if task[2]]
+                left = [[(key, spec, [cl for cl in chunk if (key, cl.name) not in done])
+                         for key, spec, chunk in task] for task in left]
+                left = [[item for item in task if item[2]] for task in left]
+                left = [task for task in left if task]
                 self._worker_died(err, len(left))
-        for key, spec, chunk in left:                   # the pool broke twice: one by one
+        # the pool broke twice: one design's clips at a time
+        for key, spec, chunk in [item for task in left for item in task]:
             try:
-                yield from self._parallel_results([(key, spec, chunk)])
+                yield from self._parallel_results([[(key, spec, chunk)]])
             except deaths as err:
                 self._worker_died(err, 0)
                 reason = f"{WORKER_DIED} ({type(err).__name__}: {str(err)[:160]})"
@@ -420,8 +454,7 @@ class Evaluator:
         import joblib
         context, parallel, checkpoint = self._parallel()
         relative = self.config.relative_positions
-        calls = (joblib.delayed(run_task)(checkpoint, self.rfc, key, spec, chunk, relative)
-                 for key, spec, chunk in tasks)
+        calls = (joblib.delayed(run_task)(checkpoint, self.rfc, task, relative) for task in tasks)
         with context if context is not None else contextlib.nullcontext():
             for part in parallel(calls):
                 yield from part

@@ -1,0 +1,52 @@
+"""Lockstep rollouts (``controller.evaluate.rollouts``: one policy call and one batched step
+per frame for several clips) against the one-by-one reference, and a bad clip failing in
+its place while the others play."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bodies import Design
+from controller.checkpoint import Controller
+from controller.clip import Clip
+from controller.evaluate import evaluate_clips, rollout_reference, rollouts
+from controller.library import MotionLibrary, builtin_motion_files
+
+CLIPS = ("humanoid3d_walk", "humanoid3d_run", "humanoid3d_cartwheel", "humanoid3d_jump")
+
+
+@pytest.fixture(scope="module")
+def clips():
+    paths = [p for p in builtin_motion_files() if p.stem in CLIPS]
+    lib, _ = MotionLibrary.load(paths, mirrored=False)
+    return [lib[n] for n in CLIPS]
+
+
+def test_lockstep_rollouts_equal_one_clip_at_a_time(clips):
+    """The shipped controller on four clips of different lengths (the cartwheel fails and is
+    reset, the others run to their ends) and a taller body: the same joint paths, rewards and
+    resets as playing each clip alone with ``env.step`` (to float32 rounding: a batched policy
+    call is not bitwise a single one)."""
+    ctrl = Controller.load()
+    tall = Design.default().with_values({"height": 1.1})
+    for design in (None, tall):
+        got = rollouts(ctrl, clips, design=design)
+        for clip, r in zip(clips, got):
+            want = rollout_reference(ctrl, clip, design=design)
+            assert r.pred.shape == (clip.n_frames, 24, 3) and r.resets == want.resets, clip.name
+            np.testing.assert_allclose(r.pred, want.pred, atol=1e-4)
+            np.testing.assert_allclose(r.rewards, want.rewards, atol=1e-4)
+            np.testing.assert_allclose(r.residual, want.residual, atol=1e-4)
+    assert any(r.resets for r in got) and not all(r.resets for r in got)
+    assert len({c.n_frames for c in clips}) == len(clips)
+
+
+def test_a_clip_that_cannot_play_fails_in_its_place(clips):
+    ctrl = Controller.load()
+    one_frame = Clip(name="pose", category="pose", fps=clips[0].fps, root_pos=clips[0].root_pos[:1],
+                     rot=clips[0].rot[:1], source=clips[0].source)
+    got = rollouts(ctrl, [clips[0], one_frame, clips[1]])
+    assert isinstance(got[1], ValueError) and "2 frames" in str(got[1])
+    assert got[0].pred.shape[0] == clips[0].n_frames and got[2].pred.shape[0] == clips[1].n_frames
+    rows = evaluate_clips(ctrl, [clips[0], one_frame])
+    assert rows[1].error and not rows[1].success and rows[0].error == "" and np.isfinite(rows[0].mpjpe)
