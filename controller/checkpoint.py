@@ -19,6 +19,10 @@ SHIPPED = Path(__file__).resolve().parents[1] / "data" / "controller" / "control
 """The checkpoint the project ships (see ``docs/results.md`` for how it was trained)."""
 
 
+ACT_CHUNK = 8
+"""Most observations per policy call in ``Controller.act`` (see there)."""
+
+
 class CheckpointError(ValueError):
     """A file that is not a controller checkpoint, or one this code cannot run."""
 
@@ -35,11 +39,24 @@ class Controller:
         return self.env.rfc
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Mean actions for (N, obs_dim) or (obs_dim,) observations."""
+        """Mean actions for (N, obs_dim) or (obs_dim,) observations, computed in chunks of
+        2 to ``ACT_CHUNK`` rows (a single row is paired with itself): torch's CPU kernels
+        round a one-row product, and one of 16 rows or more, differently from a few rows
+        (~1e-7), and within these sizes an observation's action does not depend on what it
+        was batched with, so a rollout's numbers do not depend on its batch. Two rows cost
+        what one does."""
         x = np.asarray(obs, dtype=np.float64)
+        z = torch.as_tensor(self.norm.normalize(np.atleast_2d(x)), dtype=torch.float32)
+        parts = []
         with torch.no_grad():
-            out = self.net.actor(torch.as_tensor(self.norm.normalize(x), dtype=torch.float32))
-        return out.numpy().astype(np.float64)
+            for i in range(0, len(z), ACT_CHUNK):
+                chunk = z[i:i + ACT_CHUNK]
+                if len(chunk) == 1:
+                    parts.append(self.net.actor(chunk.expand(2, -1))[:1])
+                else:
+                    parts.append(self.net.actor(chunk))
+        out = torch.cat(parts).numpy().astype(np.float64)
+        return out[0] if x.ndim == 1 else out
 
     def save(self, path: str | Path) -> None:
         actor = {k: v.clone() for k, v in self.net.state_dict().items() if not k.startswith("critic.")}

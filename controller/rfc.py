@@ -161,20 +161,13 @@ def relay_wrenches(rfcs: "list[ResidualForces]", actions: np.ndarray,
     hardly moves. Bodies share the skeleton, so one einsum serves them all."""
     E = len(rfcs)
     r0 = rfcs[0]
+    # one code path for any E, so that a body's numbers do not depend on the batch it is in
+    ft = (headings[:, None] @ actions[:, :6].reshape(E, 2, 3, 1))[..., 0]    # (E, 2, 3) world
+    ft *= np.array([r.weight_n for r in rfcs])[:, None, None]
+    lever = np.stack([d.xipos[r.body_ids[0]] - d.xipos[r.foot_bodies] for r, d in zip(rfcs, datas)])
     w = np.empty((E, len(FOOT_GEOMS), 6))
-    if E == 1:              # one environment (ImitationEnv.step): no stacking of lists
-        ft = (actions[0, :6].reshape(2, 3) @ headings[0].T) * r0.weight_n     # (2, 3) world
-        lever = datas[0].xipos[r0.body_ids[0]] - datas[0].xipos[r0.foot_bodies]
-        fx, fy, fz = ft[0].tolist()
-        skew = np.array([[0.0, -fz, fy], [fz, 0.0, -fx], [-fy, fx, 0.0]])   # row l: l @ skew = l x f
-        w[0, :, :3] = ft[0]
-        w[0, :, 3:] = ft[1] + lever @ skew
-    else:
-        ft = (headings[:, None] @ actions[:, :6].reshape(E, 2, 3, 1))[..., 0]    # (E, 2, 3) world
-        ft *= np.array([r.weight_n for r in rfcs])[:, None, None]
-        lever = np.stack([d.xipos[r.body_ids[0]] - d.xipos[r.foot_bodies] for r, d in zip(rfcs, datas)])
-        w[..., :3] = ft[:, None, 0]
-        w[..., 3:] = ft[:, None, 1] + cross(lever, ft[:, None, 0])
+    w[..., :3] = ft[:, None, 0]
+    w[..., 3:] = ft[:, None, 1] + cross(lever, ft[:, None, 0])
     jac = np.empty((E, len(FOOT_GEOMS), 6, r0.model.nv))
     for e, (r, d) in enumerate(zip(rfcs, datas)):
         m = r.model

@@ -40,8 +40,6 @@ def step_all(envs: Sequence[ImitationEnv], actions: np.ndarray) -> list[tuple]:
     if len(envs) != len(actions):
         raise ValueError(f"{len(envs)} environments but {len(actions)} actions")
     actions = np.asarray(actions, dtype=np.float64)
-    if len(envs) == 1:                  # nothing to batch: the reference path is the fast one
-        return [envs[0].step(actions[0])]
     ready = [i for i, env in enumerate(envs) if env.body is not None and env.ref is not None]
     foot = [i for i in ready if envs[i].body.rfc.mode in FOOT_MODES]
     relay = [i for i in ready if envs[i].body.rfc.mode == "relay"]

@@ -56,7 +56,7 @@ class EvaluatorConfig:
     rfc: str | None = None           # residual-force mode (default: the checkpoint's)
     jobs: int = 2                    # loky worker processes; 1 runs in this process
     scheduler: str | None = None     # Dask scheduler address: run on that cluster instead
-    task_steps: int = 600            # control steps per task: one design's clips grouped up to this
+    task_steps: int = 600            # about this many control steps per task (its pairs play in lockstep)
     relative_positions: bool = True  # errors in base-body heights: no bias towards small bodies
 
 
@@ -358,12 +358,13 @@ class Evaluator:
 
     def _tasks(self, keyed: list[tuple[str, DesignSpec]], clips: Sequence[Clip],
                todo: set[tuple[str, str]]) -> list[Task]:
-        """Each design's unfinished clips in tasks of up to ``task_steps`` control steps, one
-        design per task: a pair's numbers then depend only on the design's own clips played
-        beside it, never on which designs shared a worker call (a policy call for one
-        observation rounds differently from one for several, ~1e-7), so they do not change
-        with the number of workers or after a resume."""
-        tasks: list[Task] = []
+        """Each design's unfinished clips in items of up to ``task_steps`` control steps, dealt
+        into tasks (longest first, each to the task with the fewest steps) whose pairs play in
+        lockstep: a multiple of the workers, enough that none holds much over ``task_steps``.
+        A pair's numbers do not depend on the pairs beside it (``Controller.act``,
+        ``vec_env.step_all``), so they do not change with the number of workers or after a
+        resume (tested)."""
+        items = []
         for key, spec in keyed:
             chunk, steps = [], 0
             for clip in sorted(clips, key=lambda c: -c.n_frames):
@@ -372,10 +373,22 @@ class Evaluator:
                 chunk.append(clip)
                 steps += clip.n_frames - 1
                 if steps >= self.config.task_steps:
-                    tasks.append([(key, spec, chunk)])
+                    items.append((key, spec, chunk))
                     chunk, steps = [], 0
             if chunk:
-                tasks.append([(key, spec, chunk)])
+                items.append((key, spec, chunk))
+        if not items:
+            return []
+        size = lambda item: sum(c.n_frames - 1 for c in item[2])
+        jobs = max(self.config.jobs, 1)
+        n = max(1, -(-sum(size(it) for it in items) // self.config.task_steps))
+        n = min(len(items), -(-n // jobs) * jobs)
+        tasks: list[Task] = [[] for _ in range(n)]
+        load = [0] * n
+        for item in sorted(items, key=size, reverse=True):
+            k = load.index(min(load))
+            tasks[k].append(item)
+            load[k] += size(item)
         return tasks
 
     def evaluate(self, designs: Sequence[DesignSpec], clips: Sequence[Clip], *,

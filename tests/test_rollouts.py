@@ -50,3 +50,26 @@ def test_a_clip_that_cannot_play_fails_in_its_place(clips):
     assert got[0].pred.shape[0] == clips[0].n_frames and got[2].pred.shape[0] == clips[1].n_frames
     rows = evaluate_clips(ctrl, [clips[0], one_frame])
     assert rows[1].error and not rows[1].success and rows[0].error == "" and np.isfinite(rows[0].mpjpe)
+
+
+def test_a_pair_scores_the_same_alone_and_in_a_batch(clips):
+    """``Controller.act`` and ``vec_env.step_all`` give each row what it gets alone, so a
+    design-clip pair's result is bitwise the same whatever the evaluator batched it with
+    (the number of workers and a resume change the batches, not the numbers)."""
+    from controller.features import OBS_DIM
+    from evo_design.evaluator import evaluate_pairs
+    ctrl = Controller.load()
+    x = np.random.default_rng(0).normal(size=(20, OBS_DIM))
+    alone = np.stack([ctrl.act(row) for row in x])
+    for n in (1, 2, 7, 8, 9, 20):
+        np.testing.assert_array_equal(ctrl.act(x[:n]), alone[:n])
+    designs = [Design.default().with_values({"height": h, "weight": w})
+               for h, w in ((1.0, 1.0), (0.9, 1.2), (1.1, 0.8))]
+    pairs = [(str(k), d, c) for k, d in enumerate(designs) for c in clips[:2]]
+    together = evaluate_pairs(ctrl, pairs)
+    for pair, got in zip(pairs, together):
+        (want,) = evaluate_pairs(ctrl, [pair])
+        g, w = got.row(), want.row()
+        g.pop("seconds"), w.pop("seconds")
+        assert g == w, pair[0]
+    assert len({r.ret for r in together}) == len(together)
