@@ -28,6 +28,11 @@
   the ground the body moves as under RFC-Root while the torques stay within the motors'
   limits (they go through the servos' clamp); with no foot on the ground there is no
   residual force at all. The residual term penalises the 6 numbers, as RFC-Root's.
+- ``contact`` (an experiment, session 8): ``relay`` through every segment that touches the
+  floor, not only the feet (hands in a cartwheel, knees in a crawl, the back lying down):
+  split evenly over the touching segments (a toe not when its ankle touches), found from
+  MuJoCo's contact list each substep; in the air nothing. External forces still act only
+  where the body touches the ground, but no longer only at the feet (RFC-Foot's rule).
 - ``all``: a wrench on every one of the 24 bodies (the paper's oracle, RFC-All), each scaled
   by its segment's weight (``ALL_FORCE_SCALE`` times m_i*g, torque arm ``ALL_TORQUE_ARM_M``):
   a hand must not get the pelvis's force.
@@ -44,10 +49,10 @@ import numpy as np
 from bodies.skeleton import FOOT_CONTACT_GEOMS, JOINTS
 from controller.vecmath import cross
 
-RFC_MODES = ("none", "root", "foot", "all", "footroot", "relay")
+RFC_MODES = ("none", "root", "foot", "all", "footroot", "relay", "contact")
 FOOT_MODES = ("foot", "footroot")
 """Modes with the 140 foot-force numbers (batched in ``controller.vec_env``)."""
-GATED_MODES = FOOT_MODES + ("relay",)
+GATED_MODES = FOOT_MODES + ("relay", "contact")
 """Modes whose forces are gated by each substep's foot contacts."""
 FOOT_GATES = ("contact", "near")
 NEAR_FOOT_M = 0.12
@@ -67,7 +72,8 @@ def rfc_blocks(mode: str) -> list[tuple[str, int]]:
     """The RFC part of a mode's action, in order, as named blocks of numbers: a head can carry
     a block over between modes that share it (``controller.ppo.swap_rfc_head``)."""
     check_mode(mode)
-    return {"none": [], "root": [("root", 6)], "relay": [("root", 6)], "foot": [("foot", FOOT_DIM)],
+    return {"none": [], "root": [("root", 6)], "relay": [("root", 6)], "contact": [("root", 6)],
+            "foot": [("foot", FOOT_DIM)],
             "all": [("all", 6 * len(JOINTS))],
             "footroot": [("foot", FOOT_DIM), ("root", 6)]}[mode]
 
@@ -212,9 +218,16 @@ class ResidualForces:
         self.base = np.zeros((model.nbody, 6))
         """Wrenches (world frame, at each body's COM) added under the residual forces every
         substep: the environment's training assist (``controller.assist``); zero otherwise."""
-        if mode == "relay":
+        if mode in ("relay", "contact"):
             self._act_dof = model.jnt_dofadr[model.actuator_trnid[:, 0]]
             self._gear = model.actuator_gear[:, 0]
+            self._ctrl_base = np.zeros(model.nu)      # this step's servo targets
+            self._pelvis_wrench = np.zeros(6)         # contact: world, at the pelvis's COM
+            self._jac1 = np.zeros((6, model.nv))
+            self._torque_to_ctrl = np.zeros(model.nu)
+            toe_of = {int(self.foot_bodies[1]): int(self.foot_bodies[0]),
+                      int(self.foot_bodies[3]): int(self.foot_bodies[2])}
+            self._ankle_of_toe = toe_of
             self._jac = np.zeros((len(self.foot_geoms), 6, model.nv))   # COM Jacobians
             self._relay_wrench = np.zeros((len(self.foot_geoms), 6))   # world, at the bodies' COMs
             self._relay_torque = np.zeros((len(self.foot_geoms), model.nu))  # N*m per motor
@@ -253,6 +266,11 @@ class ResidualForces:
             self.magnitudes = w.ravel()
         elif self.mode == "relay":
             self.set_relay(a, data, heading)
+        elif self.mode == "contact":
+            self._pelvis_wrench[:3] = (heading @ a[:3]) * self.weight_n
+            self._pelvis_wrench[3:] = (heading @ a[3:]) * self.weight_n
+            self.magnitudes = a.copy()
+            self._last_touching = None
         else:
             w, mag = foot_wrenches([self], a[None, :FOOT_DIM], [data])
             self.set_foot_wrench(w[0], mag[0])
@@ -299,6 +317,9 @@ class ResidualForces:
             return
         if data is not self._bound:           # views of data's arrays, taken once per data
             self._bind(data)
+        if self.mode == "contact":
+            self._apply_contact(data)
+            return
         if self._sensors is not None and self.gate == "contact":
             touching = tuple((self._sensors > 0.0).tolist())
         else:
@@ -320,6 +341,41 @@ class ResidualForces:
                 np.add(self.base, self._root_wrench, out=self._background)
                 xfrc[:] = self._background
             xfrc[feet] = self._background[feet] + self._foot_wrench * np.array(touching)[:, None]
+        self._last_touching = touching
+
+    def touching_bodies(self, data: mujoco.MjData) -> tuple[int, ...]:
+        """``contact``: the bodies with a geom on the floor in ``data``'s contacts, a toe left
+        out when its ankle touches (sorted body ids)."""
+        n = data.ncon
+        if not n:
+            return ()
+        g = data.contact.geom[:n]
+        f = self.floor
+        other = np.where(g[:, 0] == f, g[:, 1], np.where(g[:, 1] == f, g[:, 0], -1))
+        bodies = set(self.model.geom_bodyid[other[other >= 0]].tolist())
+        return tuple(sorted(b for b in bodies if self._ankle_of_toe.get(b) not in bodies))
+
+    def _apply_contact(self, data: mujoco.MjData) -> None:
+        touching = self.touching_bodies(data)
+        if touching == self._last_touching:
+            return
+        if self._last_touching is None:
+            self._ctrl_base[:] = self._ctrl
+            np.divide(1.0, self._gear * self._gainprm[:, 0], out=self._torque_to_ctrl)
+        xfrc = self._xfrc
+        xfrc[:] = self.base
+        tau = np.zeros(self.model.nu)
+        if touching:
+            share = 1.0 / len(touching)
+            F, T = self._pelvis_wrench[:3] * share, self._pelvis_wrench[3:] * share
+            pelvis = data.xipos[self.body_ids[0]]
+            jac = self._jac1
+            for b in touching:
+                w = np.concatenate([F, T + np.cross(pelvis - data.xipos[b], F)])
+                xfrc[b] += w
+                mujoco.mj_jacBodyCom(self.model, data, jac[:3], jac[3:], b)
+                tau -= (w @ jac)[self._act_dof]
+        np.add(self._ctrl_base, tau * self._torque_to_ctrl, out=self._ctrl)
         self._last_touching = touching
 
     def step(self, data: mujoco.MjData, substeps: int) -> None:
