@@ -602,3 +602,29 @@ def test_batched_relay_and_servos_equal_one_body_at_a_time(library):
                                    one.body.rfc.relay_torques((True,) * 4), rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(many.body.rfc.magnitudes, acts[k, BASE_ACTION_DIM:])
         assert np.abs(one.body.rfc.relay_torques((True,) * 4)).max() > 1.0   # the wrench is real
+
+
+def test_contact_relay_moves_the_body_as_the_root_wrench_through_touching_hands(library):
+    """rfc contact: in a cartwheel's handstand both hands touch; the pelvis wrench passed
+    through them (their shares plus the arm and spine motors' ``-J^T w``) gives RFC-Root's
+    accelerations, with external forces on the hands alone."""
+    clip = library["humanoid3d_cartwheel"]
+    wrench = np.array([0.04, -0.03, 0.02, 0.03, -0.05, 0.02])
+    qacc, envs = {}, {}
+    for mode in ("root", "contact"):
+        env = ImitationEnv([clip], config=EnvConfig(rfc=mode, random_start=False, window=clip.n_frames))
+        env.reset(options={"start": 36})
+        b, d = env.body, env.body.data
+        d.ctrl[:] = d.qpos[b.pd.qpos_adr]
+        b.rfc.set_action(wrench, d, env.heading)
+        b.rfc.apply(d)
+        mujoco.mj_forward(b.model, d)
+        qacc[mode], envs[mode] = d.qacc.copy(), env
+    rfc, d, m = envs["contact"].body.rfc, envs["contact"].body.data, envs["contact"].body.model
+    touching = rfc.touching_bodies(d)
+    assert [m.body(b).name for b in touching] == ["L_Hand", "R_Hand"]
+    np.testing.assert_allclose(qacc["contact"], qacc["root"], rtol=1e-5, atol=1e-4 * np.abs(qacc["root"]).max())
+    others = np.setdiff1d(np.arange(m.nbody), touching)
+    assert np.all(d.xfrc_applied[others] == 0.0)
+    np.testing.assert_allclose(d.xfrc_applied[list(touching), :3].sum(axis=0),
+                               envs["contact"].heading @ wrench[:3] * rfc.weight_n, rtol=1e-9)
