@@ -3,7 +3,8 @@
 Each clip is played from its first frame to its last with the policy's mean action. When the
 body strays past the termination distance (or the simulation diverges) the clip counts as
 failed, the body is put back on the reference at that frame, and the rollout goes on, so
-MPJPE covers the whole clip as in UHC's evaluation. Clips run in parallel (joblib).
+MPJPE covers the whole clip as in UHC's evaluation. Clips run in parallel (joblib), and the
+clips of one worker in lockstep (``rollouts``).
 """
 from __future__ import annotations
 
