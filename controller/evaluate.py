@@ -129,10 +129,15 @@ def rollouts(controller: Controller, clips: Sequence[Clip], *,
                 out[i] = err
         return out
     for i, env in envs.items():
-        out[i] = Rollout(pred=pred[i], ref=env.ref.xpos.copy(), qpos=qpos[i], ref_qpos=env.ref.qpos.copy(),
-                         resets=resets[i], residual=residual[i], rewards=rewards[i],
-                         threshold_m=env.config.fail_distance_m / env.body.length_scale)
+        out[i] = _finished(env, pred[i], qpos[i], resets[i], residual[i], rewards[i])
     return out
+
+
+def _finished(env: ImitationEnv, pred: np.ndarray, qpos: np.ndarray, resets: list[int],
+              residual: np.ndarray, rewards: np.ndarray) -> Rollout:
+    return Rollout(pred=pred, ref=env.ref.xpos.copy(), qpos=qpos, ref_qpos=env.ref.qpos.copy(),
+                   resets=resets, residual=residual, rewards=rewards,
+                   threshold_m=env.config.fail_distance_m / env.body.length_scale)
 
 
 def rollout(controller: Controller, clip: Clip, *, design: Design | None = None,
@@ -172,9 +177,7 @@ def rollout_reference(controller: Controller, clip: Clip, *, design: Design | No
             resets.append(t)
             obs = env.set_state_to_reference(t)
         pred[t], qpos[t] = env.xpos, env.body.data.qpos
-    return Rollout(pred=pred, ref=env.ref.xpos.copy(), qpos=qpos, ref_qpos=env.ref.qpos.copy(),
-                   resets=resets, residual=residual, rewards=rewards,
-                   threshold_m=env.config.fail_distance_m / env.body.length_scale)
+    return _finished(env, pred, qpos, resets, residual, rewards)
 
 
 def evaluate_clip(controller: Controller, clip: Clip, *, design: Design | None = None,

@@ -228,10 +228,8 @@ class ResidualForces:
             toe_of = {int(self.foot_bodies[1]): int(self.foot_bodies[0]),
                       int(self.foot_bodies[3]): int(self.foot_bodies[2])}
             self._ankle_of_toe = toe_of
-            self._jac = np.zeros((len(self.foot_geoms), 6, model.nv))   # COM Jacobians
             self._relay_wrench = np.zeros((len(self.foot_geoms), 6))   # world, at the bodies' COMs
             self._relay_torque = np.zeros((len(self.foot_geoms), model.nu))  # N*m per motor
-            self._ctrl_base = np.zeros(model.nu)      # this step's servo targets
             self._relay_ctrl = np.zeros((len(self.foot_geoms), model.nu))  # ... their offsets (rad)
         self._foot_body_list = self.foot_bodies.tolist()
         self._gainprm = model.actuator_gainprm
@@ -346,14 +344,14 @@ class ResidualForces:
     def touching_bodies(self, data: mujoco.MjData) -> tuple[int, ...]:
         """``contact``: the bodies with a geom on the floor in ``data``'s contacts, a toe left
         out when its ankle touches (sorted body ids)."""
-        n = data.ncon
-        if not n:
-            return ()
-        g = data.contact.geom[:n]
-        f = self.floor
-        other = np.where(g[:, 0] == f, g[:, 1], np.where(g[:, 1] == f, g[:, 0], -1))
-        bodies = set(self.model.geom_bodyid[other[other >= 0]].tolist())
+        bodies = set(self.model.geom_bodyid[self._floor_geoms(data)].tolist())
         return tuple(sorted(b for b in bodies if self._ankle_of_toe.get(b) not in bodies))
+
+    def _floor_geoms(self, data: mujoco.MjData) -> np.ndarray:
+        """The geoms in contact with the floor in ``data``'s contact list."""
+        g = data.contact.geom[:data.ncon]
+        other = np.where(g[:, 0] == self.floor, g[:, 1], np.where(g[:, 1] == self.floor, g[:, 0], -1))
+        return other[other >= 0]
 
     def _apply_contact(self, data: mujoco.MjData) -> None:
         touching = self.touching_bodies(data)
@@ -371,7 +369,7 @@ class ResidualForces:
             pelvis = data.xipos[self.body_ids[0]]
             jac = self._jac1
             for b in touching:
-                w = np.concatenate([F, T + np.cross(pelvis - data.xipos[b], F)])
+                w = np.concatenate([F, T + cross(pelvis - data.xipos[b], F)])
                 xfrc[b] += w
                 mujoco.mj_jacBodyCom(self.model, data, jac[:3], jac[3:], b)
                 tau -= (w @ jac)[self._act_dof]
@@ -436,12 +434,4 @@ class ResidualForces:
 
     def touching_from_contacts(self, data: mujoco.MjData) -> tuple[bool, ...]:
         """Which of the four foot geoms touch the floor in ``data``'s contacts."""
-        out = [False] * len(self.foot_geoms)
-        n = data.ncon
-        if n:
-            floor, slot = self.floor, self._slot_of
-            for g1, g2 in data.contact.geom[:n].tolist():
-                k = slot.get(g2) if g1 == floor else slot.get(g1) if g2 == floor else None
-                if k is not None:
-                    out[k] = True
-        return tuple(out)
+        return tuple(np.isin(self.foot_geoms, self._floor_geoms(data)).tolist())
