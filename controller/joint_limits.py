@@ -58,6 +58,83 @@ def clamp_circular(angle: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndar
     return np.where(inside, angle, np.where(to_lo <= to_hi, lo, hi))
 
 
+CONTINUITY_WEIGHT = 0.3
+"""In ``fit_in_range``, what a squared radian of hinge travel from the previous frame costs
+against the squared Frobenius distance of the rotations (~2 rad^2 per rad^2 of error), when
+choosing between the fits started from the previous frame and from the clamped angles."""
+
+
+def _hinge_matrices(order: str, angles: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation of intrinsic hinge rotations ``angles`` (rad) about axes ``order``."""
+    out = np.eye(3)
+    for axis, a in zip(order, angles):
+        c, s = np.cos(a), np.sin(a)
+        i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
+        r = np.eye(3)
+        r[i, i] = r[j, j] = c
+        r[i, j], r[j, i] = -s, s
+        out = out @ r
+    return out
+
+
+def fit_in_range(local: Rotation, euler: np.ndarray, joint: str, lo: np.ndarray, hi: np.ndarray,
+                 todo: np.ndarray) -> np.ndarray:
+    """(T, 3) hinge angles inside [lo, hi]: ``euler`` where ``todo`` is False; elsewhere the
+    angles within the bounds whose rotation is nearest ``local`` (Frobenius): a bounded
+    least-squares fit started from the previous frame's angles and one from the clamped
+    angles, the better kept, where the travel from the previous frame counts too
+    (``CONTINUITY_WEIGHT``): of two local optima, the one the joint can reach.
+    Clamping each hinge on its own (``clamp_circular``) can throw a hinge from one bound to
+    the other between frames (a shoulder's twist past its range flips from -135 to 100 deg),
+    a jump no simulated joint can follow; the fit moves the other hinges to make up for it."""
+    from scipy.optimize import least_squares
+
+    order = HINGE_ORDER[joint]
+    out = np.array(euler, dtype=float, copy=True)
+    clamped = clamp_circular(euler, lo, hi)
+    target = local.as_matrix()
+    for t in np.flatnonzero(todo):
+        prev = out[t - 1] if t > 0 else clamped[t]
+
+        def residual(theta, t=t):
+            return (_hinge_matrices(order, theta) - target[t]).ravel()
+
+        best, best_cost = None, np.inf
+        for start in (np.clip(prev, lo, hi), clamped[t]):
+            fit = least_squares(residual, start, bounds=(lo, hi), method="trf", xtol=1e-10)
+            cost = 2.0 * fit.cost + CONTINUITY_WEIGHT * float(np.sum(wrap_angle(fit.x - prev) ** 2))
+            if cost < best_cost - 1e-12:
+                best, best_cost = fit.x, cost
+        out[t] = np.clip(best, lo, hi)
+    return out
+
+
+FIT_ROUNDS = 4
+"""Rounds of ``_fit_sequence``: fitted frames can move the continuous choice of Euler solution
+of their neighbours; a few rounds reach a sequence that is its own projection."""
+
+
+def _fit_sequence(local: Rotation, joint: str, lo: np.ndarray, hi: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(T, 3) hinge angles of ``joint`` inside [lo, hi] for the local rotations ``local``, and
+    the (T,) mask of frames whose rotation had to change. The continuous Euler choice
+    (``euler_in_limits``) is taken, frames it leaves out of range are fitted
+    (``fit_in_range``), and the choice is made again on the fitted sequence, until nothing is
+    out of range: so projecting the result again changes nothing."""
+    current = local
+    angles = euler_in_limits(local, joint)
+    changed = np.zeros(len(angles), dtype=bool)
+    for _ in range(FIT_ROUNDS):
+        flag = np.any((angles < lo) | (angles > hi), axis=1)
+        if not flag.any():
+            break
+        changed |= flag
+        angles = fit_in_range(local, angles, joint, lo + LIMIT_MARGIN_RAD, hi - LIMIT_MARGIN_RAD, flag)
+        current = Rotation.from_euler(HINGE_ORDER[joint].upper(), angles)
+        angles = euler_in_limits(current, joint)
+    return angles, changed
+
+
 def project_rotations(rot: np.ndarray, bounds: dict[str, tuple[np.ndarray, np.ndarray]]
                       ) -> tuple[np.ndarray, np.ndarray]:
     """(T, 24, 4) local quaternions (w first) projected onto ``bounds`` (``joint_bounds``),
@@ -74,10 +151,8 @@ def project_rotations(rot: np.ndarray, bounds: dict[str, tuple[np.ndarray, np.nd
         original = world[i::len(JOINTS)]
         parent = new_world[PARENTS[i]]
         local = parent.inv() * original
-        euler = euler_in_limits(local, joint)
         lo, hi = bounds[joint]
-        out_of_range = np.any((euler < lo) | (euler > hi), axis=1)
-        clamped = clamp_circular(euler, lo + LIMIT_MARGIN_RAD, hi - LIMIT_MARGIN_RAD)
+        clamped, out_of_range = _fit_sequence(local, joint, lo, hi)
         # a frame whose ancestors moved re-derives this joint even inside its range, so that
         # the body keeps its world orientation; untouched frames keep their exact quaternions
         redo = out_of_range | changed

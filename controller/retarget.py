@@ -26,7 +26,7 @@ from controller.clip import Clip, canonical_sign
 from controller.kinematics import ground, leg_length, limit_excess
 from controller.source import MotionFormatError, SourceMotion, source_fk
 
-RETARGET_VERSION = 10
+RETARGET_VERSION = 14
 """Bumped whenever the retargeting changes, so cached clips are re-imported."""
 
 _PRIMARY_CHILD = {"Pelvis": "Spine1", "Spine3": "Neck"}

@@ -48,17 +48,59 @@ def test_an_overbent_knee_stops_at_its_limit_and_the_foot_keeps_its_orientation(
     np.testing.assert_allclose(G1[1, ANKLE], G0[1, ANKLE], atol=1e-9)
 
 
-def test_projection_is_idempotent_and_leaves_every_hinge_in_range():
+def test_projection_leaves_every_hinge_of_random_poses_in_range():
     rng = np.random.default_rng(3)
     rot = Rotation.random(20 * len(JOINTS), random_state=rng).as_quat(scalar_first=True)
     rot = rot.reshape(20, len(JOINTS), 4)
     body = default_body()
     clip, cost = project_to_limits(_clip(rot), body)
     assert cost.frames_changed == 20 and cost.max_joint_move_m > 0.1
+    for t in range(20):     # unrelated poses: each one reachable on its own
+        alone = _clip(clip.rot[t:t + 1])
+        assert not np.any(np.stack(list(limit_violations(alone, body).values()))), t
+
+
+def _smooth_random_motion(T: int, seed: int, rate: float) -> np.ndarray:
+    """(T, 24, 4) local rotations, each joint turning steadily about a random axis at up to
+    ``rate`` rad a frame (0.1: 3 rad/s at 30 Hz, a fast limb): a continuous motion that leaves
+    the limits far."""
+    rng = np.random.default_rng(seed)
+    axes = Rotation.random(len(JOINTS), random_state=rng).apply([1.0, 0.0, 0.0])
+    start = Rotation.random(len(JOINTS), random_state=rng)
+    rate = rng.uniform(-rate, rate, len(JOINTS))                     # rad per frame
+    rot = np.zeros((T, len(JOINTS), 4))
+    for t in range(T):
+        rot[t] = (Rotation.from_rotvec(axes * (rate * t)[:, None]) * start).as_quat(scalar_first=True)
+    return rot
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_projection_of_a_continuous_motion_is_idempotent_and_in_range(seed):
+    body = default_body()
+    rot = _smooth_random_motion(40, seed=seed, rate=0.1)
+    clip, cost = project_to_limits(_clip(rot), body)
+    assert cost.frames_changed > 20
     assert not np.any(np.stack(list(limit_violations(clip, body).values())))
     again, changed = project_rotations(clip.rot, joint_bounds(body))
     assert not changed.any()
     np.testing.assert_array_equal(again, clip.rot)
+
+
+def test_a_raised_arm_past_the_shoulders_range_keeps_its_hinges_continuous():
+    """A left arm swung forward-up through the shoulder's singular pose (pointing straight
+    ahead) and twisted past the twist's range: the hinges may not jump between frames."""
+    rot = _rest(31)
+    shoulder = JOINTS.index("L_Shoulder")
+    for t in range(31):
+        r = (Rotation.from_euler("z", -10 - 3.0 * t, degrees=True)     # swing forward
+             * Rotation.from_euler("x", 90 + 2.0 * t, degrees=True))    # twist, out past 100
+        rot[t, shoulder] = r.as_quat(scalar_first=True)
+    out, changed = project_rotations(rot, joint_bounds(default_body()))
+    assert changed.any()
+    angles = hinge_angles(_clip(out))
+    for hinge in ("L_Shoulder_x", "L_Shoulder_y", "L_Shoulder_z"):
+        step = np.rad2deg(np.abs(np.diff(angles[hinge])))
+        assert step.max() < 20.0, (hinge, step.max())
 
 
 @requires_shared
