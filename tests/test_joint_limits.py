@@ -111,3 +111,16 @@ def test_hdm05_squat_with_a_knee_past_200_degrees_imports_inside_the_limits():
     assert np.any(np.stack(list(limit_violations(raw, body).values())), axis=0).mean() > 0.5
     clip = import_clip(path)
     assert not np.any(np.stack(list(limit_violations(clip, body).values())))
+
+
+@pytest.mark.parametrize("name", ["humanoid3d_dance_b", "humanoid3d_crawl"])
+def test_imported_arm_motion_has_no_hinge_jump_past_90_degrees(name):
+    """The DeepMimic dance_b and crawl raise the arms past the shoulder's range: chosen frame
+    by frame, their hinges jumped 11 and 4 times by up to 179 deg between frames (30 Hz)."""
+    from controller.library import builtin_motion_files
+    from controller.vecmath import wrap_angle
+    path = next(p for p in builtin_motion_files() if p.stem == name)
+    clip = import_clip(path)
+    steps = {h: np.rad2deg(np.abs(wrap_angle(np.diff(a)))).max() for h, a in hinge_angles(clip).items()}
+    worst = max(steps, key=steps.get)
+    assert steps[worst] < 90.0, (worst, steps[worst])
