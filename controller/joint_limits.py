@@ -5,8 +5,9 @@ past 200 deg, which its own ASF forbids) or the source body moves further than o
 Neither pose can be reached by the simulated body, whose hinges are limited in MuJoCo, so the
 imitation target would ask for the impossible. Each frame is walked down the tree: a joint's
 rotation relative to its (already projected) parent is the one that keeps the joint's original
-world orientation, split into its hinges (``kinematics.euler_in_limits``) and clamped to
-their ranges. A joint outside its range therefore moves as little as the limits allow, and its
+world orientation, split into its hinges (``kinematics.euler_in_limits``: the Euler solutions
+chosen continuously in time) and, where they leave their ranges, fitted inside them
+(``fit_in_range``). A joint outside its range therefore moves as little as the limits allow, and its
 descendants keep their world orientations where their own ranges let them: an over-bent knee
 stops at its limit and the foot stays level. Frames already within every range are untouched.
 """
@@ -120,7 +121,8 @@ def _fit_sequence(local: Rotation, joint: str, lo: np.ndarray, hi: np.ndarray
     the (T,) mask of frames whose rotation had to change. The continuous Euler choice
     (``euler_in_limits``) is taken, frames it leaves out of range are fitted
     (``fit_in_range``), and the choice is made again on the fitted sequence, until nothing is
-    out of range: so projecting the result again changes nothing."""
+    out of range (at most ``FIT_ROUNDS`` times): so projecting the result again changes
+    nothing."""
     current = local
     angles = euler_in_limits(local, joint)
     changed = np.zeros(len(angles), dtype=bool)
@@ -152,12 +154,12 @@ def project_rotations(rot: np.ndarray, bounds: dict[str, tuple[np.ndarray, np.nd
         parent = new_world[PARENTS[i]]
         local = parent.inv() * original
         lo, hi = bounds[joint]
-        clamped, out_of_range = _fit_sequence(local, joint, lo, hi)
+        angles, out_of_range = _fit_sequence(local, joint, lo, hi)
         # a frame whose ancestors moved re-derives this joint even inside its range, so that
         # the body keeps its world orientation; untouched frames keep their exact quaternions
         redo = out_of_range | changed
         if redo.any():
-            q = Rotation.from_euler(HINGE_ORDER[joint].upper(), clamped[redo]).as_quat(scalar_first=True)
+            q = Rotation.from_euler(HINGE_ORDER[joint].upper(), angles[redo]).as_quat(scalar_first=True)
             out[redo, i] = q
         changed |= out_of_range
         new_world[i] = parent * Rotation.from_quat(out[:, i], scalar_first=True)
