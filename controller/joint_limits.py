@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from bodies import Humanoid
@@ -66,7 +67,10 @@ choosing between the fits started from the previous frame and from the clamped a
 
 
 def _hinge_matrices(order: str, angles: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation of intrinsic hinge rotations ``angles`` (rad) about axes ``order``."""
+    """(3, 3) rotation of intrinsic hinge rotations ``angles`` (rad) about axes ``order``:
+    scipy's ``Rotation.from_euler(order.upper(), angles).as_matrix()`` (tested against it),
+    written out because the fit calls it thousands of times a clip (10 vs 16 us a call; a
+    library import 1.5x faster in the fit)."""
     out = np.eye(3)
     for axis, a in zip(order, angles):
         c, s = np.cos(a), np.sin(a)
@@ -88,8 +92,6 @@ def fit_in_range(local: Rotation, euler: np.ndarray, joint: str, lo: np.ndarray,
     Clamping each hinge on its own (``clamp_circular``) can throw a hinge from one bound to
     the other between frames (a shoulder's twist past its range flips from -135 to 100 deg),
     a jump no simulated joint can follow; the fit moves the other hinges to make up for it."""
-    from scipy.optimize import least_squares
-
     order = HINGE_ORDER[joint]
     out = np.array(euler, dtype=float, copy=True)
     clamped = clamp_circular(euler, lo, hi)
@@ -123,7 +125,6 @@ def _fit_sequence(local: Rotation, joint: str, lo: np.ndarray, hi: np.ndarray
     (``fit_in_range``), and the choice is made again on the fitted sequence, until nothing is
     out of range (at most ``FIT_ROUNDS`` times): so projecting the result again changes
     nothing."""
-    current = local
     angles = euler_in_limits(local, joint)
     changed = np.zeros(len(angles), dtype=bool)
     for _ in range(FIT_ROUNDS):
@@ -132,8 +133,7 @@ def _fit_sequence(local: Rotation, joint: str, lo: np.ndarray, hi: np.ndarray
             break
         changed |= flag
         angles = fit_in_range(local, angles, joint, lo + LIMIT_MARGIN_RAD, hi - LIMIT_MARGIN_RAD, flag)
-        current = Rotation.from_euler(HINGE_ORDER[joint].upper(), angles)
-        angles = euler_in_limits(current, joint)
+        angles = euler_in_limits(Rotation.from_euler(HINGE_ORDER[joint].upper(), angles), joint)
     return angles, changed
 
 

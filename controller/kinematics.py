@@ -89,6 +89,18 @@ SWITCH_EXCESS_WEIGHT = 1.0
 frames when ``euler_in_limits`` picks its Euler solutions (see there)."""
 
 
+def _hinge_bounds(joint: str) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of ``joint``'s hinges in hinge order, rad (the skeleton's limits)."""
+    lim = limits_rad(joint)
+    order = HINGE_ORDER[joint]
+    return np.array([lim[a][0] for a in order]), np.array([lim[a][1] for a in order])
+
+
+def _excess(angles: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """How far (rad) hinge angles (..., 3) lie outside [lo, hi], summed over the last axis."""
+    return (np.maximum(lo - angles, 0) + np.maximum(angles - hi, 0)).sum(axis=-1)
+
+
 def euler_in_limits(rot: Rotation, joint: str) -> np.ndarray:
     """(T, 3) hinge angles of ``joint`` in its hinge order, each in (-pi, pi], for a sequence of
     rotations (frames in time order).
@@ -108,11 +120,8 @@ def euler_in_limits(rot: Rotation, joint: str) -> np.ndarray:
     first = np.atleast_2d(first)
     second = wrap_angle(first + np.array([np.pi, 0.0, np.pi]))
     second[:, 1] = wrap_angle(np.pi - first[:, 1])
-    lim = limits_rad(joint)
-    lo = np.array([lim[a][0] for a in order])
-    hi = np.array([lim[a][1] for a in order])
     sol = np.stack([first, second], axis=1)                              # (T, 2, 3)
-    excess = (np.maximum(lo - sol, 0) + np.maximum(sol - hi, 0)).sum(axis=2) * SWITCH_EXCESS_WEIGHT
+    excess = _excess(sol, *_hinge_bounds(joint)) * SWITCH_EXCESS_WEIGHT
     # jump[t, i, j]: from solution i at frame t to solution j at frame t + 1
     jump = np.abs(wrap_angle(sol[1:, None, :, :] - sol[:-1, :, None, :])).sum(axis=3)
     T = sol.shape[0]
@@ -131,13 +140,8 @@ def euler_in_limits(rot: Rotation, joint: str) -> np.ndarray:
 
 def limit_excess(rot: Rotation, joint: str) -> np.ndarray:
     """(T,) how far (rad, summed over the hinges) each rotation of ``joint`` lies outside its
-    limits, taking the better of the two Euler solutions."""
-    euler = euler_in_limits(rot, joint)
-    lim = limits_rad(joint)
-    order = HINGE_ORDER[joint]
-    lo = np.array([lim[a][0] for a in order])
-    hi = np.array([lim[a][1] for a in order])
-    return (np.maximum(lo - euler, 0) + np.maximum(euler - hi, 0)).sum(axis=1)
+    limits, on the Euler solutions ``euler_in_limits`` chooses."""
+    return _excess(euler_in_limits(rot, joint), *_hinge_bounds(joint))
 
 
 def hinge_angles(clip: Clip) -> dict[str, np.ndarray]:
