@@ -39,6 +39,8 @@ class Stage:
     cap_end: float = 1.0       # ... and at its end, linear in between
     log_std_start: float | None = None  # the policy's fixed action log-std at the stage's start; None: keep it
     log_std_end: float | None = None    # ... and at its end, linear in between
+    lr_start: float | None = None       # the policy's Adam step at the stage's start; None: TrainConfig.policy_lr
+    lr_end: float | None = None         # ... and at its end, linear in between
 
     def __post_init__(self) -> None:
         check_mode(self.rfc)
@@ -57,6 +59,11 @@ class Stage:
         for a in (self.log_std_start, self.log_std_end):
             if a is not None and not -7.0 <= a <= 1.0:
                 raise ValueError(f"action log-stds are in [-7, 1], got {a}")
+        if (self.lr_start is None) != (self.lr_end is None):
+            raise ValueError("a stage's learning rate needs both its start and end (or neither)")
+        for a in (self.lr_start, self.lr_end):
+            if a is not None and not 0.0 < a <= 1e-2:
+                raise ValueError(f"policy learning rates are in (0, 1e-2], got {a}")
 
     def _at(self, done: int, start: float, end: float) -> float:
         f = min(max(done / self.samples, 0.0), 1.0)
@@ -77,6 +84,14 @@ class Stage:
             return None
         return self._at(done, self.log_std_start, self.log_std_end)
 
+    def policy_lr(self, done: int, default: float) -> float:
+        """The policy's Adam step after ``done`` of the stage's samples (``default``, the
+        run's ``policy_lr``, where the stage sets none): a late, smaller step polishes a
+        policy whose updates stop at the KL limit after one epoch."""
+        if self.lr_start is None:
+            return default
+        return self._at(done, self.lr_start, self.lr_end)
+
 
 def _ramp(text: str, part: str) -> tuple[float, float]:
     a, _, b = text.partition(">")
@@ -91,22 +106,23 @@ def parse_stages(text: str) -> list[Stage]:
     from 1 to 0, then 8e6 samples without; ``MODE:SAMPLES[:A]`` holds the strength at A.
     ``"footroot:3e6:cap=0.2>0,foot:1e6"``: foot forces with a root wrench whose limit anneals
     from 0.2 body weights to 0, then foot forces only; ``"relay:2e6:logstd=-2.3>-2.9"``: the
-    policy's fixed action log-std lowered from -2.3 to -2.9 over the stage (a field is
-    ``assist=``, ``cap=``, ``logstd=`` or a bare assist)."""
+    policy's fixed action log-std lowered from -2.3 to -2.9 over the stage; ``lr=1e-4>2e-5``:
+    the policy's Adam step lowered over the stage (a field is ``assist=``, ``cap=``,
+    ``logstd=``, ``lr=`` or a bare assist)."""
     out = []
     for part in text.split(","):
         fields = part.strip().split(":")
         if len(fields) < 2:
             raise ValueError(f"a stage is MODE:SAMPLES[:ASSIST[>END]][:cap=CAP[>END]], got {part!r}")
-        ramps = {"assist": (0.0, 0.0), "cap": (1.0, 1.0), "logstd": (None, None)}
+        ramps = {"assist": (0.0, 0.0), "cap": (1.0, 1.0), "logstd": (None, None), "lr": (None, None)}
         for extra in fields[2:]:
             key, eq, value = extra.partition("=")
             key, value = (key, value) if eq else ("assist", extra)
             if key not in ramps:
-                raise ValueError(f"unknown stage field {key!r} in {part!r} (expected assist=, cap= or logstd=)")
+                raise ValueError(f"unknown stage field {key!r} in {part!r} (expected assist=, cap=, logstd= or lr=)")
             ramps[key] = _ramp(value, part)
         out.append(Stage(fields[0], int(float(fields[1])), *ramps["assist"], *ramps["cap"],
-                         *ramps["logstd"]))
+                         *ramps["logstd"], *ramps["lr"]))
     return out
 
 
@@ -443,6 +459,9 @@ class Trainer:
             log_std = stage.log_std(self.stage_samples)
             if log_std is not None:
                 self.net.log_std.fill_(log_std)
+            lr = stage.policy_lr(self.stage_samples, c.policy_lr)
+            for group in self.opt_pi.param_groups:   # a loaded optimiser state carries its own
+                group["lr"] = lr
             batches = collect_parallel(self._tasks(stage.rfc, assist, cap), n_jobs=c.n_workers,
                                        scheduler=c.scheduler)
             self.design_pools = [list(b.recent_designs) for b in batches]
@@ -462,6 +481,7 @@ class Trainer:
             stats["collect_s"], stats["update_s"] = t_collect, dt - t_collect
             stats["assist"] = assist
             stats["log_std"] = float(self.net.log_std.mean())
+            stats["policy_lr"] = lr
             if stage.rfc == "footroot":
                 stats["root_cap"] = cap
             self._log(batch, stats, n / dt, n / max(t_collect, 1e-9), stage.rfc)
@@ -504,7 +524,7 @@ class Trainer:
                 "clipfrac": round(stats["clipfrac"], 3), "v_loss": round(stats["v_loss"], 4),
                 "s_mean": round(float(self.hard.s.mean()), 3), "collect_s": round(stats["collect_s"], 1),
                 "update_s": round(stats["update_s"], 1), "assist": round(stats["assist"], 3),
-                "log_std": round(stats["log_std"], 3),
+                "log_std": round(stats["log_std"], 3), "policy_lr": stats["policy_lr"],
                 "hours": round(self.wall / 3600, 3)}
         if "root_cap" in stats:
             line["root_cap"] = round(stats["root_cap"], 3)

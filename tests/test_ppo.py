@@ -228,6 +228,28 @@ def test_a_stage_may_lower_the_action_log_std(tmp_path):
     assert abs(spread / np.exp(-3.5) - 1.0) < 0.1, spread
 
 
+def test_a_stage_may_lower_the_policy_learning_rate(tmp_path):
+    """``lr=A>B`` ramps the policy's Adam step over a stage; a stage without it (and a resumed
+    run, whose loaded optimiser state carries the old step) uses the run's ``policy_lr``."""
+    st = parse_stages("relay:100:lr=1e-4>2e-5:logstd=-2.3>-2.9, relay:50")
+    assert [st[0].policy_lr(k, 3e-4) for k in (0, 50, 100)] == pytest.approx([1e-4, 6e-5, 2e-5])
+    assert st[0].log_std(50) == pytest.approx(-2.6)
+    assert st[1].policy_lr(10, 3e-4) == 3e-4 and st[1].log_std(10) is None
+    with pytest.raises(ValueError, match="learning rates"):
+        parse_stages("relay:100:lr=0")
+    done = Trainer(_short_config(tmp_path, stages="root:512"))
+    done.run()
+    assert done.opt_pi.param_groups[0]["lr"] == 2e-4
+    more = Trainer(_short_config(tmp_path, stages="root:512,root:1024:lr=5e-5>1e-5"), resume=True)
+    more.run()
+    later = Trainer(_short_config(tmp_path, stages="root:512,root:1024:lr=5e-5>1e-5,root:512",
+                                  policy_lr=7e-5), resume=True)
+    later.run()
+    rows = [json.loads(line) for line in open(tmp_path / "progress.jsonl")]
+    assert [r["policy_lr"] for r in rows] == pytest.approx([2e-4, 5e-5, 3e-5, 7e-5])
+    assert later.opt_pi.param_groups[0]["lr"] == 7e-5
+
+
 def test_shipped_checkpoint_round_trip_and_evaluation(tmp_path):
     trainer = Trainer(_short_config(tmp_path, stages="foot:1e6", hidden=[32, 32]))
     trainer.run(max_iterations=1)
