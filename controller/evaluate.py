@@ -56,8 +56,10 @@ PLAY_ERRORS = (ValueError, RuntimeError, FloatingPointError)
 ``bodies.BodyBuildError``); anything else is a bug and propagates."""
 
 
-def _rollout_env(controller: Controller, clip: Clip, design: Design | None, rfc: str | None,
-                 relative_positions: bool | None) -> ImitationEnv:
+def rollout_env(controller: Controller, clip: Clip, design: Design | None = None, rfc: str | None = None,
+                relative_positions: bool | None = None) -> ImitationEnv:
+    """The environment an evaluation plays ``clip`` in: from its first frame to its end, the
+    controller's settings, failure judged on the mean joint distance (one rule for all)."""
     config = replace(controller.env, random_start=False, window=max(clip.n_frames, 2),
                      rfc=rfc or controller.env.rfc, fail_on="mean")   # one success rule for all
     if relative_positions is not None:
@@ -92,7 +94,7 @@ def rollouts(controller: Controller, clips: Sequence[Clip], *,
     obs: dict[int, np.ndarray] = {}
     for i, clip in enumerate(clips):
         try:
-            env = _rollout_env(controller, clip, designs[i], rfc, relative_positions)
+            env = rollout_env(controller, clip, designs[i], rfc, relative_positions)
             obs[i], _ = env.reset(options={"start": 0})
             envs[i] = env
         except PLAY_ERRORS as err:     # the caller names the reason per clip
@@ -161,7 +163,7 @@ def rollout_reference(controller: Controller, clip: Clip, *, design: Design | No
                       on_step: Callable[[ImitationEnv], None] | None = None) -> Rollout:
     """``rollout`` the slow way, one ``ImitationEnv.step`` and one policy call per frame: the
     reference the lockstep ``rollouts`` are tested against."""
-    env = _rollout_env(controller, clip, design, rfc, relative_positions)
+    env = rollout_env(controller, clip, design, rfc, relative_positions)
     obs, _ = env.reset(options={"start": 0})
     T = env.ref.n_frames
     pred = np.zeros((T, 24, 3))

@@ -29,6 +29,15 @@ from controller.rfc import check_mode, rfc_blocks
 from controller.sampler import Batch, CollectTask, LibrarySpec, collect_parallel
 
 
+def _check_optional_ramp(name: str, start: float | None, end: float | None, valid, bounds: str) -> None:
+    """A ramp a stage may leave unset: both ends or neither, each inside its bounds."""
+    if (start is None) != (end is None):
+        raise ValueError(f"a stage's {name} needs both its start and end (or neither)")
+    for a in (start, end):
+        if a is not None and not valid(a):
+            raise ValueError(f"{bounds}, got {a}")
+
+
 @dataclass
 class Stage:
     rfc: str                  # residual forces in this stage
@@ -54,16 +63,10 @@ class Stage:
                 raise ValueError(f"root caps are in [0, 1], got {a}")
         if (self.cap_start, self.cap_end) != (1.0, 1.0) and self.rfc != "footroot":
             raise ValueError(f"a root cap needs rfc 'footroot', this stage has {self.rfc!r}")
-        if (self.log_std_start is None) != (self.log_std_end is None):
-            raise ValueError("a stage's log-std needs both its start and end (or neither)")
-        for a in (self.log_std_start, self.log_std_end):
-            if a is not None and not -7.0 <= a <= 1.0:
-                raise ValueError(f"action log-stds are in [-7, 1], got {a}")
-        if (self.lr_start is None) != (self.lr_end is None):
-            raise ValueError("a stage's learning rate needs both its start and end (or neither)")
-        for a in (self.lr_start, self.lr_end):
-            if a is not None and not 0.0 < a <= 1e-2:
-                raise ValueError(f"policy learning rates are in (0, 1e-2], got {a}")
+        _check_optional_ramp("log-std", self.log_std_start, self.log_std_end,
+                             lambda a: -7.0 <= a <= 1.0, "action log-stds are in [-7, 1]")
+        _check_optional_ramp("learning rate", self.lr_start, self.lr_end,
+                             lambda a: 0.0 < a <= 1e-2, "policy learning rates are in (0, 1e-2]")
 
     def _at(self, done: int, start: float, end: float) -> float:
         f = min(max(done / self.samples, 0.0), 1.0)
@@ -80,17 +83,17 @@ class Stage:
     def log_std(self, done: int) -> float | None:
         """The policy's fixed action log-std after ``done`` of the stage's samples (None: the
         stage leaves it as it is): lowering it late trades exploration for precise tracking."""
-        if self.log_std_start is None:
-            return None
-        return self._at(done, self.log_std_start, self.log_std_end)
+        return self._optional_at(done, self.log_std_start, self.log_std_end, None)
 
     def policy_lr(self, done: int, default: float) -> float:
         """The policy's Adam step after ``done`` of the stage's samples (``default``, the
         run's ``policy_lr``, where the stage sets none): a late, smaller step polishes a
         policy whose updates stop at the KL limit after one epoch."""
-        if self.lr_start is None:
-            return default
-        return self._at(done, self.lr_start, self.lr_end)
+        return self._optional_at(done, self.lr_start, self.lr_end, default)
+
+    def _optional_at(self, done: int, start: float | None, end: float | None, default):
+        """A ramp the stage may leave unset (``default`` then)."""
+        return default if start is None else self._at(done, start, end)
 
 
 def _ramp(text: str, part: str) -> tuple[float, float]:
@@ -113,7 +116,7 @@ def parse_stages(text: str) -> list[Stage]:
     for part in text.split(","):
         fields = part.strip().split(":")
         if len(fields) < 2:
-            raise ValueError(f"a stage is MODE:SAMPLES[:ASSIST[>END]][:cap=CAP[>END]], got {part!r}")
+            raise ValueError(f"a stage is MODE:SAMPLES[:ASSIST[>END]][:cap=|logstd=|lr=A[>B]], got {part!r}")
         ramps = {"assist": (0.0, 0.0), "cap": (1.0, 1.0), "logstd": (None, None), "lr": (None, None)}
         for extra in fields[2:]:
             key, eq, value = extra.partition("=")

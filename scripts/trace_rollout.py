@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -24,14 +23,13 @@ sys.path.insert(0, str(ROOT))
 
 from bodies import Design  # noqa: E402
 from controller.checkpoint import SHIPPED, Controller  # noqa: E402
-from controller.env import ImitationEnv  # noqa: E402
+from controller.evaluate import rollout_env  # noqa: E402
 from controller.library import MotionLibrary, default_motion_paths  # noqa: E402
 
 
 def trace(ctrl: Controller, clip, design: Design) -> list[dict]:
     """One row per control step of ``clip`` played from its first frame with the mean action."""
-    config = replace(ctrl.env, random_start=False, window=clip.n_frames)
-    env = ImitationEnv([clip], design=design, config=config)
+    env = rollout_env(ctrl, clip, design)
     obs, _ = env.reset(options={"start": 0})
     rows = []
     for _ in range(1, env.ref.n_frames):
