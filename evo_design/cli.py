@@ -422,6 +422,7 @@ def _write_updates_csv(path: Path, updates: Sequence[dict]) -> None:
 def cmd_search(args: argparse.Namespace) -> int:
     import time
     from dataclasses import asdict
+    from evo_design.checks import search_checks
     from evo_design.evaluator import Evaluator, ResultStore, summarize_pairs
 
     if args.test_clips is not None and args.test_clips < 0:
@@ -466,6 +467,7 @@ def cmd_search(args: argparse.Namespace) -> int:
     result.best.save(out / "best_design.json")
     humanoid = build_humanoid(result.best)
     humanoid.export(out)
+    base_body = build_humanoid(base)
     steps, best = result.best_curve()
     from evo_design.plots import save_bodies, save_curves
     title = (f"{_METHOD_NAMES[method]}, {len(targets)} clip{'s' if len(targets) != 1 else ''}: "
@@ -473,7 +475,7 @@ def cmd_search(args: argparse.Namespace) -> int:
     save_curves(out / "curve.png", [(f"{method} (seed {config.seed})", steps, best)], title=title)
     pictures = {"curve": str(out / "curve.png")}
     try:
-        save_bodies(out / "bodies.png", [("base", build_humanoid(base)), ("found", humanoid)],
+        save_bodies(out / "bodies.png", [("base", base_body), ("found", humanoid)],
                     clip=targets[0])
         pictures["bodies"] = str(out / "bodies.png")
     except Exception as err:  # noqa: BLE001 - no OpenGL must not lose a finished search
@@ -488,12 +490,20 @@ def cmd_search(args: argparse.Namespace) -> int:
                    "checkpoint": str(args.checkpoint),
                    "test_clips": [c.name for c in tests], "keep_clips": [c.name for c in keep],
                    "keep_weight": config.keep_weight, "config": asdict(config)}
-    document = {**report, "search": search_info, "best_design": result.best.as_flat()}
+    checks = search_checks(report)
+    bodies = {label: {"height_m": h.height_m, "mass_kg": h.mass_kg}
+              for label, h in (("base", base_body), ("best", humanoid))}
+    document = {**report, "search": search_info, "checks": checks, "bodies": bodies,
+                "best_design": result.best.as_flat()}
     if method == "ppo":
         document["policy_mean_design"] = result.mean_design.as_flat()
         _write_updates_csv(out / "ppo_updates.csv", result.updates)
     (out / "result.json").write_text(json.dumps(_finite(document), indent=2) + "\n")
     print(_before_after_table(report))
+    print(f"found body: {humanoid.height_m:.2f} m, {humanoid.mass_kg:.1f} kg (base "
+          f"{base_body.height_m:.2f} m, {base_body.mass_kg:.1f} kg)")
+    for warning in checks["warnings"]:
+        print(f"warning: {warning}", file=sys.stderr)
     seconds = time.perf_counter() - t0
     print(json.dumps(_finite({"out": str(out), "method": method, "steps": result.steps,
                               "evaluations": len(result.history),
@@ -503,7 +513,7 @@ def cmd_search(args: argparse.Namespace) -> int:
                                        for p in ("target", "test_split")},
                               "best": {p: {k: report["best"][p][k] for k in _METRICS}
                                        for p in ("target", "test_split")},
-                              **pictures})))
+                              "warnings": checks["warnings"], **pictures})))
     return 0
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -21,6 +20,7 @@ sys.path.insert(0, str(ROOT))
 
 from bodies import Design, build_humanoid  # noqa: E402
 from controller.env import base_height  # noqa: E402
+from evo_design.checks import search_checks  # noqa: E402
 
 
 def row(folder: Path) -> dict:
@@ -33,15 +33,15 @@ def row(folder: Path) -> dict:
         raise ValueError(f"{path}: not a finished search's result ({err})") from None
     body = build_humanoid(Design(doc["best_design"]))
     b, f = base["target"], best["target"]
-    drop = 1.0 - f["mpjpe"] / b["mpjpe"] if b["mpjpe"] and math.isfinite(b["mpjpe"]) else float("nan")
+    checks = search_checks({"base": base, "best": best})
     bt, ft = base["test_split"]["success_rate"], best["test_split"]["success_rate"]
     return {"folder": str(folder), "method": search["method"], "clips": search["clips"],
             "budget": search["budget"], "steps": search["steps"], "seconds": search["search_seconds"],
             "base_success": b["success_rate"], "best_success": f["success_rate"],
-            "base_mpjpe": b["mpjpe"], "best_mpjpe": f["mpjpe"], "mpjpe_drop": drop,
+            "base_mpjpe": b["mpjpe"], "best_mpjpe": f["mpjpe"], "mpjpe_drop": checks["mpjpe_drop"],
             "base_return": search["base_objective"], "best_return": search["best_objective"],
             "test_base_success": bt, "test_best_success": ft,
-            "test_kept": ft / bt if bt > 0 else float("nan"),
+            "test_kept": checks["test_kept"], "warnings": checks["warnings"],
             "height_m": body.height_m, "mass_kg": body.mass_kg,
             "best_mpjpe_base_scale": f["mpjpe"] * base_height() / body.height_m}
 

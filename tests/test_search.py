@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from bodies import BodyBuildError, Design
+from controller.env import base_height
 import fault_hooks
 from cli_runner import run
 
@@ -191,6 +192,13 @@ def test_search_command_end_to_end(tiny_controller, tmp_path):
             assert set(result[who][part]) >= {"success_rate", "mpjpe", "mpjpe_g", "accel"}
     assert result["best"]["target"]["return"] == pytest.approx(result["search"]["best_objective"])
     assert result["best"]["target"]["return"] >= result["base"]["target"]["return"]
+    checks = result["checks"]
+    assert checks["mpjpe_drop"] == pytest.approx(1 - result["best"]["target"]["mpjpe"]
+                                                 / result["base"]["target"]["mpjpe"])
+    assert checks["tracks_closer"] == (checks["mpjpe_drop"] > 0)
+    assert all(f"warning: {w}" in proc.stderr for w in checks["warnings"]) and last["warnings"] == checks["warnings"]
+    assert result["bodies"]["base"]["height_m"] == pytest.approx(base_height(), abs=1e-6)
+    assert 20 < result["bodies"]["best"]["mass_kg"] < 300
     best = Design.load(out / "best_design.json")
     assert Design.load(out / "design.json") == best
     import mujoco
