@@ -72,3 +72,24 @@ def test_members_of_other_networks_or_modes_are_refused():
         average_controllers([_ctrl(0), _ctrl(1, rfc="all")], sources=["a", "b"])
     with pytest.raises(ValueError, match="one source name per controller"):
         average_controllers([_ctrl(0)], sources=[])
+
+
+def test_script_writes_a_loadable_average(tmp_path):
+    import importlib.util
+    from pathlib import Path
+    spec = importlib.util.spec_from_file_location(
+        "average_controllers", Path(__file__).resolve().parents[1] / "scripts" / "average_controllers.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    a, b = _ctrl(0), _ctrl(1, samples=300)
+    a.save(tmp_path / "a.pt")
+    b.save(tmp_path / "b.pt")
+    out = tmp_path / "avg.pt"
+    assert script.main([str(out), str(tmp_path / "a.pt"), str(tmp_path / "b.pt"), "--samples-total", "400"]) == 0
+    got = Controller.load(out)
+    want = average_controllers([a, b], sources=["a", "b"])
+    x = _obs(a, b)
+    np.testing.assert_allclose(got.act(x), want.act(x), atol=1e-6)
+    assert got.info["samples_total"] == 400 and len(got.info["averaged_from"]) == 2
+    (tmp_path / "bad.pt").write_text("not a checkpoint")
+    assert script.main([str(tmp_path / "x.pt"), str(tmp_path / "a.pt"), str(tmp_path / "bad.pt")]) == 2
