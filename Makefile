@@ -22,7 +22,7 @@ $(STAMP): setup.cfg pyproject.toml
 # A short CMA-ES design search for the built-in cartwheel with the shipped controller (a few
 # minutes on 2 cores): best_design.json, humanoid.xml, history.csv, result.json, pictures.
 demo: $(STAMP)
-	$(VENV)/bin/evo-design search --clip humanoid3d_cartwheel --budget 20000 --test-clips 4 --out $(DEMO_OUT)
+	$(VENV)/bin/evo-design search --clip humanoid3d_dance_a --budget 20000 --test-clips 4 --out $(DEMO_OUT)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
