@@ -12,7 +12,7 @@ from controller.clip import Clip
 from controller.evaluate import evaluate_clips, rollout_reference, rollouts
 from controller.library import MotionLibrary, builtin_motion_files
 
-CLIPS = ("humanoid3d_walk", "humanoid3d_run", "humanoid3d_cartwheel", "humanoid3d_jump")
+CLIPS = ("humanoid3d_walk", "humanoid3d_run", "humanoid3d_roll", "humanoid3d_jump")
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +23,7 @@ def clips():
 
 
 def test_lockstep_rollouts_equal_one_clip_at_a_time(clips):
-    """The shipped controller on four clips of different lengths (the cartwheel fails and is
+    """The shipped controller on four clips of different lengths (the roll fails and is
     reset, the others run to their ends) and a taller body: the same joint paths, rewards and
     resets as playing each clip alone with ``env.step`` (to float32 rounding: a batched policy
     call is not bitwise a single one)."""
