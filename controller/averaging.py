@@ -14,15 +14,10 @@ import copy
 from collections.abc import Sequence
 from dataclasses import asdict
 
-import numpy as np
 import torch
 
 from controller.checkpoint import Controller
 from controller.policy import ObsNormalizer
-
-
-def _std(norm: ObsNormalizer) -> np.ndarray:
-    return np.sqrt(norm.var + 1e-8)      # the same epsilon as ObsNormalizer.normalize
 
 
 def refold_actor(ctrl: Controller, norm: ObsNormalizer) -> dict[str, torch.Tensor]:
@@ -34,8 +29,8 @@ def refold_actor(ctrl: Controller, norm: ObsNormalizer) -> dict[str, torch.Tenso
     if w not in sd or sd[w].shape[1] != norm.mean.size:
         raise ValueError(f"actor's first layer: expected '0.weight' of {norm.mean.size} inputs, "
                          f"got {[(k, tuple(v.shape)) for k, v in sd.items()][:1]}")
-    s_i = _std(ctrl.norm)
-    scale = torch.as_tensor(_std(norm) / s_i)
+    s_i = ctrl.norm.std
+    scale = torch.as_tensor(norm.std / s_i)
     shift = torch.as_tensor((norm.mean - ctrl.norm.mean) / s_i)
     sd[b] = sd[b] + sd[w] @ shift
     sd[w] = sd[w] * scale[None, :]
@@ -68,8 +63,7 @@ def average_controllers(ctrls: Sequence[Controller], *, sources: Sequence[str],
     mean = {k: (sum(sd[k] for sd in folded) / len(folded)).float() for k in folded[0]}
     net = copy.deepcopy(last.net)
     net.actor.load_state_dict(mean)
-    norm = ObsNormalizer(last.norm.mean.size)
-    norm.load_state_dict(last.norm.state_dict())
+    norm = copy.deepcopy(last.norm)
     members = [{"source": src, "samples_total": int(c.info.get("samples_total", c.info.get("samples", 0))),
                 "hours_total": float(c.info.get("hours_total", c.info.get("hours", 0.0)))}
                for c, src in zip(ctrls, sources)]

@@ -34,8 +34,13 @@ class ObsNormalizer:
         self.var = (self.var * self.count + var * n + delta ** 2 * self.count * n / total) / total
         self.count = total
 
+    @property
+    def std(self) -> np.ndarray:
+        """The scale ``normalize`` divides by (the running std, kept off zero)."""
+        return np.sqrt(self.var + 1e-8)
+
     def normalize(self, x: np.ndarray) -> np.ndarray:
-        return np.clip((x - self.mean) / np.sqrt(self.var + 1e-8), -self.clip, self.clip)
+        return np.clip((x - self.mean) / self.std, -self.clip, self.clip)
 
     def state_dict(self) -> dict:
         return {"mean": self.mean.copy(), "var": self.var.copy(), "count": self.count, "clip": self.clip}
