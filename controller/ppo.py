@@ -66,7 +66,8 @@ class Stage:
         _check_optional_ramp("log-std", self.log_std_start, self.log_std_end,
                              lambda a: -7.0 <= a <= 1.0, "action log-stds are in [-7, 1]")
         _check_optional_ramp("learning rate", self.lr_start, self.lr_end,
-                             lambda a: 0.0 < a <= 1e-2, "policy learning rates are in (0, 1e-2]")
+                             lambda a: 0.0 <= a <= 1e-2,
+                             "policy learning rates are in [0, 1e-2] (0: only the value function learns)")
 
     def _at(self, done: int, start: float, end: float) -> float:
         f = min(max(done / self.samples, 0.0), 1.0)
@@ -110,8 +111,9 @@ def parse_stages(text: str) -> list[Stage]:
     ``"footroot:3e6:cap=0.2>0,foot:1e6"``: foot forces with a root wrench whose limit anneals
     from 0.2 body weights to 0, then foot forces only; ``"relay:2e6:logstd=-2.3>-2.9"``: the
     policy's fixed action log-std lowered from -2.3 to -2.9 over the stage; ``lr=1e-4>2e-5``:
-    the policy's Adam step lowered over the stage (a field is ``assist=``, ``cap=``,
-    ``logstd=``, ``lr=`` or a bare assist)."""
+    the policy's Adam step lowered over the stage; ``lr=0``: the policy holds still while the
+    value function learns (a warm-up for ``--init``, whose value function starts afresh) (a
+    field is ``assist=``, ``cap=``, ``logstd=``, ``lr=`` or a bare assist)."""
     out = []
     for part in text.split(","):
         fields = part.strip().split(":")

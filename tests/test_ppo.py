@@ -236,7 +236,7 @@ def test_a_stage_may_lower_the_policy_learning_rate(tmp_path):
     assert st[0].log_std(50) == pytest.approx(-2.6)
     assert st[1].policy_lr(10, 3e-4) == 3e-4 and st[1].log_std(10) is None
     with pytest.raises(ValueError, match="learning rates"):
-        parse_stages("relay:100:lr=0")
+        parse_stages("relay:100:lr=-1e-5")
     done = Trainer(_short_config(tmp_path, stages="root:512"))
     done.run()
     assert done.opt_pi.param_groups[0]["lr"] == 2e-4
@@ -248,6 +248,22 @@ def test_a_stage_may_lower_the_policy_learning_rate(tmp_path):
     rows = [json.loads(line) for line in open(tmp_path / "progress.jsonl")]
     assert [r["policy_lr"] for r in rows] == pytest.approx([2e-4, 5e-5, 3e-5, 7e-5])
     assert later.opt_pi.param_groups[0]["lr"] == 7e-5
+
+
+def test_a_stage_with_no_policy_step_trains_the_value_function_alone(tmp_path):
+    """``lr=0`` (a warm-up after ``--init``): the actor's weights stay bit-identical while the
+    value function's move and its loss falls."""
+    trainer = Trainer(_short_config(tmp_path, stages="root:2048:lr=0"))
+    actor = {k: v.clone() for k, v in trainer.net.actor.state_dict().items()}
+    critic = {k: v.clone() for k, v in trainer.net.critic.state_dict().items()}
+    trainer.run()
+    assert trainer.samples == 2048
+    for k, v in trainer.net.actor.state_dict().items():
+        torch.testing.assert_close(v, actor[k], rtol=0, atol=0)
+    assert any(not torch.equal(v, critic[k]) for k, v in trainer.net.critic.state_dict().items())
+    rows = [json.loads(line) for line in open(tmp_path / "progress.jsonl")]
+    assert [r["policy_lr"] for r in rows] == [0.0] * 4
+    assert rows[-1]["v_loss"] < rows[0]["v_loss"], [r["v_loss"] for r in rows]
 
 
 def test_shipped_checkpoint_round_trip_and_evaluation(tmp_path):
