@@ -119,9 +119,15 @@ def lineage_info(lineage: list[dict], samples: int, hours: float) -> dict:
 
 
 def lineage_of(ctrl: Controller, source: str) -> list[dict]:
-    """The lineage a run warm-started from ``ctrl`` carries: ``ctrl``'s own, then ``ctrl``."""
-    return [*ctrl.info.get("lineage", []), {"source": source, "samples": int(ctrl.info.get("samples", 0)),
-                                            "hours": float(ctrl.info.get("hours", 0.0))}]
+    """The lineage a run warm-started from ``ctrl`` carries: ``ctrl``'s own, then ``ctrl``. A
+    mean of checkpoints (``controller.averaging``) is one entry holding what its members cost
+    together (its ``samples_total``): its own ``lineage`` is only its last member's."""
+    info = ctrl.info
+    if "averaged_from" in info:
+        return [{"source": f"{source} (mean of {len(info['averaged_from'])} checkpoints)",
+                 "samples": int(info["samples_total"]), "hours": float(info["hours_total"])}]
+    return [*info.get("lineage", []), {"source": source, "samples": int(info.get("samples", 0)),
+                                       "hours": float(info.get("hours", 0.0))}]
 
 
 def export_controller(training_checkpoint: str | Path, out: str | Path = SHIPPED, *,

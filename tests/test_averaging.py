@@ -65,6 +65,19 @@ def test_mean_of_two_is_the_midpoint_in_the_last_members_statistics():
     assert given.info["samples_total"] == 350 and given.info["hours_total"] == 0.4
 
 
+def test_a_run_started_from_an_average_carries_its_whole_cost():
+    """A warm start from a mean records the members' cost together (350), not the last
+    member's own lineage; totals over the new run then add its samples."""
+    from controller.checkpoint import lineage_info, lineage_of
+    a, b = _ctrl(0, samples=100), _ctrl(1, samples=300)
+    b.info["lineage"] = [{"source": "b's start", "samples": 50, "hours": 0.05}]
+    avg = average_controllers([a, b], sources=["a", "b"], samples_total=350, hours_total=0.4)
+    lineage = lineage_of(avg, "avg.pt")
+    assert lineage == [{"source": "avg.pt (mean of 2 checkpoints)", "samples": 350, "hours": 0.4}]
+    assert lineage_info(lineage, 20, 0.01)["samples_total"] == 370
+    assert [r["samples"] for r in lineage_of(b, "b.pt")] == [50, 300]   # one checkpoint: as before
+
+
 def test_members_of_other_networks_or_modes_are_refused():
     with pytest.raises(ValueError, match="a: network"):
         average_controllers([_ctrl(0), _ctrl(1, hidden=(16, 16))], sources=["a", "b"])
