@@ -17,6 +17,7 @@ exactly where an uninterrupted one would.
 """
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import pickle
@@ -224,10 +225,20 @@ def load_state(path: Path, *, fmt: str, kind: str, config, clips: Sequence[Clip]
     if state.get("keep_clips", []) != keep:
         raise SearchStateError(f"{path}: the saved search keeps clips {state.get('keep_clips', [])[:5]}, "
                                f"this one {keep[:5]}")
-    if state["checkpoint"] != str(checkpoint):
+    digest = state.get("checkpoint_sha256")
+    if digest is not None:          # the controller by content: a moved copy is the same judge
+        if checkpoint_digest(checkpoint) != digest:
+            raise SearchStateError(f"{path}: the saved search used another controller "
+                                   f"({state['checkpoint']}, sha256 {digest[:12]}...) than {checkpoint}")
+    elif state["checkpoint"] != str(checkpoint):    # a state saved before digests were recorded
         raise SearchStateError(f"{path}: the saved search used controller {state['checkpoint']}, "
                                f"this one {checkpoint}")
     return state
+
+
+def checkpoint_digest(path: str | Path) -> str:
+    """sha256 of the controller file: what a search's saved state checks on resume."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def _load(path: Path, *, config: CmaConfig, clips: Sequence[Clip], checkpoint: str,
@@ -273,7 +284,8 @@ def cma_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: CmaConfig
         es = cma.CMAEvolutionStrategy(x0, config.sigma0, opts)
         state = {"format": STATE_FORMAT, "config": asdict(config), "clips": [c.name for c in clips],
                  "keep_clips": [c.name for c in keep_clips],
-                 "checkpoint": str(evaluator.config.checkpoint), "es": es, "pending": None,
+                 "checkpoint": str(evaluator.config.checkpoint),
+                 "checkpoint_sha256": checkpoint_digest(evaluator.config.checkpoint), "es": es, "pending": None,
                  "generation": 0, "history": [], "random_state": np.random.get_state(),
                  "seconds": 0.0, "x0": x0}
         _save(state_path, state)

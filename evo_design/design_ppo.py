@@ -55,7 +55,6 @@ evaluation and ends exactly where an uninterrupted one would.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -69,8 +68,8 @@ from torch import nn
 from bodies import Design
 from controller.clip import Clip
 from evo_design.cma_search import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchStateError,
-                                   _design, _save, check_keep_weight, load_state, scorer,
-                                   search_clips)
+                                   _design, _save, check_keep_weight, checkpoint_digest, load_state,
+                                   scorer, search_clips)
 from evo_design.evaluator import OBJECTIVES, Evaluator, PairResult
 
 STATE_FORMAT = "evo-design ppo state 1"
@@ -370,10 +369,6 @@ def clip_features(clips: Sequence[Clip], checkpoint: str | Path) -> np.ndarray:
         obs, _ = env.reset(options={"start": 0})
         rows.append(controller.norm.normalize(obs)[keep])
     return np.asarray(rows, dtype=float)
-
-
-def checkpoint_digest(path: str | Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 # ---- the search -----------------------------------------------------------------------------

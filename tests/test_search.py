@@ -173,6 +173,19 @@ def test_cma_resume_after_a_kill_repeats_no_evaluation_and_ends_where_a_whole_ru
                          resume=True)
     assert ev.evaluations == 4 and longer.generations == 4
 
+    # the controller is checked by content: a copy elsewhere resumes, another controller does not
+    import shutil
+    from evo_design.cma_search import SearchStateError
+    copy = shutil.copy(tiny_controller, tmp_path / "moved.pt")
+    moved, ev = _search(copy, target, tmp_path / "cut", budget=budget + 8 * WALK_STEPS, resume=True)
+    assert ev.evaluations == 4 and moved.generations == 5
+    other = Controller.load(tiny_controller)
+    other.info["note"] = "another controller"
+    other.save(tmp_path / "other.pt")
+    with pytest.raises(SearchStateError, match="another controller"):
+        _search(tmp_path / "other.pt", target, tmp_path / "cut", budget=budget + 12 * WALK_STEPS,
+                resume=True)
+
 
 
 
