@@ -19,7 +19,7 @@ $(STAMP): setup.cfg pyproject.toml
 	$(PY) -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
 
-# A short CMA-ES design search for the built-in cartwheel with the shipped controller (a few
+# A short CMA-ES design search for the built-in dance_a with the shipped controller (a few
 # minutes on 2 cores): best_design.json, humanoid.xml, history.csv, result.json, pictures.
 demo: $(STAMP)
 	$(VENV)/bin/evo-design search --clip humanoid3d_dance_a --budget 20000 --test-clips 4 --out $(DEMO_OUT)

@@ -19,8 +19,22 @@ SHIPPED = Path(__file__).resolve().parents[1] / "data" / "controller" / "control
 """The checkpoint the project ships (see ``docs/results.md`` for how it was trained)."""
 
 
-ACT_CHUNK = 8
-"""Most observations per policy call in ``Controller.act`` (see there)."""
+def actor_rows(actor: torch.nn.Sequential, z: torch.Tensor) -> torch.Tensor:
+    """``actor(z)`` for (N, obs_dim) rows, each computed as a product of one row
+    (``torch.baddbmm`` over N 1 x n matrices). torch's CPU kernels round a row of a many-row
+    product by its place in the product and the product's size (~1e-7; on an AMD EPYC with
+    AVX2 only the first row of a product of 1-3 rows matches a row alone), which would make
+    a rollout's numbers depend on the batch it was played in. The price, one thread
+    (``scripts/bench_act.py``, measured beside a design search): 1.4-1.6x one product's time
+    for 2-8 rows, 2.4-2.6x for 16-32."""
+    h = z[:, None, :]
+    for layer in actor:
+        if isinstance(layer, torch.nn.Linear):
+            n = len(h)
+            h = torch.baddbmm(layer.bias.expand(n, 1, -1), h, layer.weight.t().expand(n, -1, -1))
+        else:                          # elementwise activations
+            h = layer(h)
+    return h[:, 0]
 
 
 class CheckpointError(ValueError):
@@ -39,23 +53,13 @@ class Controller:
         return self.env.rfc
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Mean actions for (N, obs_dim) or (obs_dim,) observations, computed in chunks of
-        2 to ``ACT_CHUNK`` rows (a single row is paired with itself): torch's CPU kernels
-        round a one-row product, and one of 16 rows or more, differently from a few rows
-        (~1e-7), and within these sizes an observation's action does not depend on what it
-        was batched with, so a rollout's numbers do not depend on its batch. Two rows cost
-        what one does."""
+        """Mean actions for (N, obs_dim) or (obs_dim,) observations. Each row is its own
+        one-row product (``actor_rows``), so an observation's action does not depend on what
+        it was batched with and a rollout's numbers do not depend on its batch."""
         x = np.asarray(obs, dtype=np.float64)
         z = torch.as_tensor(self.norm.normalize(np.atleast_2d(x)), dtype=torch.float32)
-        parts = []
         with torch.no_grad():
-            for i in range(0, len(z), ACT_CHUNK):
-                chunk = z[i:i + ACT_CHUNK]
-                if len(chunk) == 1:
-                    parts.append(self.net.actor(chunk.expand(2, -1))[:1])
-                else:
-                    parts.append(self.net.actor(chunk))
-        out = torch.cat(parts).numpy().astype(np.float64)
+            out = actor_rows(self.net.actor, z).numpy().astype(np.float64)
         return out[0] if x.ndim == 1 else out
 
     def save(self, path: str | Path) -> None:

@@ -241,6 +241,15 @@ def checkpoint_digest(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def check_frozen(checkpoint: str | Path, state: dict) -> None:
+    """Raise when the controller file no longer has the sha256 the search started with: a
+    search's judge must not change under it (a state saved before digests were kept: no check)."""
+    digest = state.get("checkpoint_sha256")
+    if digest is not None and checkpoint_digest(checkpoint) != digest:
+        raise RuntimeError(f"{checkpoint} changed during the search: the controller must stay "
+                           "frozen")
+
+
 def _load(path: Path, *, config: CmaConfig, clips: Sequence[Clip], checkpoint: str,
           keep_clips: Sequence[Clip] = ()) -> dict:
     state = load_state(path, fmt=STATE_FORMAT, kind="CMA-ES", config=config, clips=clips,
@@ -333,6 +342,7 @@ def cma_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: CmaConfig
         if on_generation:
             on_generation(history)
 
+    check_frozen(evaluator.config.checkpoint, state)
     best = max(history, key=lambda e: (e.objective, -e.index))
     return SearchResult(best=_design(np.array(best.x), config.symmetric),
                         best_objective=best.objective, base_objective=history[0].objective,

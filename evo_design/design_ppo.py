@@ -68,8 +68,8 @@ from torch import nn
 from bodies import Design
 from controller.clip import Clip
 from evo_design.cma_search import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchStateError,
-                                   _design, _save, check_keep_weight, checkpoint_digest, load_state,
-                                   scorer, search_clips)
+                                   _design, _save, check_frozen, check_keep_weight,
+                                   checkpoint_digest, load_state, scorer, search_clips)
 from evo_design.evaluator import OBJECTIVES, Evaluator, PairResult
 
 STATE_FORMAT = "evo-design ppo state 1"
@@ -489,9 +489,7 @@ def ppo_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: PpoConfig
         if on_generation:
             on_generation(history)
 
-    if checkpoint_digest(checkpoint) != state["checkpoint_sha256"]:
-        raise RuntimeError(f"{checkpoint} changed during the search: the controller must stay "
-                           "frozen")
+    check_frozen(checkpoint, state)
     best = max(history, key=lambda e: (e.objective, -e.index))
     return PpoSearchResult(best=_design(np.array(best.x), config.symmetric),
                            best_objective=best.objective, base_objective=history[0].objective,

@@ -187,6 +187,21 @@ def test_cma_resume_after_a_kill_repeats_no_evaluation_and_ends_where_a_whole_ru
                 resume=True)
 
 
+def test_cma_search_refuses_a_controller_rewritten_while_it_ran(tiny_controller, clips, tmp_path):
+    import shutil
+    from controller.checkpoint import Controller
+    from evo_design.cma_search import CmaConfig, cma_search
+    judge = shutil.copy(tiny_controller, tmp_path / "judge.pt")
+
+    def rewrite(history):          # another file at the same path after the first generation
+        other = Controller.load(judge)
+        other.info["note"] = "rewritten"
+        other.save(judge)
+
+    with pytest.raises(RuntimeError, match="changed during the search"):
+        cma_search(clips[:1], evaluator=_evaluator(judge),
+                   config=CmaConfig(budget=WALK_STEPS * 9, popsize=4, seed=3, symmetric=True),
+                   state_path=tmp_path / "state.pkl", on_generation=rewrite)
 
 
 def test_search_command_end_to_end(tiny_controller, tmp_path):
