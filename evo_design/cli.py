@@ -163,7 +163,8 @@ def cmd_controller_eval(args: argparse.Namespace) -> int:
     controller = Controller.load(args.checkpoint)
     design = Design.load(args.design) if args.design else None
     clips = _eval_clips(args, controller)
-    results = evaluate(str(args.checkpoint), clips, design=design, rfc=args.rfc, jobs=args.jobs)
+    results = evaluate(str(args.checkpoint), clips, design=design, rfc=args.rfc, jobs=args.jobs,
+                       relative_positions=True if args.relative_positions else None)
     summary = summarize(results)
     print(f"{'clip':44s} {'category':12s} {'frames':>6s} {'ok':>3s} {'mpjpe':>7s} {'mpjpe_g':>8s} "
           f"{'accel':>6s} {'resets':>6s}")
@@ -780,6 +781,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="a split of the library the checkpoint was trained on")
     ev.add_argument("--mirrored", action="store_true", help="with --split: include mirrored copies")
     ev.add_argument("--design", default=None, metavar="FILE", help="design JSON (default: base body)")
+    ev.add_argument("--relative-positions", action="store_true",
+                    help="position errors and the failure distance in base-body heights, as "
+                         "`search` judges a body (default: the checkpoint's setting, metres); "
+                         "the same on the base body")
     ev.add_argument("--rfc", default=None, choices=RFC_MODES,
                     help="residual forces (default: the checkpoint's)")
     ev.add_argument("--checkpoint", default=str(SHIPPED), metavar="FILE")

@@ -97,6 +97,20 @@ def test_controller_eval_and_play(tiny_controller, tmp_path):
     assert set(summary) >= {"success_rate", "mpjpe", "mpjpe_g", "accel", "per_clip"}
     assert summary["clips"] == 1 and summary["per_clip"][0]["clip"] == "humanoid3d_walk"
     assert summary["mpjpe"] > 0 and 0.0 <= summary["success_rate"] <= 1.0
+    # a small body: --relative-positions judges it as the search does (errors in base heights)
+    from controller.checkpoint import Controller
+    from controller.library import MotionLibrary
+    from evo_design.evaluator import evaluate_pair
+    small = Design.default().with_values({"height": 0.8})
+    small.save(tmp_path / "small.json")
+    clip = MotionLibrary.load([str(walk)])[0]["humanoid3d_walk"]
+    judged = evaluate_pair(Controller.load(tiny_controller), small, clip)
+    got = {}
+    for flag in ([], ["--relative-positions"]):
+        proc = run("controller", "eval", "--checkpoint", str(tiny_controller), "--clips", str(walk),
+                   "--design", str(tmp_path / "small.json"), "--json", "--jobs", "1", *flag)
+        got[bool(flag)] = json.loads(proc.stdout.strip().splitlines()[-1])["mpjpe"]
+    assert got[True] == pytest.approx(judged.mpjpe, rel=1e-9) and got[False] != got[True]
     # the split the checkpoint recorded (built-in walk and run, mirrored: one test clip or none)
     proc = run("controller", "eval", "--checkpoint", str(tiny_controller), "--split", "train",
                "--json", "--jobs", "2", "--mirrored")
