@@ -49,6 +49,7 @@ class Rollout:
     residual: np.ndarray  # (T-1,) total residual magnitude per step, body weights
     rewards: np.ndarray   # (T-1,) the environment's reward per step (0 on a diverged step)
     threshold_m: float = FAIL_DISTANCE_M  # the failure distance on this body, m
+    length_scale: float = 1.0  # errors x this = in base-body heights (1 without relative positions)
 
 
 PLAY_ERRORS = (ValueError, RuntimeError, FloatingPointError)
@@ -139,7 +140,8 @@ def _finished(env: ImitationEnv, pred: np.ndarray, qpos: np.ndarray, resets: lis
               residual: np.ndarray, rewards: np.ndarray) -> Rollout:
     return Rollout(pred=pred, ref=env.ref.xpos.copy(), qpos=qpos, ref_qpos=env.ref.qpos.copy(),
                    resets=resets, residual=residual, rewards=rewards,
-                   threshold_m=env.config.fail_distance_m / env.body.length_scale)
+                   threshold_m=env.config.fail_distance_m / env.body.length_scale,
+                   length_scale=env.body.length_scale)
 
 
 def rollout(controller: Controller, clip: Clip, *, design: Design | None = None,

@@ -16,6 +16,7 @@ import numpy as np
 from bodies import BodyBuildError, Design, DesignError, FIELDS, build_humanoid
 from bodies.design import parse_assignments
 from controller.rfc import RFC_MODES
+from evo_design.objectives import OBJECTIVES
 
 
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -329,7 +330,9 @@ def _before_after_table(result: dict) -> str:
         return f"{v:.3f}" if key == "success_rate" else f"{v:.1f}"
 
     lines = [f"{'':22s} {'target: base -> found':>26s}   {'test split: base -> found':>26s}"]
-    for key in _METRICS + ("return",):
+    scored = any(result[b][p].get("objective", result[b][p]["return"]) != result[b][p]["return"]
+                 for b in ("base", "best") for p in ("target", "test_split"))
+    for key in _METRICS + ("return",) + (("objective",) if scored else ()):
         cells = []
         for part in ("target", "test_split"):
             a, b = result["base"][part].get(key), result["best"][part].get(key)
@@ -420,6 +423,11 @@ def _write_updates_csv(path: Path, updates: Sequence[dict]) -> None:
             w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in u.items()})
 
 
+def _objective_name(config) -> str:
+    """What a search's objective is called in its messages: the paper's is the return."""
+    return "return" if config.objective == "episode" and not config.keep_weight else "objective"
+
+
 def cmd_search(args: argparse.Namespace) -> int:
     import time
     from dataclasses import asdict
@@ -450,7 +458,8 @@ def cmd_search(args: argparse.Namespace) -> int:
                              resume=args.resume, history_csv=out / "history.csv",
                              progress=not args.no_progress, desc=method, keep=keep)
         print(f"search done: {result.stop}; {result.steps} control steps, {len(result.history)} "
-              f"designs, {result.generations} generations; return {result.base_objective:.3f} "
+              f"designs, {result.generations} generations; {_objective_name(config)} "
+              f"{result.base_objective:.3f} "
               f"(base) -> {result.best_objective:.3f} (found)", file=sys.stderr)
 
         base = Design.default()
@@ -848,9 +857,11 @@ def build_parser() -> argparse.ArgumentParser:
                              "cma's default); PPO: designs sampled per update (unset: 16)")
     search.add_argument("--symmetric", action="store_true",
                         help="search the symmetric half: right-side fields tied to the left")
-    search.add_argument("--objective", choices=("episode", "clip"), default="episode",
-                        help="a clip's return: until its first failure (the episode's), or "
-                             "over the whole clip with the body put back where it failed")
+    search.add_argument("--objective", choices=tuple(OBJECTIVES), default="episode",
+                        help="a clip's score: episode, the return until its first failure "
+                             "(the paper's); clip, the return over the whole clip with the body "
+                             "put back where it failed; close, the episode's return plus, for a "
+                             "clip got through, a bonus that grows as its MPJPE falls")
     search.add_argument("--test-clips", type=int, default=None, metavar="N",
                         help="evaluate base and found body on only the first N clips of the "
                              "test split (unset: all; 0: none)")
@@ -886,8 +897,8 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--popsize", type=int, default=None,
                      help="CMA-ES candidates per generation / PPO designs per update")
     cmp.add_argument("--symmetric", action="store_true", help="search the symmetric half")
-    cmp.add_argument("--objective", choices=("episode", "clip"), default="episode",
-                     help="a clip's return: until its first failure, or over the whole clip")
+    cmp.add_argument("--objective", choices=tuple(OBJECTIVES), default="episode",
+                     help="a clip's score: episode, clip or close (as search --objective)")
     cmp.add_argument("--keep-weight", type=float, default=0.0, metavar="W",
                      help="add W x the return on general motion (--keep-clips clips of the "
                           "training split) to the objective (0: the targets only)")

@@ -54,7 +54,7 @@ class CmaConfig:
 
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
-            raise ValueError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
+            raise ValueError(f"objective must be one of {tuple(OBJECTIVES)}, got {self.objective!r}")
         check_keep_weight(self.keep_weight)
         if not self.sigma0 > 0:
             raise ValueError(f"sigma0 must be > 0, got {self.sigma0}")
@@ -71,7 +71,7 @@ class Evaluation:
     index: int             # 0: the base design, then in order of evaluation
     generation: int        # -1 for the base design
     steps: int             # control steps spent so far, this evaluation included
-    objective: float       # imitation return summed over the target clips (+ keep_weight x keep_return)
+    objective: float       # the objective (OBJECTIVES) summed over the target clips (+ keep_weight x keep_return)
     success_rate: float    # fraction of target clips imitated successfully
     mpjpe: float           # mm, mean over the clips that ran
     mpjpe_g: float         # mm
@@ -79,7 +79,7 @@ class Evaluation:
     errors: int            # pairs that could not run or diverged
     error: str             # the first pair's reason, if any
     x: list[float]         # the design in the search space (normalised, maybe the symmetric half)
-    keep_return: float = 0.0           # return summed over the keep clips (none: 0)
+    keep_return: float = 0.0           # the objective summed over the keep clips (none: 0)
     keep_success: float = math.nan     # success rate on the keep clips (none: NaN)
 
 
@@ -142,9 +142,9 @@ def _score(index: int, generation: int, steps: int, x: np.ndarray, row: Sequence
     s = summarize_pairs(row[:n], objective=objective)
     keep = summarize_pairs(row[n:], objective=objective) if len(row) > n else None
     errors = [r.error for r in row if r.error]
-    keep_return = keep["return"] if keep else 0.0
+    keep_return = keep["objective"] if keep else 0.0
     return Evaluation(index=index, generation=generation, steps=steps,
-                      objective=s["return"] + keep_weight * keep_return,
+                      objective=s["objective"] + keep_weight * keep_return,
                       success_rate=s["success_rate"], mpjpe=s["mpjpe"], mpjpe_g=s["mpjpe_g"],
                       accel=s["accel"], errors=len(errors), error=errors[0] if errors else "",
                       x=[float(v) for v in x], keep_return=keep_return,

@@ -104,7 +104,7 @@ class PpoConfig:
 
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
-            raise ValueError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
+            raise ValueError(f"objective must be one of {tuple(OBJECTIVES)}, got {self.objective!r}")
         check_keep_weight(self.keep_weight)
         if self.budget < 1:
             raise ValueError(f"budget must be >= 1 control step, got {self.budget}")

@@ -41,13 +41,10 @@ from bodies import BodyBuildError, Design, DesignError
 from controller.checkpoint import SHIPPED, Controller
 from controller.clip import Clip
 from controller.metrics import imitation_metrics, success_rate
+from evo_design.objectives import OBJECTIVES
 
 DesignSpec = Design | Mapping[str, float]
 """A design, or a flat ``{key: value}`` mapping (``--set`` keys) checked when it is scored."""
-
-OBJECTIVES = ("episode", "clip")
-"""What a pair's return means to a search: ``episode``, the return until the first failure (the
-episode's return: the paper's episodes end there); ``clip``, the whole clip's, resets included."""
 
 
 @dataclass
@@ -78,10 +75,14 @@ class PairResult:
     diverged: bool = False  # the simulation blew up (MuJoCo's bad qpos/qvel/qacc) at least once
     error: str = ""        # why the pair failed to run or diverged ("" when it ran cleanly)
     seconds: float = 0.0   # wall-clock of the rollout in its worker
+    mpjpe_judged: float = math.nan  # mm, MPJPE as the search judges it: in base-body heights
+                                    # with relative positions (mpjpe x length scale), else mpjpe
 
     def objective(self, kind: str = "episode") -> float:
-        """The pair's return as a search sees it (see ``OBJECTIVES``); non-finite -> 0."""
-        value = self.episode_return if kind == "episode" else self.ret
+        """The pair's score as a search sees it (``OBJECTIVES[kind]``); non-finite -> 0."""
+        if kind not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {tuple(OBJECTIVES)}, got {kind!r}")
+        value = OBJECTIVES[kind](self)
         return value if math.isfinite(value) else 0.0
 
     def row(self) -> dict:
@@ -235,7 +236,8 @@ def _pair_result(key: str, clip: Clip, r, seconds: float) -> PairResult:
                       mpjpe_g=m["mpjpe_g"], accel=m["accel"], resets=len(r.resets),
                       first_failure=first, ret=float(rewards.sum()),
                       episode_return=float(rewards[:first].sum() if first > 0 else rewards.sum()),
-                      diverged=bool(diverged), error=error, seconds=seconds)
+                      diverged=bool(diverged), error=error, seconds=seconds,
+                      mpjpe_judged=m["mpjpe"] * r.length_scale)
 
 
 Task = list[tuple[str, DesignSpec, list[Clip]]]
@@ -482,11 +484,14 @@ class Evaluator:
 
 def summarize_pairs(results: Sequence[PairResult], *, objective: str = "episode") -> dict:
     """Success rate over all pairs; mean MPJPE, MPJPE-g, acceleration error (mm) over the
-    pairs that ran; the summed return (``objective``); counts of errors and divergences."""
+    pairs that ran; the summed imitation return until each first failure (``return``) and the
+    summed search score (``objective``: ``OBJECTIVES[objective]``); counts of errors and
+    divergences."""
     ran = [r for r in results if math.isfinite(r.mpjpe)]
     mean = lambda k: float(np.mean([getattr(r, k) for r in ran])) if ran else float("nan")
     return {"clips": len(results), "success_rate": success_rate(r.success for r in results),
             "mpjpe": mean("mpjpe"), "mpjpe_g": mean("mpjpe_g"), "accel": mean("accel"),
-            "return": float(sum(r.objective(objective) for r in results)),
+            "return": float(sum(r.objective("episode") for r in results)),
+            "objective": float(sum(r.objective(objective) for r in results)),
             "errors": sum(1 for r in results if r.error and not r.diverged),
             "diverged": sum(1 for r in results if r.diverged)}

@@ -39,7 +39,9 @@ def row(folder: Path) -> dict:
             "budget": search["budget"], "steps": search["steps"], "seconds": search["search_seconds"],
             "base_success": b["success_rate"], "best_success": f["success_rate"],
             "base_mpjpe": b["mpjpe"], "best_mpjpe": f["mpjpe"], "mpjpe_drop": checks["mpjpe_drop"],
-            "base_return": search["base_objective"], "best_return": search["best_objective"],
+            "base_return": b["return"], "best_return": f["return"],   # the targets' imitation return
+            "objective": search.get("objective", "episode"),
+            "base_objective": search["base_objective"], "best_objective": search["best_objective"],
             "test_base_success": bt, "test_best_success": ft,
             "test_kept": checks["test_kept"], "warnings": checks["warnings"],
             "height_m": body.height_m, "mass_kg": body.mass_kg,
@@ -53,7 +55,8 @@ def markdown(rows: list[dict]) -> str:
     for r in rows:
         clips = r["clips"]
         target = clips[0] if len(clips) == 1 else f"{len(clips)} clips ({', '.join(clips[:2])} ...)"
-        out.append(f"| {target} | {r['method']} | {r['base_success']:.0%} -> {r['best_success']:.0%} | "
+        method = r["method"] + (f" ({r['objective']})" if r["objective"] != "episode" else "")
+        out.append(f"| {target} | {method} | {r['base_success']:.0%} -> {r['best_success']:.0%} | "
                    f"{r['base_mpjpe']:.1f} -> {r['best_mpjpe']:.1f} | {r['mpjpe_drop']:.0%} | "
                    f"{r['best_mpjpe_base_scale']:.1f} | "
                    f"{r['base_return']:.1f} -> {r['best_return']:.1f} | "

@@ -156,7 +156,7 @@ def test_search_method_ppo_writes_the_search_outputs(tiny_controller, tmp_path, 
         assert (out / name).is_file(), name
     result = json.loads((out / "result.json").read_text())
     assert result["search"]["method"] == "ppo" and result["search"]["generations"] == 2
-    assert result["best"]["target"]["return"] == pytest.approx(result["search"]["best_objective"])
+    assert result["best"]["target"]["objective"] == pytest.approx(result["search"]["best_objective"])
     assert set(result["policy_mean_design"]) == set(Design.default().as_flat())
     with open(out / "history.csv") as fh:
         assert len(list(csv.DictReader(fh))) == 9

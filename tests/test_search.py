@@ -54,6 +54,11 @@ def test_evaluator_scores_a_known_design_as_the_controller_evaluation_does(tiny_
     if ref.resets:
         assert walk.first_failure == ref.first_failure and walk.episode_return < walk.ret
     assert grid[0][0].mpjpe != grid[1][0].mpjpe      # the body matters
+    # what the search compares: errors in base-body heights (the default body's are its own)
+    from bodies import build_humanoid
+    scale = base_height() / build_humanoid(design).height_m
+    assert scale < 0.95 and walk.mpjpe_judged == pytest.approx(walk.mpjpe * scale)
+    assert grid[1][0].mpjpe_judged == pytest.approx(grid[1][0].mpjpe)
 
 
 def test_broken_and_diverging_designs_fail_with_a_reason_and_the_batch_goes_on(
@@ -218,8 +223,8 @@ def test_search_command_end_to_end(tiny_controller, tmp_path):
     for who in ("base", "best"):
         for part in ("target", "test_split"):
             assert set(result[who][part]) >= {"success_rate", "mpjpe", "mpjpe_g", "accel"}
-    assert result["best"]["target"]["return"] == pytest.approx(result["search"]["best_objective"])
-    assert result["best"]["target"]["return"] >= result["base"]["target"]["return"]
+    assert result["best"]["target"]["objective"] == pytest.approx(result["search"]["best_objective"])
+    assert result["best"]["target"]["objective"] >= result["base"]["target"]["objective"]
     checks = result["checks"]
     assert checks["mpjpe_drop"] == pytest.approx(1 - result["best"]["target"]["mpjpe"]
                                                  / result["base"]["target"]["mpjpe"])
@@ -297,7 +302,8 @@ def test_keep_clips_add_their_weighted_return_and_their_steps(tiny_controller, c
     base = result.history[0]
     row = ev.evaluate([Design.default()], walk + keep)[0]
     target, kept = summarize_pairs(row[:1]), summarize_pairs(row[1:])
-    assert base.keep_return == pytest.approx(kept["return"]) and kept["return"] > 0
+    assert base.keep_return == pytest.approx(kept["objective"]) and kept["return"] > 0
+    assert kept["objective"] == kept["return"]             # the default objective is the return
     assert base.objective == pytest.approx(target["return"] + 0.5 * kept["return"])
     assert base.mpjpe == pytest.approx(target["mpjpe"]) and base.keep_success == kept["success_rate"]
     with pytest.raises(SearchStateError, match="keeps clips"):
