@@ -71,7 +71,7 @@ class Evaluation:
     index: int             # 0: the base design, then in order of evaluation
     generation: int        # -1 for the base design
     steps: int             # control steps spent so far, this evaluation included
-    objective: float       # the objective (OBJECTIVES) summed over the target clips (+ keep_weight x keep_return)
+    objective: float       # OBJECTIVES' score summed over the targets (+ keep_weight x keep_return)
     success_rate: float    # fraction of target clips imitated successfully
     mpjpe: float           # mm, mean over the clips that ran
     mpjpe_g: float         # mm

@@ -1,6 +1,7 @@
 """What a (design, clip) pair scores to a search: pure functions of its result (an
-``evaluator.PairResult``: ``episode_return``, ``ret``, ``success``, ``frames``, ``mpjpe_judged`` in mm),
-chosen by name from ``OBJECTIVES``. No heavy imports, so the command line can list the names."""
+``evaluator.PairResult``: ``episode_return``, ``ret``, ``success``, ``frames``, ``mpjpe_judged``
+in mm), chosen by name from ``OBJECTIVES``. No heavy imports, so the command line can list the
+names."""
 from __future__ import annotations
 
 import math
