@@ -31,7 +31,8 @@ import numpy as np
 
 from bodies import Design
 from controller.clip import Clip
-from evo_design.evaluator import OBJECTIVES, Evaluator, PairResult, summarize_pairs
+from evo_design.evaluator import Evaluator, PairResult, summarize_pairs
+from evo_design.objectives import check_objective
 
 DEFAULT_BUDGET = 200_000
 """Control steps of a default search (see the README for what it takes on two cores)."""
@@ -49,12 +50,11 @@ class CmaConfig:
     popsize: int | None = None     # candidates per generation (default: cma's 4 + 3 ln(dimension))
     symmetric: bool = False        # search the symmetric half (every R_ field tied to its L_ twin)
     seed: int = 0                  # seeds cma's sampling (cma seeds numpy's global generator)
-    objective: str = "episode"     # a pair's return: evaluator.OBJECTIVES
+    objective: str = "episode"     # a pair's score: objectives.OBJECTIVES
     keep_weight: float = 0.0       # weight of the keep clips' return beside the targets'
 
     def __post_init__(self) -> None:
-        if self.objective not in OBJECTIVES:
-            raise ValueError(f"objective must be one of {tuple(OBJECTIVES)}, got {self.objective!r}")
+        check_objective(self.objective)
         check_keep_weight(self.keep_weight)
         if not self.sigma0 > 0:
             raise ValueError(f"sigma0 must be > 0, got {self.sigma0}")

@@ -70,7 +70,8 @@ from controller.clip import Clip
 from evo_design.cma_search import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchStateError,
                                    _design, _save, check_frozen, check_keep_weight,
                                    checkpoint_digest, load_state, scorer, search_clips)
-from evo_design.evaluator import OBJECTIVES, Evaluator, PairResult
+from evo_design.evaluator import Evaluator, PairResult
+from evo_design.objectives import check_objective
 
 STATE_FORMAT = "evo-design ppo state 1"
 _DTYPE = torch.float64      # designs are keyed by their exact values: sample in double
@@ -87,7 +88,7 @@ class PpoConfig:
     learn_log_std: bool = False      # learn a state-independent log-std instead of annealing
     symmetric: bool = False          # search the symmetric half (R_ fields tied to L_)
     seed: int = 0                    # seeds the networks' initialisation and the sampling
-    objective: str = "episode"       # a pair's return: evaluator.OBJECTIVES
+    objective: str = "episode"       # a pair's score: objectives.OBJECTIVES
     keep_weight: float = 0.0         # weight of the keep clips' return beside the targets'
     update_epochs: int = 10          # PPO epochs over each batch
     minibatches: int = 1             # minibatches per epoch (a batch is a handful of designs)
@@ -103,8 +104,7 @@ class PpoConfig:
     hidden: int = 64                 # width of the policy and value MLPs
 
     def __post_init__(self) -> None:
-        if self.objective not in OBJECTIVES:
-            raise ValueError(f"objective must be one of {tuple(OBJECTIVES)}, got {self.objective!r}")
+        check_objective(self.objective)
         check_keep_weight(self.keep_weight)
         if self.budget < 1:
             raise ValueError(f"budget must be >= 1 control step, got {self.budget}")

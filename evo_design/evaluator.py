@@ -41,7 +41,7 @@ from bodies import BodyBuildError, Design, DesignError
 from controller.checkpoint import SHIPPED, Controller
 from controller.clip import Clip
 from controller.metrics import imitation_metrics, success_rate
-from evo_design.objectives import OBJECTIVES
+from evo_design.objectives import OBJECTIVES, check_objective
 
 DesignSpec = Design | Mapping[str, float]
 """A design, or a flat ``{key: value}`` mapping (``--set`` keys) checked when it is scored."""
@@ -80,8 +80,7 @@ class PairResult:
 
     def objective(self, kind: str = "episode") -> float:
         """The pair's score as a search sees it (``OBJECTIVES[kind]``); non-finite -> 0."""
-        if kind not in OBJECTIVES:
-            raise ValueError(f"objective must be one of {tuple(OBJECTIVES)}, got {kind!r}")
+        check_objective(kind)
         value = OBJECTIVES[kind](self)
         return value if math.isfinite(value) else 0.0
 

@@ -40,3 +40,9 @@ def close_objective(r: "PairResult") -> float:
 OBJECTIVES: dict[str, Callable[["PairResult"], float]] = {
     "episode": episode_objective, "clip": clip_objective, "close": close_objective}
 """What a pair scores to a search, by name: pure functions of its result (``PairResult``)."""
+
+
+def check_objective(name: str) -> None:
+    """``ValueError`` naming the choices unless ``name`` is one of ``OBJECTIVES``."""
+    if name not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {tuple(OBJECTIVES)}, got {name!r}")
