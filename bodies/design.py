@@ -38,10 +38,11 @@ from typing import Iterable, Iterator, Mapping
 import numpy as np
 
 from bodies.anny_mesh import PHENOTYPES
+from bodies.errors import InputError
 from bodies.skeleton import ACTUATED_JOINTS, JOINTS, mirror_name
 
 
-class DesignError(ValueError):
+class DesignError(InputError):
     """A design field that is unknown, not a number, or outside its bounds."""
 
 

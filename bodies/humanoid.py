@@ -9,11 +9,12 @@ import numpy as np
 
 from bodies.design import Design
 from bodies.geometry import BodyGeometry, design_geometry
+from bodies.errors import InputError
 from bodies.mjcf import humanoid_xml, mesh_assets
 from bodies.skeleton import ARMS_DOWN_POSE, JOINTS, PARENTS
 
 
-class BodyBuildError(RuntimeError):
+class BodyBuildError(InputError, RuntimeError):
     """A design whose humanoid MuJoCo cannot compile (the message says why)."""
 
 

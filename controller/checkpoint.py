@@ -1,19 +1,21 @@
 """The shipped controller: the policy's weights (actor only), its observation statistics, and
 what it needs to run (environment config, the motion library and split it was trained on,
-samples and hours per stage). ``export_controller`` writes one from a training checkpoint;
-``Controller.load`` reads it and acts with the policy's mean action.
+samples and hours per stage). ``Controller.load`` reads one (or a training checkpoint, which
+records the same beside its optimiser state) and acts with the policy's mean action;
+``controller.train.export.export_controller`` writes one from a training checkpoint.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from controller.env import EnvConfig
+from bodies.errors import InputError
+from controller.sim.env import EnvConfig
 from controller.policy import ActorCritic, ObsNormalizer
-from controller.rewards import RewardWeights
+from controller.sim.rewards import RewardWeights
 
 SHIPPED = Path(__file__).resolve().parents[1] / "data" / "controller" / "controller.pt"
 """The checkpoint the project ships (see ``docs/results.md`` for how it was trained)."""
@@ -37,7 +39,7 @@ def actor_rows(actor: torch.nn.Sequential, z: torch.Tensor) -> torch.Tensor:
     return h[:, 0]
 
 
-class CheckpointError(ValueError):
+class CheckpointError(InputError):
     """A file that is not a controller checkpoint, or one this code cannot run."""
 
 
@@ -62,6 +64,13 @@ class Controller:
             out = actor_rows(self.net.actor, z).numpy().astype(np.float64)
         return out[0] if x.ndim == 1 else out
 
+    @staticmethod
+    def env_from_dict(env: dict) -> EnvConfig:
+        """``EnvConfig`` from its ``asdict`` form (the reward weights a nested dict)."""
+        env = dict(env)
+        env["weights"] = RewardWeights(**env.get("weights", {}))
+        return EnvConfig(**env)
+
     def save(self, path: str | Path) -> None:
         actor = {k: v.clone() for k, v in self.net.state_dict().items() if not k.startswith("critic.")}
         torch.save({"kind": "evo-design controller", "describe": self.net.describe(), "actor": actor,
@@ -71,13 +80,8 @@ class Controller:
     @classmethod
     def load(cls, path: str | Path = SHIPPED) -> "Controller":
         path = Path(path)
-        if not path.is_file():
-            raise CheckpointError(f"{path}: no such controller checkpoint")
-        try:
-            st = torch.load(path, weights_only=False, map_location="cpu")
-        except Exception as err:  # noqa: BLE001 - torch raises many kinds for a bad file
-            raise CheckpointError(f"{path}: not a readable checkpoint ({err})") from None
-        if isinstance(st, dict) and "net" in st and "describe" in st and "config" in st:
+        st = read_checkpoint(path)
+        if is_training_state(st):
             return from_training_state(st, source=str(path))
         if not isinstance(st, dict) or st.get("kind") != "evo-design controller":
             raise CheckpointError(f"{path}: not an evo-design controller checkpoint")
@@ -87,32 +91,7 @@ class Controller:
             raise CheckpointError(f"{path}: actor weights missing: {missing[:3]}")
         norm = ObsNormalizer(net.obs_dim)
         norm.load_state_dict(st["obs_norm"])
-        env = dict(st["env"])
-        env["weights"] = RewardWeights(**env.get("weights", {}))
-        return cls(net=net, norm=norm, env=EnvConfig(**env), info=dict(st["info"]))
-
-
-def from_training_state(st: dict, *, source: str = "") -> Controller:
-    """The controller of a training checkpoint (``controller.ppo.Trainer.state_dict``)."""
-    from controller.ppo import TrainConfig
-    net = ActorCritic.from_description(st["describe"])
-    net.load_state_dict(st["net"])
-    norm = ObsNormalizer(net.obs_dim)
-    norm.load_state_dict(st["obs_norm"])
-    # runs from before the velocity feed-forward existed trained without it
-    config = TrainConfig(**{"velocity_feedforward": False, **st["config"]})
-    stages = config.stage_list()
-    stage = stages[min(st["stage"], len(stages) - 1)]
-    rfc = stage.rfc
-    info = {"source": source, "motions": list(config.motions), "mirrored": config.mirrored,
-            "split": st["split"], "train_clips": st["names"], "samples": st["samples"],
-            "samples_per_stage": {f"{i}:{s.rfc}": n for i, (s, n) in
-                                  enumerate(zip(stages, st["samples_per_stage"]))},
-            "hours": st["wall_seconds"] / 3600.0, "iteration": st["iteration"],
-            "stage": st["stage"], "assist_at_export": stage.assist(st["stage_samples"]),
-            "config": st["config"]}
-    info.update(lineage_info(st.get("lineage", []), st["samples"], info["hours"]))
-    return Controller(net=net, norm=norm, env=config.env_config(rfc), info=info)
+        return cls(net=net, norm=norm, env=Controller.env_from_dict(st["env"]), info=dict(st["info"]))
 
 
 def lineage_info(lineage: list[dict], samples: int, hours: float) -> dict:
@@ -124,7 +103,7 @@ def lineage_info(lineage: list[dict], samples: int, hours: float) -> dict:
 
 def lineage_of(ctrl: Controller, source: str) -> list[dict]:
     """The lineage a run warm-started from ``ctrl`` carries: ``ctrl``'s own, then ``ctrl``. A
-    mean of checkpoints (``controller.averaging``) is one entry holding what its members cost
+    mean of checkpoints (``controller.train.averaging``) is one entry holding what its members cost
     together (its ``samples_total``): its own ``lineage`` is only its last member's."""
     info = ctrl.info
     if "averaged_from" in info:
@@ -134,21 +113,34 @@ def lineage_of(ctrl: Controller, source: str) -> list[dict]:
                                        "hours": float(info.get("hours", 0.0))}]
 
 
-def export_controller(training_checkpoint: str | Path, out: str | Path = SHIPPED, *,
-                      lineage: list[dict] | None = None, rfc: str | None = None) -> Path:
-    """Write the small shipped checkpoint (actor, statistics, config) from a training one;
-    ``lineage`` replaces the recorded one (for runs that started before it was recorded);
-    ``rfc`` re-heads the actor for another RFC mode, keeping the blocks the modes share (a
-    ``footroot`` policy exported as RFC-Foot: its root wrench dropped, i.e. a cap of 0)."""
-    ctrl = Controller.load(training_checkpoint)
-    if rfc is not None and rfc != ctrl.rfc:
-        from controller.ppo import swap_rfc_head
-        ctrl.net = swap_rfc_head(ctrl.net, rfc, old_rfc=ctrl.rfc)
-        ctrl.info["exported_from_rfc"] = ctrl.rfc
-        ctrl.env = replace(ctrl.env, rfc=rfc)
-    if lineage is not None:
-        ctrl.info.update(lineage_info(lineage, ctrl.info["samples"], ctrl.info["hours"]))
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    ctrl.save(out)
-    return out
+def read_checkpoint(path: Path) -> object:
+    """What ``torch.save`` wrote to ``path`` (a ``CheckpointError`` naming the file if none)."""
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such controller checkpoint")
+    try:
+        return torch.load(path, weights_only=False, map_location="cpu")
+    except Exception as err:  # noqa: BLE001 - torch raises many kinds for a bad file
+        raise CheckpointError(f"{path}: not a readable checkpoint ({err})") from None
+
+
+def is_training_state(st: object) -> bool:
+    """Whether ``st`` is a training checkpoint (``controller.train.ppo.Trainer.state_dict``)."""
+    return isinstance(st, dict) and "net" in st and "describe" in st and "config" in st
+
+
+def from_training_state(st: dict, *, source: str, record: dict | None = None) -> Controller:
+    """The controller of a training checkpoint: the whole network's actor, its statistics,
+    and ``record``, the environment and ``info`` of the controller (default: the ones the
+    trainer recorded beside them, ``controller.train.export.controller_record``)."""
+    record = record or st.get("controller")
+    if record is None:
+        raise CheckpointError(
+            f"{source}: a training checkpoint written before training states recorded their "
+            "controller; export it first (controller.train.export.export_controller, or "
+            "scripts/train_controller.py --out DIR --resume --export FILE)")
+    net = ActorCritic.from_description(st["describe"])
+    net.load_state_dict(st["net"])
+    norm = ObsNormalizer(net.obs_dim)
+    norm.load_state_dict(st["obs_norm"])
+    return Controller(net=net, norm=norm, env=Controller.env_from_dict(record["env"]),
+                      info={**record["info"], "source": source})

@@ -6,11 +6,15 @@ it travels with the weights, so a checkpoint is everything needed to act.
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import torch
 from torch import nn
+
+from controller.sim.env import BASE_ACTION_DIM, action_dim
+from controller.sim.rfc import rfc_blocks
 
 
 class ObsNormalizer:
@@ -93,3 +97,35 @@ class ActorCritic(nn.Module):
     @classmethod
     def from_description(cls, desc: dict) -> "ActorCritic":
         return cls(desc["obs_dim"], desc["act_dim"], NetConfig(**desc["net"]))
+
+
+def swap_rfc_head(net: ActorCritic, new_rfc: str, *, old_rfc: str | None = None) -> ActorCritic:
+    """A copy of ``net`` whose actor acts for rfc ``new_rfc``: the first ``BASE_ACTION_DIM``
+    rows (PD targets and gains) keep their weights, and so does every residual-force block
+    the two modes share (``rfc.rfc_blocks``: RFC-Root's wrench in ``footroot``'s last 6 rows,
+    ``footroot``'s foot forces as RFC-Foot's); the other rows start small as at
+    initialisation. ``old_rfc`` None: no block is shared."""
+    new = ActorCritic(net.obs_dim, action_dim(new_rfc), copy.deepcopy(net.config))
+    rows = [(slice(0, BASE_ACTION_DIM), slice(0, BASE_ACTION_DIM))]
+    if old_rfc is not None:
+        if net.act_dim != action_dim(old_rfc):
+            raise ValueError(f"the net acts with {net.act_dim} numbers, rfc {old_rfc!r} has {action_dim(old_rfc)}")
+        def starts(mode):
+            out, at = {}, BASE_ACTION_DIM
+            for name, n in rfc_blocks(mode):
+                out[name] = slice(at, at + n)
+                at += n
+            return out
+        old, fresh_blocks = starts(old_rfc), starts(new_rfc)
+        rows += [(old[k], fresh_blocks[k]) for k in old if k in fresh_blocks]
+    last = len(net.actor) - 1
+    state = net.state_dict()
+    fresh = new.state_dict()
+    for k, v in state.items():
+        if k in (f"actor.{last}.weight", f"actor.{last}.bias"):
+            for src, dst in rows:
+                fresh[k][dst] = v[src]
+        elif k != "log_std":
+            fresh[k] = v
+    new.load_state_dict(fresh)
+    return new

@@ -15,7 +15,7 @@ import numpy as np
 
 from bodies import BodyBuildError, Design, DesignError, FIELDS, build_humanoid
 from bodies.design import parse_assignments
-from controller.rfc import RFC_MODES
+from controller.sim.rfc import RFC_MODES
 from evo_design.objectives import OBJECTIVES
 
 
@@ -52,14 +52,14 @@ def cmd_design(args: argparse.Namespace) -> int:
 
 
 def _motion_errors():
-    from controller.render import RenderError
-    from controller.source import MotionFormatError
+    from controller.motion.render import RenderError
+    from controller.motion.source import MotionFormatError
     return (MotionFormatError, RenderError, KeyError, FileNotFoundError)
 
 
 def cmd_motion_import(args: argparse.Namespace) -> int:
-    from controller.importers import ImportOptions
-    from controller.library import import_paths
+    from controller.motion.importing import ImportOptions
+    from controller.motion.library import import_paths
 
     report = import_paths(args.paths, options=ImportOptions(fps=args.fps, asf=args.asf),
                           cache=None if args.no_cache else args.cache, jobs=args.jobs,
@@ -68,7 +68,7 @@ def cmd_motion_import(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     clips = report.clips
     if args.mirror:
-        from controller.clip import mirror
+        from controller.motion.clip import mirror
         clips = clips + [mirror(c) for c in clips]
     for clip in clips:
         clip.save(out / f"{clip.name}.npz")
@@ -81,7 +81,7 @@ def cmd_motion_import(args: argparse.Namespace) -> int:
 
 
 def _library(path: str | None, mirror: bool):
-    from controller.library import MotionLibrary
+    from controller.motion.library import MotionLibrary
 
     library, report = MotionLibrary.load(None if path is None else [path], mirrored=mirror)
     for _, message in report.failed:
@@ -102,14 +102,14 @@ def cmd_motion_list(args: argparse.Namespace) -> int:
 
 def resolve_clip(spec: str, *, library_dir: str | None = None):
     """A clip from a motion or clip file path, or a name in a library (default: built-in)."""
-    from controller.importers import import_clip
-    from controller.library import MotionLibrary, base_name
-    from controller.clip import mirror
+    from controller.motion.importing import import_clip
+    from controller.motion.library import MotionLibrary, base_name
+    from controller.motion.clip import mirror
 
     if Path(spec).is_file():
         return import_clip(spec)
     if "/" in spec or Path(spec).suffix:
-        from controller.source import MotionFormatError
+        from controller.motion.source import MotionFormatError
         raise MotionFormatError(spec, "no such file (and not a clip name)")
     library, _ = MotionLibrary.load(None if library_dir is None else [library_dir])
     if spec.endswith("_mirror"):
@@ -118,8 +118,8 @@ def resolve_clip(spec: str, *, library_dir: str | None = None):
 
 
 def cmd_motion_preview(args: argparse.Namespace) -> int:
-    from controller.render import save_preview
-    from controller.retarget import default_body
+    from controller.motion.render import save_preview
+    from controller.motion.retarget import default_body
 
     clip = resolve_clip(args.clip, library_dir=args.library)
     path = save_preview(clip, default_body(), args.out)
@@ -135,7 +135,7 @@ def _controller_errors():
 
 def _eval_clips(args: argparse.Namespace, controller):
     """The clips ``controller eval`` runs: --clips paths, or a split of the checkpoint's library."""
-    from controller.library import MotionLibrary, import_paths
+    from controller.motion.library import MotionLibrary, import_paths
     if args.clips:
         report = import_paths(args.clips, jobs=args.jobs)
         for _path, message in report.failed:
@@ -145,7 +145,7 @@ def _eval_clips(args: argparse.Namespace, controller):
     split = info.get("split")
     if not split:
         raise ValueError("this checkpoint records no train/test split; give --clips")
-    from controller.library import default_motion_paths
+    from controller.motion.library import default_motion_paths
     motions = info.get("motions") or default_motion_paths()
     library, report = MotionLibrary.load(motions, mirrored=info.get("mirrored", True), jobs=args.jobs)
     names = [n for n in library.names() if split.get(n) == args.split]
@@ -159,7 +159,7 @@ def _eval_clips(args: argparse.Namespace, controller):
 
 def cmd_controller_eval(args: argparse.Namespace) -> int:
     from controller.checkpoint import Controller
-    from controller.evaluate import evaluate, summarize
+    from controller.rollouts import evaluate, summarize
 
     controller = Controller.load(args.checkpoint)
     design = Design.load(args.design) if args.design else None
@@ -183,9 +183,9 @@ def cmd_controller_eval(args: argparse.Namespace) -> int:
 
 def cmd_controller_play(args: argparse.Namespace) -> int:
     from controller.checkpoint import Controller
-    from controller.evaluate import rollout
-    from controller.metrics import imitation_metrics
-    from controller.render import save_side_by_side
+    from controller.rollouts import rollout
+    from controller.sim.metrics import imitation_metrics
+    from controller.motion.render import save_side_by_side
 
     controller = Controller.load(args.checkpoint)
     clip = resolve_clip(args.clip, library_dir=args.library)
@@ -215,11 +215,11 @@ def _search_library(info: dict, library_dir: str | None):
     """The library clip names and categories are looked up in: ``library_dir``, else the one
     the checkpoint was trained on (``../shared/motions`` when it records none), else the
     built-in clips; mirrored copies included (``NAME_mirror``)."""
-    from controller.library import MotionLibrary
+    from controller.motion.library import MotionLibrary
     if library_dir is not None:
         paths = [library_dir]
     else:
-        from controller.library import default_motion_paths
+        from controller.motion.library import default_motion_paths
         paths = info.get("motions") or default_motion_paths()
     library, report = MotionLibrary.load(paths, mirrored=True, jobs=2)
     for _, message in report.failed:
@@ -268,8 +268,8 @@ def _keep_clips(info: dict, args: argparse.Namespace, targets: Sequence = ()) ->
 
 def _clip_specs(specs: Sequence[str], library_getter) -> list:
     """Clips from names (looked up in the library) and paths (files or folders, imported)."""
-    from controller.library import import_paths
-    from controller.source import MotionFormatError
+    from controller.motion.library import import_paths
+    from controller.motion.source import MotionFormatError
     clips = []
     for spec in specs:
         if Path(spec).exists():
@@ -350,8 +350,8 @@ _METHOD_NAMES = {"cma": "CMA-ES", "ppo": "PPO design policy"}
 def _method_config(args: argparse.Namespace, method: str, seed: int):
     """The search settings of ``method`` from the shared flags: ``--popsize`` is CMA-ES's
     population and PPO's designs per update, ``--sigma0`` the initial step / std of both."""
-    from evo_design.cma_search import CmaConfig
-    from evo_design.design_ppo import PpoConfig
+    from evo_design.search.cma import CmaConfig
+    from evo_design.search.ppo import PpoConfig
     if method == "cma":
         return CmaConfig(budget=args.budget, sigma0=args.sigma0, popsize=args.popsize,
                          symmetric=args.symmetric, seed=seed, objective=args.objective,
@@ -384,8 +384,8 @@ def _run_search(method: str, targets: list, config, *, evaluator, state_path: Pa
     """One search (``cma_search`` or ``ppo_search``) with a progress bar over the budget;
     DIR/history.csv every 10 generations and at the end."""
     from tqdm import tqdm
-    from evo_design.cma_search import cma_search, write_history_csv
-    from evo_design.design_ppo import ppo_search
+    from evo_design.search.cma import cma_search, write_history_csv
+    from evo_design.search.ppo import ppo_search
 
     search = {"cma": cma_search, "ppo": ppo_search}[method]
     bar = tqdm(total=config.budget, unit="step", file=sys.stderr, dynamic_ncols=True,
@@ -431,7 +431,7 @@ def _objective_name(config) -> str:
 def cmd_search(args: argparse.Namespace) -> int:
     import time
     from dataclasses import asdict
-    from evo_design.checks import search_checks
+    from evo_design.report import search_checks
     from evo_design.evaluator import Evaluator, ResultStore, summarize_pairs
 
     if args.test_clips is not None and args.test_clips < 0:
@@ -827,7 +827,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="position errors in metres on every body (default: in base-body "
                             "heights, so a small body gets no easier target)")
 
-    from evo_design.cma_search import DEFAULT_BUDGET
+    from evo_design.search.cma import DEFAULT_BUDGET
     search = sub.add_parser(
         "search", formatter_class=_Formatter, help="find a body for a clip or a category",
         description="Search the design space (the normalised design vector, from the base "

@@ -2,7 +2,7 @@
 the imitation return.
 
 Every (design, clip) pair is one rollout of the whole clip with the controller's mean action
-(``controller.evaluate.rollout``: where the body strays past the termination distance it is
+(``controller.rollouts.rollout``: where the body strays past the termination distance it is
 put back on the reference and the clip counts as failed). Pairs run in parallel through joblib:
 loky processes on this machine (``jobs``), or the workers of a Dask cluster through joblib's
 dask backend (``scheduler``), the same code either way. A worker loads the checkpoint once (a
@@ -39,8 +39,8 @@ import numpy as np
 
 from bodies import BodyBuildError, Design, DesignError
 from controller.checkpoint import SHIPPED, Controller
-from controller.clip import Clip
-from controller.metrics import imitation_metrics, success_rate
+from controller.motion.clip import Clip
+from controller.sim.metrics import imitation_metrics, success_rate
 from evo_design.objectives import OBJECTIVES, check_objective
 
 DesignSpec = Design | Mapping[str, float]
@@ -195,10 +195,10 @@ def evaluate_pair(controller: Controller, design: Design, clip: Clip, *, key: st
 def evaluate_pairs(controller: Controller, pairs: Sequence[tuple[str, Design, Clip]], *,
                    rfc: str | None = None, relative_positions: bool = True) -> list[PairResult]:
     """``evaluate_pair`` for (key, design, clip) pairs, played in lockstep
-    (``controller.evaluate.rollouts``: one policy call per frame for all of them, which costs
+    (``controller.rollouts.rollouts``: one policy call per frame for all of them, which costs
     about as much as one pair's physics); each pair's ``seconds`` is its share of the batch's
     wall-clock, by steps."""
-    from controller.evaluate import rollouts
+    from controller.rollouts import rollouts
 
     if not pairs:
         return []
@@ -320,7 +320,7 @@ class Evaluator:
         self._check_checkpoint()
 
     def _check_checkpoint(self) -> None:
-        from controller.env import action_dim
+        from controller.sim.env import action_dim
         controller = Controller.load(self.config.checkpoint)  # CheckpointError names the file
         rfc = self.config.rfc or controller.rfc
         if action_dim(rfc) != controller.net.act_dim:

@@ -1,6 +1,6 @@
 """The pictures a search leaves behind: the best-return curve (PNG drawn with Pillow; the
 project does not depend on matplotlib) and the base and found bodies side by side (MuJoCo's
-offscreen renderer, ``controller.render``)."""
+offscreen renderer, ``controller.motion.render``)."""
 from __future__ import annotations
 
 import math
@@ -10,7 +10,7 @@ from typing import Sequence
 import numpy as np
 
 from bodies import Humanoid
-from controller.clip import Clip
+from controller.motion.clip import Clip
 
 _COLOURS = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189), (255, 127, 14)]
 
@@ -151,9 +151,9 @@ def save_bodies(out: str | Path, bodies: Sequence[tuple[str, Humanoid]], *, clip
     by one camera at one distance, so sizes compare."""
     import imageio.v3 as iio
     from PIL import Image, ImageDraw, ImageFont
-    from controller.kinematics import clip_qpos
-    from controller.reference import fitted_root
-    from controller.render import render_qpos
+    from controller.motion.kinematics import clip_qpos
+    from controller.sim.reference import fitted_root
+    from controller.motion.render import render_qpos
 
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

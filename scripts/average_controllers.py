@@ -1,5 +1,5 @@
 """Average the actor weights of several controller checkpoints of one training lineage
-(``controller.averaging``) and write one shipped-format controller.
+(``controller.train.averaging``) and write one shipped-format controller.
 
     python scripts/average_controllers.py OUT.pt A.pt B.pt ... [--samples-total N --hours-total H]
 
@@ -16,7 +16,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from controller.averaging import average_controllers  # noqa: E402
+from controller.train.averaging import average_controllers  # noqa: E402
 from controller.checkpoint import CheckpointError, Controller  # noqa: E402
 
 

@@ -10,7 +10,7 @@ their ratio: writes docs/benchmarks.md and docs/benchmarks.json. Never part of t
   same inputs, the same simulated time (``scripts/bench_env.py``);
 * evaluator: steps/s with 1 worker, 2 loky workers and a 2-worker Dask ``LocalCluster``
   (``scripts/bench_evaluator.py``); 1 worker against the bare environment, the others against 1;
-* training: samples/s of a few PPO iterations of ``controller.ppo.Trainer`` (2 sampling
+* training: samples/s of a few PPO iterations of ``controller.train.ppo.Trainer`` (2 sampling
   processes) against the bare environment's stepping rate on 2 cores;
 * search: a single-clip CMA-ES search with the default budget (``evo-design search``'s),
   wall-clock and evaluations/s, against the evaluator's own rate for the same evaluations;
@@ -124,7 +124,7 @@ def _quiet():
 
 
 def _builtin(name: str):
-    from controller.library import MotionLibrary
+    from controller.motion.library import MotionLibrary
     lib, _ = MotionLibrary.load(None)
     return lib[name]
 
@@ -192,8 +192,9 @@ def bench_evaluator(size: Sizes, report: Report, ctx: dict) -> None:
 
 
 def bench_training(size: Sizes, report: Report, ctx: dict) -> None:
-    from controller.library import builtin_motion_files
-    from controller.ppo import TrainConfig, Trainer
+    from controller.motion.library import builtin_motion_files
+    from controller.train.config import TrainConfig
+    from controller.train.ppo import Trainer
     import torch
     motions = [str(p) for p in builtin_motion_files()
                if p.name in ("humanoid3d_walk.txt", "humanoid3d_run.txt")]
@@ -225,7 +226,7 @@ def bench_training(size: Sizes, report: Report, ctx: dict) -> None:
 
 
 def bench_search(size: Sizes, report: Report, ctx: dict) -> None:
-    from evo_design.cma_search import DEFAULT_BUDGET, CmaConfig, cma_search
+    from evo_design.search.cma import DEFAULT_BUDGET, CmaConfig, cma_search
     from evo_design.evaluator import Evaluator, EvaluatorConfig
     budget = size.search_budget or DEFAULT_BUDGET
     clip = _builtin(ctx["clip"])
@@ -252,7 +253,7 @@ def bench_search(size: Sizes, report: Report, ctx: dict) -> None:
 
 def _long_clip(want: int):
     """The longest clip at hand (built-in, and ../shared/motions when present) and its source."""
-    from controller.library import MotionLibrary
+    from controller.motion.library import MotionLibrary
     lib, _ = MotionLibrary.load(None)
     best = max((lib[n] for n in lib.names()), key=lambda c: c.n_frames)
     shared = ROOT.parent / "shared" / "motions" / "cmu_amc"
@@ -265,7 +266,7 @@ def _long_clip(want: int):
 def _category_clips(count: int):
     """The clips of the biggest category of ../shared/motions with at least ``count``
     unmirrored clips (by name), or the built-in clips (not one category) without it."""
-    from controller.library import MotionLibrary
+    from controller.motion.library import MotionLibrary
     shared = ROOT.parent / "shared" / "motions"
     if shared.is_dir():
         lib, _ = MotionLibrary.load([shared], jobs=2)
@@ -278,7 +279,7 @@ def _category_clips(count: int):
 
 
 def bench_scaling(size: Sizes, report: Report, ctx: dict) -> None:
-    from evo_design.cma_search import CmaConfig, cma_search
+    from evo_design.search.cma import CmaConfig, cma_search
     from evo_design.evaluator import Evaluator, EvaluatorConfig
     # -- evaluation time against clip length: windows of one long clip, fresh designs each
     long = _long_clip(4 * size.window)
@@ -500,7 +501,7 @@ def main(argv: list[str] | None = None) -> int:
         if name in only:
             print(f"[{name}]", flush=True)
             runners[name](size, report, ctx)
-    from evo_design.cma_search import DEFAULT_BUDGET
+    from evo_design.search.cma import DEFAULT_BUDGET
     load_end = os.getloadavg()[0]
     meta = {"command": " ".join(["python", "scripts/bench_all.py"] + (argv if argv is not None else sys.argv[1:])),
             "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),

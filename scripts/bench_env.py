@@ -8,7 +8,7 @@ Both are timed in alternating blocks (this machine is noisy) and the ratio
     env control steps/s  /  raw control steps/s (same simulated time, same model, same states)
 
 is printed; the issue's bar is >= 0.75. The training sampler steps its environments with
-``controller.vec_env.step_all`` (features and rewards batched), also timed here per environment.
+``controller.sim.vec_env.step_all`` (features and rewards batched), also timed here per environment.
 
     python scripts/bench_env.py [--steps 600] [--repeats 3] [--clip humanoid3d_walk] [--clock wall|cpu]
 """
@@ -25,10 +25,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from controller.env import EnvConfig, ImitationEnv  # noqa: E402
-from controller.library import MotionLibrary  # noqa: E402
-from controller.rfc import RFC_MODES  # noqa: E402
-from controller.vec_env import step_all  # noqa: E402
+from controller.sim.env import EnvConfig, ImitationEnv  # noqa: E402
+from controller.motion.library import MotionLibrary  # noqa: E402
+from controller.sim.rfc import RFC_MODES  # noqa: E402
+from controller.sim.vec_env import step_all  # noqa: E402
 
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 CLOCKS = {"wall": time.perf_counter, "cpu": time.thread_time}

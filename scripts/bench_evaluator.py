@@ -26,7 +26,7 @@ import numpy as np
 
 from bodies import Design
 from controller.checkpoint import SHIPPED
-from controller.library import MotionLibrary
+from controller.motion.library import MotionLibrary
 from evo_design.evaluator import Evaluator, EvaluatorConfig
 
 

@@ -19,8 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bodies import Design, build_humanoid  # noqa: E402
-from controller.env import base_height  # noqa: E402
-from evo_design.checks import search_checks  # noqa: E402
+from controller.sim.env import base_height  # noqa: E402
+from evo_design.report import search_checks  # noqa: E402
 
 
 def row(folder: Path) -> dict:

@@ -1,6 +1,6 @@
 """Body conditioning: the frozen controller on random adult bodies, walk/jog/run clips.
 
-Designs are drawn from the training distribution (``controller.design_sampler``) and kept when
+Designs are drawn from the training distribution (``controller.train.design_distribution``) and kept when
 the body is an adult of 1.5-2.0 m and 50-110 kg (rejection sampling, seeded), until ``--designs``
 of them; the draws are forced to span that range (the shortest, tallest, lightest and heaviest
 kept must lie within 5 cm / 10 kg of its ends, else more are drawn; fewer than 8 bodies are
@@ -23,9 +23,9 @@ sys.path.insert(0, str(ROOT))
 
 from bodies import build_humanoid  # noqa: E402
 from controller.checkpoint import SHIPPED, Controller  # noqa: E402
-from controller.design_sampler import DesignDistribution  # noqa: E402
-from controller.evaluate import evaluate, summarize  # noqa: E402
-from controller.library import MotionLibrary, default_motion_paths  # noqa: E402
+from controller.train.design_distribution import DesignDistribution  # noqa: E402
+from controller.rollouts import evaluate, summarize  # noqa: E402
+from controller.motion.library import MotionLibrary, default_motion_paths  # noqa: E402
 
 LOCOMOTION = ("walk", "jog", "run")
 HEIGHT_M = (1.5, 2.0)

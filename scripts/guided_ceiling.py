@@ -1,5 +1,5 @@
 """What the body can follow at best: every clip held on its reference by the training guide
-forces (``controller.assist`` at full strength), the policy's action zero, the servos tracking
+forces (``controller.sim.assist`` at full strength), the policy's action zero, the servos tracking
 the reference (velocity feed-forward on).
 
 No policy balances better than the guide forces hold, so a clip that this run cannot track
@@ -26,11 +26,11 @@ sys.path.insert(0, str(ROOT))
 
 from bodies import Design  # noqa: E402
 from bodies.skeleton import JOINTS  # noqa: E402
-from controller.clip import Clip  # noqa: E402
-from controller.env import EnvConfig, ImitationEnv  # noqa: E402
-from controller.library import MotionLibrary, default_motion_paths  # noqa: E402
-from controller.metrics import imitation_metrics  # noqa: E402
-from controller.rewards import rotation_angles  # noqa: E402
+from controller.motion.clip import Clip  # noqa: E402
+from controller.sim.env import EnvConfig, ImitationEnv  # noqa: E402
+from controller.motion.library import MotionLibrary, default_motion_paths  # noqa: E402
+from controller.sim.metrics import imitation_metrics  # noqa: E402
+from controller.sim.rewards import rotation_angles  # noqa: E402
 
 
 def source_of(clip: Clip) -> str:

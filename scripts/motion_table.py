@@ -2,9 +2,9 @@
 
 Per clip, on the default body: fraction of frames with every hinge inside its limits (and the
 hinges that leave them), what projecting the raw retarget onto the limits cost (frames
-changed by ``controller.joint_limits``, and the largest root-relative joint move between the
+changed by ``controller.motion.joint_limits``, and the largest root-relative joint move between the
 raw retarget and the imported clip, after the ankles are put back and the standing legs bent
-by ``controller.foot_ik``), stance frames and the highest lowest-foot point among them, the lowest
+by ``controller.motion.foot_ik``), stance frames and the highest lowest-foot point among them, the lowest
 point of the body, mean pelvis speed and height range, airborne frames; then, for clips that
 fail the limits, the importer's report of impossible source angles (e.g. a knee past 180 deg).
 Also writes the rows as JSON lines to ``--jsonl`` if given.
@@ -23,13 +23,13 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from controller.importers import ImportOptions, read_source  # noqa: E402
-from controller.joint_limits import project_to_limits  # noqa: E402
-from controller.kinematics import joint_positions  # noqa: E402
-from controller.library import builtin_motion_files, import_paths  # noqa: E402
-from controller.motion_checks import check_clip  # noqa: E402
-from controller.retarget import default_body  # noqa: E402
-from controller.source import MotionFormatError, NotMotionFile  # noqa: E402
+from controller.motion.importing import ImportOptions, read_source  # noqa: E402
+from controller.motion.joint_limits import project_to_limits  # noqa: E402
+from controller.motion.kinematics import joint_positions  # noqa: E402
+from controller.motion.library import builtin_motion_files, import_paths  # noqa: E402
+from controller.motion.clip_checks import check_clip  # noqa: E402
+from controller.motion.retarget import default_body  # noqa: E402
+from controller.motion.source import MotionFormatError, NotMotionFile  # noqa: E402
 
 
 def source_problems(clip) -> list[str]:

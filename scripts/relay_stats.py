@@ -19,9 +19,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from controller.checkpoint import SHIPPED, Controller  # noqa: E402
-from controller.env import action_dim  # noqa: E402
-from controller.evaluate import rollout  # noqa: E402
-from controller.library import MotionLibrary, default_motion_paths  # noqa: E402
+from controller.sim.env import action_dim  # noqa: E402
+from controller.rollouts import rollout  # noqa: E402
+from controller.motion.library import MotionLibrary, default_motion_paths  # noqa: E402
 
 
 def clip_stats(ctrl: Controller, clip) -> dict[str, list]:

@@ -23,8 +23,8 @@ sys.path.insert(0, str(ROOT))
 
 from bodies import Design  # noqa: E402
 from controller.checkpoint import SHIPPED, Controller  # noqa: E402
-from controller.evaluate import rollout_env  # noqa: E402
-from controller.library import MotionLibrary, default_motion_paths  # noqa: E402
+from controller.rollouts import rollout_env  # noqa: E402
+from controller.motion.library import MotionLibrary, default_motion_paths  # noqa: E402
 
 
 def trace(ctrl: Controller, clip, design: Design) -> list[dict]:

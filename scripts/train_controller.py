@@ -1,4 +1,4 @@
-"""Train the universal, body-conditioned imitation controller with PPO (``controller.ppo``).
+"""Train the universal, body-conditioned imitation controller with PPO (``controller.train.ppo``).
 
 Every field of ``TrainConfig`` is an option (``--steps-per-env 256``); ``--config FILE.json``
 loads a file of them first (the command line wins). Long runs: start in the background,
@@ -19,8 +19,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from controller.checkpoint import export_controller  # noqa: E402
-from controller.ppo import TrainConfig, Trainer  # noqa: E402
+from controller.train.export import export_controller  # noqa: E402
+from controller.train.config import TrainConfig  # noqa: E402
+from controller.train.ppo import Trainer  # noqa: E402
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -10,9 +10,10 @@ import pytest
 @pytest.fixture(scope="session")
 def tiny_controller(tmp_path_factory):
     """A one-iteration controller (small net) on the built-in walk and run: real, if untrained."""
-    from controller.checkpoint import export_controller
-    from controller.library import builtin_motion_files
-    from controller.ppo import TrainConfig, Trainer
+    from controller.train.export import export_controller
+    from controller.motion.library import builtin_motion_files
+    from controller.train.config import TrainConfig
+    from controller.train.ppo import Trainer
     out = tmp_path_factory.mktemp("ctrl")
     walk = [str(p) for p in builtin_motion_files() if p.name in ("humanoid3d_walk.txt", "humanoid3d_run.txt")]
     trainer = Trainer(TrainConfig(out=str(out), motions=walk, mirrored=False, n_workers=1,

@@ -12,11 +12,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from controller.asf_amc import (
+from controller.motion.formats.asf_amc import (
     JOINT_MAP, AsfSkeleton, category_hint, find_asf, limit_breaches, parse_amc, read_amc, read_asf,
     write_amc,
 )
-from controller.source import MotionFormatError, NotMotionFile, SourceMotion, source_fk
+from controller.motion.source import MotionFormatError, NotMotionFile, SourceMotion, source_fk
 from shared_data import SHARED_MOTIONS, requires_shared
 
 HDM = SHARED_MOTIONS / "hdm05"

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from controller.averaging import average_controllers, refold_actor
+from controller.train.averaging import average_controllers, refold_actor
 from controller.checkpoint import Controller
-from controller.env import EnvConfig
+from controller.sim.env import EnvConfig
 from controller.policy import ActorCritic, NetConfig, ObsNormalizer
 
 OBS, ACT = 12, 5

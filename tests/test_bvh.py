@@ -8,9 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from controller.bvh import (CMU_UNIT, BvhData, bvh_to_source, find_joint_map, parse_bvh, read_bvh,
+from controller.motion.formats.bvh import (CMU_UNIT, BvhData, bvh_to_source, find_joint_map, parse_bvh, read_bvh,
                             rest_height, write_bvh)
-from controller.source import MotionFormatError, SourceMotion, source_fk
+from controller.motion.source import MotionFormatError, SourceMotion, source_fk
 from shared_data import SHARED_MOTIONS, requires_shared
 
 CMU_DIR = SHARED_MOTIONS / "cmu_bvh" / "samples"
@@ -184,7 +184,7 @@ def _axis(a: str, deg: np.ndarray) -> np.ndarray:
 
 def _direct_fk(data: BvhData, scale: float) -> np.ndarray:
     """(T, J, 3) metres: x_j = x_p + G_p offset_j, G_j = G_p R_c1 R_c2 R_c3 (channels in listed
-    order), the root at its position channels; independent of controller.bvh's rotations."""
+    order), the root at its position channels; independent of controller.motion.formats.bvh's rotations."""
     T, J = data.n_frames, len(data.joint_names)
     G = np.empty((T, J, 3, 3))
     x = np.empty((T, J, 3))

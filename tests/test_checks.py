@@ -1,9 +1,9 @@
-"""A finished search's checks on known before/after numbers (evo_design.checks)."""
+"""A finished search's checks on known before/after numbers (evo_design.report)."""
 import math
 
 import pytest
 
-from evo_design.checks import search_checks
+from evo_design.report import search_checks
 
 
 def _report(base_target, best_target, base_test, best_test):

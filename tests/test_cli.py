@@ -56,7 +56,7 @@ def test_help_says_what_and_defaults():
 
 
 def test_motion_import_list_and_preview(tmp_path):
-    from controller.library import builtin_motion_files
+    from controller.motion.library import builtin_motion_files
     walk = next(p for p in builtin_motion_files() if p.stem == "humanoid3d_walk")
     bad = tmp_path / "humanoid3d_bad.txt"
     bad.write_text('{"Frames": [[1, 2]]}')
@@ -89,7 +89,7 @@ def test_motion_commands_report_missing_inputs(tmp_path):
 
 
 def test_controller_eval_and_play(tiny_controller, tmp_path):
-    from controller.library import builtin_motion_files
+    from controller.motion.library import builtin_motion_files
     walk = next(p for p in builtin_motion_files() if p.name == "humanoid3d_walk.txt")
     proc = run("controller", "eval", "--checkpoint", str(tiny_controller), "--clips", str(walk),
                "--json", "--jobs", "1")
@@ -99,7 +99,7 @@ def test_controller_eval_and_play(tiny_controller, tmp_path):
     assert summary["mpjpe"] > 0 and 0.0 <= summary["success_rate"] <= 1.0
     # a small body: --relative-positions judges it as the search does (errors in base heights)
     from controller.checkpoint import Controller
-    from controller.library import MotionLibrary
+    from controller.motion.library import MotionLibrary
     from evo_design.evaluator import evaluate_pair
     small = Design.default().with_values({"height": 0.8})
     small.save(tmp_path / "small.json")
@@ -122,7 +122,7 @@ def test_controller_eval_and_play(tiny_controller, tmp_path):
 
 
 def test_controller_commands_report_bad_input(tiny_controller, tmp_path):
-    from controller.library import builtin_motion_files
+    from controller.motion.library import builtin_motion_files
     bad = tmp_path / "bad.pt"
     bad.write_text("nope")
     proc = run("controller", "eval", "--checkpoint", str(bad), "--clips", "x.bvh", check=False)

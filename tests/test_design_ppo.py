@@ -18,13 +18,13 @@ WALK_STEPS = 37          # the built-in walk: 38 frames
 
 @pytest.fixture(scope="module")
 def walk():
-    from controller.library import MotionLibrary
+    from controller.motion.library import MotionLibrary
     lib, _ = MotionLibrary.load(None)
     return [lib["humanoid3d_walk"]]
 
 
 def test_design_stage_earns_nothing_and_the_advantage_is_the_two_stage_gae():
-    from evo_design.design_ppo import design_advantages, stage_rewards
+    from evo_design.search.ppo import design_advantages, stage_rewards
     R = np.array([3.0, -1.0, 0.5])
     rewards = stage_rewards(R)
     assert rewards.shape == (3, 2)
@@ -38,7 +38,7 @@ def test_design_stage_earns_nothing_and_the_advantage_is_the_two_stage_gae():
 
 
 def test_ppo_update_moves_the_mean_towards_higher_return():
-    from evo_design.design_ppo import DesignAgent, PpoConfig, ppo_update, sample_designs
+    from evo_design.search.ppo import DesignAgent, PpoConfig, ppo_update, sample_designs
     rng = np.random.default_rng(0)
     dim, target = 6, np.array([0.6, -0.5, 0.4, 0.0, -0.3, 0.5])
     objective = lambda X: -((np.clip(X, -1, 1) - target) ** 2).sum(axis=1)   # known optimum
@@ -63,13 +63,13 @@ def test_ppo_update_moves_the_mean_towards_higher_return():
     assert np.linalg.norm(mean() - target) < 0.35 * np.linalg.norm(m0 - target)
     assert objective(mean()[None])[0] > 0.5 * objective(m0[None])[0]     # a better return
     # the log-std schedule: sigma0 at the start, sigma_final when the budget is spent
-    from evo_design.design_ppo import log_std_at
+    from evo_design.search.ppo import log_std_at
     assert np.exp(log_std_at(config, 0.0)) == pytest.approx(config.sigma0)
     assert np.exp(log_std_at(config, 1.0)) == pytest.approx(config.sigma_final)
 
 
 def test_config_is_checked_early():
-    from evo_design.design_ppo import PpoConfig
+    from evo_design.search.ppo import PpoConfig
     with pytest.raises(ValueError, match="objective"):
         PpoConfig(objective="steps")
     with pytest.raises(ValueError, match="batch_size"):
@@ -79,7 +79,7 @@ def test_config_is_checked_early():
 
 
 def _search(ckpt, clips, out, *, budget, resume=False, kill_after=None):
-    from evo_design.design_ppo import PpoConfig, ppo_search
+    from evo_design.search.ppo import PpoConfig, ppo_search
     from evo_design.evaluator import Evaluator, EvaluatorConfig, ResultStore
     _seen, on_result = fault_hooks.kill_after(kill_after)
     ev = Evaluator(EvaluatorConfig(checkpoint=str(ckpt), jobs=1),
@@ -123,8 +123,8 @@ def test_ppo_search_is_resumable_and_leaves_the_controller_frozen(tiny_controlle
     pairs = [json.loads(line) for line in (tmp_path / "cut" / "pairs.jsonl").read_text().splitlines()]
     assert len(pairs) == 11 == len({(p["design"], p["clip"]) for p in pairs})
 
-    from evo_design.cma_search import SearchStateError
-    from evo_design.design_ppo import PpoConfig, ppo_search
+    from evo_design.search.cma import SearchStateError
+    from evo_design.search.ppo import PpoConfig, ppo_search
     from evo_design.evaluator import Evaluator, EvaluatorConfig
     with pytest.raises(SearchStateError, match="batch_size"):
         ppo_search(walk, evaluator=Evaluator(EvaluatorConfig(checkpoint=str(tiny_controller),

@@ -11,14 +11,14 @@ from gymnasium.utils.env_checker import check_env
 from scipy.spatial.transform import Rotation
 
 from bodies import Design, build_humanoid
-from controller.clip import CONTROL_FPS
-from controller.env import BASE_ACTION_DIM, EnvConfig, ImitationEnv, action_dim
-from controller.features import N_HINGES, OBS_DIM, OBS_LAYOUT, obs_slices
-from controller.library import MotionLibrary
-from controller.pd import PDServos, spd_reference
-from controller.reference import heading_frames, heading_yaw, yaw_matrix
-from controller.rewards import RewardWeights, get_reward, imitation_reward
-from controller.rfc import FOOT_GEOMS, ResidualForces, rfc_action_dim
+from controller.motion.clip import CONTROL_FPS
+from controller.sim.env import BASE_ACTION_DIM, EnvConfig, ImitationEnv, action_dim
+from controller.sim.features import N_HINGES, OBS_DIM, OBS_LAYOUT, obs_slices
+from controller.motion.library import MotionLibrary
+from controller.sim.pd import PDServos, spd_reference
+from controller.sim.reference import heading_frames, heading_yaw, yaw_matrix
+from controller.sim.rewards import RewardWeights, get_reward, imitation_reward
+from controller.sim.rfc import FOOT_GEOMS, ResidualForces, rfc_action_dim
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +104,7 @@ def test_reference_windows_from_the_cached_clip_pose(library):
     """``make_reference`` slices the clip's pose computed once (``clip_pose``); the slow
     reference computes the pose of the window itself, padded by a frame on each side."""
     from dataclasses import replace
-    from controller.reference import ClipPose, _reference, fitted_root, make_reference
+    from controller.sim.reference import ClipPose, _reference, fitted_root, make_reference
     h = build_humanoid(Design.default())
     clip = library["humanoid3d_cartwheel"]
     root = fitted_root(clip, h)
@@ -164,7 +164,7 @@ def test_held_cartwheel_is_not_blocked_by_soft_tissue_contacts(library):
     """The cartwheel held on its reference by the guide forces (zero action, feed-forward on):
     with self-contact between segments two links apart (thigh and belly, collar and neck) the
     body stayed 56 mm MPJPE off; without it, measured 33 mm."""
-    from controller.metrics import mpjpe
+    from controller.sim.metrics import mpjpe
     clip = library["humanoid3d_cartwheel"]
     env = ImitationEnv([clip], config=EnvConfig(rfc="foot", random_start=False,
                                                 window=clip.n_frames, velocity_feedforward=True))
@@ -354,7 +354,7 @@ def test_guide_forces_hold_the_body_on_the_reference(library):
 
 
 def test_guide_wrench_is_a_weight_and_spring():
-    from controller.assist import guide_wrench
+    from controller.sim.assist import guide_wrench
     g = np.array([0.0, 0.0, -9.81])
     x = np.zeros((2, 3))
     w = guide_wrench(strength=0.5, mass=np.array([2.0, 4.0]), xpos=x, xvel=x,
@@ -372,8 +372,8 @@ def test_gymnasium_env_checker(library):
 
 
 def test_batched_steps_equal_single_steps(library):
-    """controller.vec_env.step_all (features and rewards batched) against ImitationEnv.step."""
-    from controller.vec_env import step_all
+    """controller.sim.vec_env.step_all (features and rewards batched) against ImitationEnv.step."""
+    from controller.sim.vec_env import step_all
     clips = [library["humanoid3d_walk"], library["humanoid3d_cartwheel"], library["humanoid3d_run"]]
     for mode in ("foot", "all", "footroot", "relay"):
         single = [ImitationEnv(clips, config=EnvConfig(rfc=mode)) for _ in range(3)]
@@ -402,8 +402,8 @@ def test_batched_steps_equal_single_steps(library):
 def test_relative_positions_measure_errors_in_base_body_heights(library):
     """On a body 0.8 x the base height the position term's exponent and the failure distance
     grow by base/height (squared and linear); single and batched steps agree."""
-    from controller.env import base_height
-    from controller.vec_env import step_all
+    from controller.sim.env import base_height
+    from controller.sim.vec_env import step_all
     small = Design.default().with_values({"height": 0.8})
     clips = [library["humanoid3d_walk"]]
     envs = {rel: ImitationEnv(clips, design=small, config=EnvConfig(rfc="foot", relative_positions=rel))
@@ -466,7 +466,7 @@ def test_footroot_is_foot_forces_plus_a_capped_root_wrench(library):
 def test_near_gate_acts_a_little_above_the_floor_and_not_higher():
     """gate="near" (UHC's code): foot forces while a foot segment's origin is within 0.12 m of
     the floor, touching or not; the default contact gate needs the touch."""
-    from controller.rfc import NEAR_FOOT_M
+    from controller.sim.rfc import NEAR_FOOT_M
     h = build_humanoid(Design.default())
     m = h.model
     d = mujoco.MjData(m)
@@ -494,8 +494,8 @@ def test_fail_on_max_ends_on_the_farthest_joint_and_evaluation_keeps_the_mean(li
     """fail_on="max" (UHC's): one joint 0.6 m off fails the step while the mean is far below
     0.5 m; batched steps agree; evaluation rollouts always judge by the mean."""
     from dataclasses import replace
-    from controller.evaluate import rollout
-    from controller.vec_env import step_all
+    from controller.rollouts import rollout
+    from controller.sim.vec_env import step_all
     clip = library["humanoid3d_walk"]
     envs = {k: ImitationEnv([clip], config=EnvConfig(rfc="none", random_start=False, fail_on=k))
             for k in ("mean", "max")}
@@ -562,7 +562,7 @@ def test_relay_moves_the_body_as_the_root_wrench_with_forces_only_on_touching_fe
 
 
 def test_relay_shares_go_through_the_ankle_unless_only_the_toe_is_down():
-    from controller.rfc import relay_shares
+    from controller.sim.rfc import relay_shares
     np.testing.assert_array_equal(relay_shares((True, True, False, False)), [1, 0, 0, 0])
     np.testing.assert_array_equal(relay_shares((False, True, False, False)), [0, 1, 0, 0])
     np.testing.assert_array_equal(relay_shares((True, True, False, True)), [0.5, 0, 0, 0.5])
@@ -574,9 +574,9 @@ def test_batched_relay_and_servos_equal_one_body_at_a_time(library):
     """``rfc.relay_wrenches`` and ``pd.set_gains_from_actions`` over three different bodies
     give each body what its own call gives (the batch stacks bodies of different masses,
     gears and segment sizes)."""
-    from controller.design_sampler import DesignDistribution
-    from controller.pd import set_gains_from_actions
-    from controller.rfc import relay_wrenches
+    from controller.train.design_distribution import DesignDistribution
+    from controller.sim.pd import set_gains_from_actions
+    from controller.sim.rfc import relay_wrenches
     rng = np.random.default_rng(3)
     designs = [DesignDistribution(p_base=0.0, p_near=0.0, p_shape=0.0, p_far=1.0).sample(rng) for _ in range(3)]
     pair = [[ImitationEnv([library["humanoid3d_walk"]], design=d, config=EnvConfig(rfc="relay"))

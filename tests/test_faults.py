@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from bodies import FIELDS, Design, build_humanoid, read_designs_csv
-from controller.source import MotionFormatError, NotMotionFile
+from controller.motion.source import MotionFormatError, NotMotionFile
 from fault_hooks import ExitInWorker, loky_workers
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,7 +35,7 @@ EVALUATIONS = 1 + POPSIZE * GENERATIONS
 
 @pytest.fixture(scope="module")
 def walk():
-    from controller.library import MotionLibrary
+    from controller.motion.library import MotionLibrary
     lib, _ = MotionLibrary.load(None)
     return lib["humanoid3d_walk"]
 
@@ -102,8 +102,8 @@ def test_body_set_rejects_nan_infinite_and_just_past(tmp_path, setting):
 
 def test_empty_files_give_clear_errors(tmp_path, tiny_controller):
     from controller.checkpoint import Controller, CheckpointError
-    from controller.importers import import_clip
-    from evo_design.cma_search import CmaConfig, SearchStateError, _load
+    from controller.motion.importing import import_clip
+    from evo_design.search.cma import CmaConfig, SearchStateError, _load
     from evo_design.evaluator import ResultStore
     for name in ("humanoid3d_walk.txt", "walk.json", "walk.bvh", "walk.amc", "walk.npz"):
         path = tmp_path / name
@@ -141,7 +141,7 @@ def test_evaluate_command_with_broken_csv_files(tiny_controller, tmp_path):
 
 def test_one_frame_clip_scores_as_failed_and_cannot_be_searched(tiny_controller, walk, tmp_path):
     from dataclasses import replace
-    from evo_design.cma_search import cma_search
+    from evo_design.search.cma import cma_search
     pose = replace(walk, name="pose", root_pos=walk.root_pos[:1], rot=walk.rot[:1])
     with _evaluator(tiny_controller) as ev:
         (row,) = ev.evaluate([Design.default()], [pose])
@@ -159,7 +159,7 @@ def test_clip_longer_than_the_window_and_designs_at_the_corners(tiny_controller,
     all-low and all-high designs are scored (or failed with a reason), never raise."""
     from dataclasses import replace
     from controller.checkpoint import Controller
-    from controller.evaluate import rollout
+    from controller.rollouts import rollout
     from evo_design.evaluator import evaluate_pair
     controller = Controller.load(tiny_controller)
     short = replace(controller, env=replace(controller.env, window=10))
@@ -167,7 +167,7 @@ def test_clip_longer_than_the_window_and_designs_at_the_corners(tiny_controller,
     r = rollout(short, walk)
     assert r.pred.shape[0] == walk.n_frames and r.rewards.shape == (walk.n_frames - 1,)
     np.testing.assert_array_equal(r.rewards, rollout(controller, walk).rewards)
-    from controller.env import base_height
+    from controller.sim.env import base_height
     small = Design.default().with_values({"height": 0.8})
     rel = rollout(controller, walk, design=small, relative_positions=True)
     k = base_height() / build_humanoid(small).height_m
@@ -185,8 +185,8 @@ def test_category_with_no_clips_is_a_clear_error(tiny_controller, tmp_path):
             "--no-progress", "--test-clips", "0"]
     code, err = _cli(*base, "--category", "ballet")
     assert code == 2 and "no clips in category 'ballet'" in err and "walk" in err
-    from controller.clip import mirror
-    from controller.library import MotionLibrary
+    from controller.motion.clip import mirror
+    from controller.motion.library import MotionLibrary
     lib, _ = MotionLibrary.load(None)
     mirrored_only = tmp_path / "mirrored"              # the category exists, but ...
     mirrored_only.mkdir()
@@ -197,14 +197,14 @@ def test_category_with_no_clips_is_a_clear_error(tiny_controller, tmp_path):
 
 # ---- the reference search -------------------------------------------------------------------
 def _config():
-    from evo_design.cma_search import CmaConfig
+    from evo_design.search.cma import CmaConfig
     return CmaConfig(budget=BUDGET, popsize=POPSIZE, seed=SEED)
 
 
 @pytest.fixture(scope="module")
 def reference(tiny_controller, walk, tmp_path_factory):
     """An uninterrupted search in this process, one worker: (result, its stored pairs)."""
-    from evo_design.cma_search import cma_search
+    from evo_design.search.cma import cma_search
     from evo_design.evaluator import ResultStore
     out = tmp_path_factory.mktemp("reference")
     with _evaluator(tiny_controller, store=ResultStore(out / "pairs.jsonl")) as ev:
@@ -217,7 +217,7 @@ def test_same_seed_same_machine_same_search(tiny_controller, walk, reference, tm
     """Run again: the same search, pair for pair; another seed searches elsewhere. (With two
     loky workers, whose results arrive in any order, the search is the same too: see the
     worker-kill test below.)"""
-    from evo_design.cma_search import CmaConfig, cma_search
+    from evo_design.search.cma import CmaConfig, cma_search
     from evo_design.evaluator import ResultStore
     whole, pairs = reference
     with _evaluator(tiny_controller, store=ResultStore(tmp_path / "pairs.jsonl")) as ev:
@@ -243,7 +243,7 @@ def test_resume_after_a_generation_proposes_what_an_uninterrupted_search_does(
     on (anything in the process drawing from it: here the callback), resumes to the same
     designs. (Once it did not: the pickled strategy sampled from its own copy of the
     generator, ignoring the saved random state.)"""
-    from evo_design.cma_search import cma_search
+    from evo_design.search.cma import cma_search
     from evo_design.evaluator import ResultStore
     whole, _ = reference
 
@@ -360,7 +360,7 @@ def test_training_killed_at_random_moments_resumes_exactly(tmp_path):
     sessions it takes), a checkpoint after each; killed at a random moment, then resumed to
     the end."""
     import torch
-    from controller.library import builtin_motion_files
+    from controller.motion.library import builtin_motion_files
     motions = [str(p) for p in builtin_motion_files()
                if p.name in ("humanoid3d_walk.txt", "humanoid3d_run.txt")]
     whole = tmp_path / "whole"
@@ -393,8 +393,9 @@ def test_training_killed_at_random_moments_resumes_exactly(tmp_path):
 
 
 def test_progress_line_cut_short_by_a_kill_does_not_stop_a_resume(tmp_path):
-    from controller.library import builtin_motion_files
-    from controller.ppo import TrainConfig, Trainer
+    from controller.motion.library import builtin_motion_files
+    from controller.train.config import TrainConfig
+    from controller.train.ppo import Trainer
     walk = [str(p) for p in builtin_motion_files() if p.name == "humanoid3d_walk.txt"]
     config = TrainConfig(out=str(tmp_path), motions=walk, mirrored=False, n_workers=1,
                          envs_per_worker=2, steps_per_env=16, stages="foot:1e6", hidden=[16],
@@ -413,7 +414,7 @@ def test_worker_killed_mid_search_is_retried_and_the_search_ends_as_usual(
         tiny_controller, walk, reference, tmp_path):
     import os
     import signal
-    from evo_design.cma_search import cma_search
+    from evo_design.search.cma import cma_search
     from evo_design.evaluator import ResultStore
     whole, pairs = reference
     killed = []

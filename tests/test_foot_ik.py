@@ -1,15 +1,15 @@
-"""Leg IK that plants a standing foot where lowering the clip cannot (``controller.foot_ik``)."""
+"""Leg IK that plants a standing foot where lowering the clip cannot (``controller.motion.foot_ik``)."""
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from bodies import JOINTS
-from controller.clip import Clip
-from controller.foot_ik import lower_foot
-from controller.importers import import_clip
-from controller.kinematics import global_matrices, joint_positions
-from controller.motion_checks import check_clip
-from controller.retarget import default_body
+from controller.motion.clip import Clip
+from controller.motion.foot_ik import lower_foot
+from controller.motion.importing import import_clip
+from controller.motion.kinematics import global_matrices, joint_positions
+from controller.motion.clip_checks import check_clip
+from controller.motion.retarget import default_body
 from shared_data import SHARED_MOTIONS, requires_shared
 
 HIP, KNEE, ANKLE = (JOINTS.index(f"L_{j}") for j in ("Hip", "Knee", "Ankle"))

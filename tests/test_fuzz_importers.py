@@ -25,9 +25,9 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from bodies import Design, DesignError, read_designs_csv, write_designs_csv
-from controller.clip import CONTROL_FPS, Clip
-from controller.importers import ImportOptions, import_clip
-from controller.source import MotionFormatError, NotMotionFile
+from controller.motion.clip import CONTROL_FPS, Clip
+from controller.motion.importing import ImportOptions, import_clip
+from controller.motion.source import MotionFormatError, NotMotionFile
 from shared_data import SHARED_MOTIONS, requires_shared
 
 pytestmark = pytest.mark.filterwarnings(        # overflowing numbers are the point here
@@ -134,13 +134,13 @@ def check_clip_or_error(path: Path, options: ImportOptions = ImportOptions(), *,
 @pytest.fixture(scope="module", autouse=True)
 def _warm():
     """The base body (built once per process, ~3 s) before the first timed example."""
-    from controller.retarget import default_body
+    from controller.motion.retarget import default_body
     default_body()
 
 
 # ---- DeepMimic --------------------------------------------------------------------------------
 def _deepmimic_sources() -> list[Path]:
-    from controller.library import builtin_motion_files
+    from controller.motion.library import builtin_motion_files
     files = [p for p in builtin_motion_files() if p.name in ("humanoid3d_walk.txt", "humanoid3d_run.txt")]
     sideflip = SHARED_MOTIONS / "deepmimic" / "data" / "motions" / "humanoid3d_sideflip.txt"
     return files + ([sideflip] if sideflip.is_file() else [])   # non-unit quaternions
@@ -191,7 +191,7 @@ def test_deepmimic_importer_under_fuzzing(tmp_path, data):
 
 def test_deepmimic_known_bad_values_fail_cleanly(tmp_path):
     """Values the fuzzer found (each once a stray exception) and a one-frame clip."""
-    from controller.library import builtin_motion_files
+    from controller.motion.library import builtin_motion_files
     src = next(p for p in builtin_motion_files() if p.name == "humanoid3d_walk.txt")
     doc = json.loads(src.read_text())
     path = tmp_path / "humanoid3d_walk.txt"
@@ -298,7 +298,7 @@ def test_asf_amc_importer_under_fuzzing(tmp_path, data):
 
 # ---- AMASS .npz and our own clip files ------------------------------------------------------
 def _walk_clip() -> Clip:
-    from controller.library import MotionLibrary
+    from controller.motion.library import MotionLibrary
     lib, _ = MotionLibrary.load(None)
     return lib["humanoid3d_walk"]
 

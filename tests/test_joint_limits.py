@@ -1,14 +1,14 @@
-"""Projection of clips onto the skeleton's joint limits (``controller.joint_limits``)."""
+"""Projection of clips onto the skeleton's joint limits (``controller.motion.joint_limits``)."""
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from bodies import JOINTS
-from controller.clip import Clip
-from controller.importers import ImportOptions, import_clip
-from controller.joint_limits import clamp_circular, joint_bounds, project_rotations, project_to_limits
-from controller.kinematics import global_matrices, hinge_angles, limit_violations
-from controller.retarget import default_body
+from controller.motion.clip import Clip
+from controller.motion.importing import ImportOptions, import_clip
+from controller.motion.joint_limits import clamp_circular, joint_bounds, project_rotations, project_to_limits
+from controller.motion.kinematics import global_matrices, hinge_angles, limit_violations
+from controller.motion.retarget import default_body
 from shared_data import SHARED_MOTIONS, requires_shared
 
 KNEE, ANKLE = JOINTS.index("L_Knee"), JOINTS.index("L_Ankle")
@@ -117,8 +117,8 @@ def test_hdm05_squat_with_a_knee_past_200_degrees_imports_inside_the_limits():
 def test_imported_arm_motion_has_no_hinge_jump_past_90_degrees(name):
     """The DeepMimic dance_b and crawl raise the arms past the shoulder's range: chosen frame
     by frame, their hinges jumped 11 and 4 times by up to 179 deg between frames (30 Hz)."""
-    from controller.library import builtin_motion_files
-    from controller.vecmath import wrap_angle
+    from controller.motion.library import builtin_motion_files
+    from controller.motion.vecmath import wrap_angle
     path = next(p for p in builtin_motion_files() if p.stem == name)
     clip = import_clip(path)
     steps = {h: np.rad2deg(np.abs(wrap_angle(np.diff(a)))).max() for h, a in hinge_angles(clip).items()}
@@ -127,7 +127,7 @@ def test_imported_arm_motion_has_no_hinge_jump_past_90_degrees(name):
 
 
 def test_the_fits_hinge_matrices_equal_scipys_euler_rotations():
-    from controller.joint_limits import _hinge_matrices
+    from controller.motion.joint_limits import _hinge_matrices
     angles = np.random.default_rng(5).uniform(-np.pi, np.pi, (20, 3))
     for order in ("xyz", "xzy", "yzx", "zyx"):
         for a in angles:

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from controller.metrics import (accel_error, imitation_metrics, mean_joint_distance, mpjpe,
+from controller.sim.metrics import (accel_error, imitation_metrics, mean_joint_distance, mpjpe,
                                 mpjpe_g, succeeded, success_rate)
 
 

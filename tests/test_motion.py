@@ -9,14 +9,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from bodies import JOINTS, Design, build_humanoid
-from controller.amass import read_amass, write_amass
-from controller.clip import Clip, mirror, resample
-from controller.importers import ImportOptions, import_clip
-from controller.kinematics import clip_qpos, fit_to_body, hinge_angles, joint_positions, leg_length
-from controller.library import ClipCache, MotionLibrary, assign_splits, builtin_motion_files, import_paths
-from controller.motion_checks import check_clip
-from controller.retarget import default_body, retarget
-from controller.source import MotionFormatError
+from controller.motion.formats.amass import read_amass, write_amass
+from controller.motion.clip import Clip, mirror, resample
+from controller.motion.importing import ImportOptions, import_clip
+from controller.motion.kinematics import clip_qpos, fit_to_body, hinge_angles, joint_positions, leg_length
+from controller.motion.library import ClipCache, MotionLibrary, assign_splits, builtin_motion_files, import_paths
+from controller.motion.clip_checks import check_clip
+from controller.motion.retarget import default_body, retarget
+from controller.motion.source import MotionFormatError
 from shared_data import SHARED_MOTIONS, requires_shared
 
 BUILTIN = {p.stem: p for p in builtin_motion_files()}
@@ -200,7 +200,7 @@ def test_library_categories_and_lookup():
 
 @requires_shared
 def test_deepmimic_quaternions_are_normalised_on_load():
-    from controller.deepmimic import read_deepmimic
+    from controller.motion.formats.deepmimic import read_deepmimic
     motion = read_deepmimic(SHARED_MOTIONS / "deepmimic" / "data" / "motions" / "humanoid3d_sideflip.txt")
     norms = np.linalg.norm(motion.global_rotations, axis=-1)
     np.testing.assert_allclose(norms, 1.0, atol=1e-9)
@@ -231,7 +231,7 @@ def test_real_clips_from_three_formats_pass_the_quality_checks():
 
 @requires_shared
 def test_a_hop_leaves_the_ground_and_comes_back():
-    from controller.contacts import foot_heights
+    from controller.motion.contacts import foot_heights
     clip = import_clip(SHARED_MOTIONS / "hdm05" / "amc" / "HDM_bd_hopBothLegs1hops_001_120.amc")
     feet = foot_heights(clip, default_body())
     low = np.minimum(feet["L"], feet["R"])

@@ -61,7 +61,7 @@ def test_a_pair_that_could_not_run_scores_zero_everywhere():
 def test_an_unknown_objective_is_refused_by_name():
     with pytest.raises(ValueError, match="objective must be one of.*'close'.*got 'mpjpe'"):
         _pair(success=True, episode_return=1.0).objective("mpjpe")
-    from evo_design.cma_search import CmaConfig
+    from evo_design.search.cma import CmaConfig
     with pytest.raises(ValueError, match="objective must be one of"):
         CmaConfig(objective="mpjpe")
 
@@ -69,7 +69,7 @@ def test_an_unknown_objective_is_refused_by_name():
 def test_a_design_scores_its_targets_objective_plus_the_weighted_keep_clips():
     """CMA-ES's and PPO's score of one design (``cma_search._score``) with ``close``."""
     import numpy as np
-    from evo_design.cma_search import _score
+    from evo_design.search.cma import _score
     target = _pair(success=True, episode_return=50.0, mpjpe_judged=0.0)
     keep = _pair(success=False, episode_return=20.0)
     e = _score(3, 1, 500, np.zeros(2), [target, keep], "close", n_target=1, keep_weight=0.5)

@@ -9,15 +9,17 @@ import numpy as np
 import pytest
 import torch
 
-from controller.checkpoint import CheckpointError, Controller, export_controller
-from controller.design_sampler import DesignDistribution
-from controller.env import BASE_ACTION_DIM, EnvConfig, action_dim
-from controller.evaluate import evaluate_clip, summarize
-from controller.features import OBS_DIM
-from controller.library import MotionLibrary, builtin_motion_files
-from controller.policy import ActorCritic, NetConfig, ObsNormalizer
-from controller.ppo import HardNegatives, TrainConfig, Trainer, parse_stages, swap_rfc_head
-from controller.sampler import (CollectTask, LibrarySpec, close_clients, collect,
+from controller.checkpoint import CheckpointError, Controller
+from controller.train.export import export_controller
+from controller.train.design_distribution import DesignDistribution
+from controller.sim.env import BASE_ACTION_DIM, EnvConfig, action_dim
+from controller.rollouts import evaluate_clip, summarize
+from controller.sim.features import OBS_DIM
+from controller.motion.library import MotionLibrary, builtin_motion_files
+from controller.policy import ActorCritic, NetConfig, ObsNormalizer, swap_rfc_head
+from controller.train.config import TrainConfig, parse_stages
+from controller.train.ppo import HardNegatives, Trainer
+from controller.train.experience import (CollectTask, LibrarySpec, close_clients, collect,
                                 collect_parallel, gae)
 
 WALK = [str(p) for p in builtin_motion_files() if p.name == "humanoid3d_walk.txt"]

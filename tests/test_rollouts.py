@@ -1,4 +1,4 @@
-"""Lockstep rollouts (``controller.evaluate.rollouts``: one policy call and one batched step
+"""Lockstep rollouts (``controller.rollouts.rollouts``: one policy call and one batched step
 per frame for several clips) against the one-by-one reference, and a bad clip failing in
 its place while the others play."""
 from __future__ import annotations
@@ -8,9 +8,9 @@ import pytest
 
 from bodies import Design
 from controller.checkpoint import Controller
-from controller.clip import Clip
-from controller.evaluate import evaluate_clips, rollout_reference, rollouts
-from controller.library import MotionLibrary, builtin_motion_files
+from controller.motion.clip import Clip
+from controller.rollouts import evaluate_clips, rollout_reference, rollouts
+from controller.motion.library import MotionLibrary, builtin_motion_files
 
 CLIPS = ("humanoid3d_walk", "humanoid3d_run", "humanoid3d_roll", "humanoid3d_jump")
 
@@ -56,7 +56,7 @@ def test_a_pair_scores_the_same_alone_and_in_a_batch(clips):
     """``Controller.act`` and ``vec_env.step_all`` give each row what it gets alone, so a
     design-clip pair's result is bitwise the same whatever the evaluator batched it with
     (the number of workers and a resume change the batches, not the numbers)."""
-    from controller.features import OBS_DIM
+    from controller.sim.features import OBS_DIM
     from evo_design.evaluator import evaluate_pairs
     ctrl = Controller.load()
     x = np.random.default_rng(0).normal(size=(20, OBS_DIM))

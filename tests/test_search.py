@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from bodies import BodyBuildError, Design
-from controller.env import base_height
+from controller.sim.env import base_height
 import fault_hooks
 from cli_runner import run
 
@@ -17,7 +17,7 @@ WALK_STEPS = 37          # the built-in walk: 38 frames
 
 @pytest.fixture(scope="module")
 def clips():
-    from controller.library import MotionLibrary
+    from controller.motion.library import MotionLibrary
     lib, _ = MotionLibrary.load(None)
     return [lib["humanoid3d_walk"], lib["humanoid3d_run"]]
 
@@ -36,7 +36,7 @@ def _numbers(r):
 
 def test_evaluator_scores_a_known_design_as_the_controller_evaluation_does(tiny_controller, clips):
     from controller.checkpoint import Controller
-    from controller.evaluate import evaluate_clip
+    from controller.rollouts import evaluate_clip
     design = Design({"gear.all": 1.5, "height": 1.1})
     with _evaluator(tiny_controller) as ev:
         grid = ev.evaluate([design, Design.default()], clips)
@@ -63,7 +63,7 @@ def test_evaluator_scores_a_known_design_as_the_controller_evaluation_does(tiny_
 
 def test_broken_and_diverging_designs_fail_with_a_reason_and_the_batch_goes_on(
         tiny_controller, clips, monkeypatch):
-    from controller import env
+    from controller.sim import env
     real_build, real_body = env.build_humanoid, env._Body.__init__
 
     def build(design):                     # a design MuJoCo refuses
@@ -130,7 +130,7 @@ def test_dask_cluster_gives_the_loky_results(tiny_controller, clips):
 
 
 def _search(ckpt, clips, out, *, budget, resume=False, kill_after=None):
-    from evo_design.cma_search import CmaConfig, cma_search
+    from evo_design.search.cma import CmaConfig, cma_search
     from evo_design.evaluator import ResultStore
     _seen, on_result = fault_hooks.kill_after(kill_after)
     ev = _evaluator(ckpt, store=ResultStore(out / "pairs.jsonl"))
@@ -180,7 +180,7 @@ def test_cma_resume_after_a_kill_repeats_no_evaluation_and_ends_where_a_whole_ru
 
     # the controller is checked by content: a copy elsewhere resumes, another controller does not
     import shutil
-    from evo_design.cma_search import SearchStateError
+    from evo_design.search.cma import SearchStateError
     copy = shutil.copy(tiny_controller, tmp_path / "moved.pt")
     moved, ev = _search(copy, target, tmp_path / "cut", budget=budget + 8 * WALK_STEPS, resume=True)
     assert ev.evaluations == 4 and moved.generations == 5
@@ -195,7 +195,7 @@ def test_cma_resume_after_a_kill_repeats_no_evaluation_and_ends_where_a_whole_ru
 def test_cma_search_refuses_a_controller_rewritten_while_it_ran(tiny_controller, clips, tmp_path):
     import shutil
     from controller.checkpoint import Controller
-    from evo_design.cma_search import CmaConfig, cma_search
+    from evo_design.search.cma import CmaConfig, cma_search
     judge = shutil.copy(tiny_controller, tmp_path / "judge.pt")
 
     def rewrite(history):          # another file at the same path after the first generation
@@ -290,7 +290,7 @@ def test_categories_command(tiny_controller):
 def test_keep_clips_add_their_weighted_return_and_their_steps(tiny_controller, clips, tmp_path):
     """keep_weight x the return on the keep clips joins the objective; every design costs the
     keep clips' steps too; target metrics stay the targets'; a resume must keep the same clips."""
-    from evo_design.cma_search import CmaConfig, SearchStateError, cma_search, search_clips
+    from evo_design.search.cma import CmaConfig, SearchStateError, cma_search, search_clips
     from evo_design.evaluator import summarize_pairs
     walk, keep = clips[:1], clips[1:]
     per_design = sum(c.n_frames - 1 for c in walk + keep)
@@ -317,7 +317,7 @@ def test_keep_clips_add_their_weighted_return_and_their_steps(tiny_controller, c
 
 def test_keep_clips_are_the_shortest_of_each_training_category():
     import argparse
-    from controller.library import MotionLibrary, builtin_motion_files
+    from controller.motion.library import MotionLibrary, builtin_motion_files
     from evo_design.cli import _keep_clips
     paths = [str(p) for p in builtin_motion_files()]
     lib, _ = MotionLibrary.load(paths)

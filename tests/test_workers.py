@@ -14,7 +14,7 @@ _HELD: list = []
 
 def _grow(keep: bool) -> int:
     """Hold 400 MB more than at the worker's first task, then report the worker's pid."""
-    from controller.sampler import keep_loky_worker
+    from controller.train.experience import keep_loky_worker
     if keep:
         keep_loky_worker()
     _HELD.append(np.ones(50_000_000))          # 400 MB, touched

@@ -1,0 +1,274 @@
+"""The motion library: clips from folders, file lists or index files, with categories, a
+deterministic train/test split, mirrored copies and a cache of imported clips.
+
+A folder import reports each broken file and goes on with the rest; files that are not motion
+(READMEs, licences, ASF skeletons, CSV indexes, the DeepMimic character file) are skipped.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+import tempfile
+from collections import Counter
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from bodies.errors import InputError
+from controller.motion.clip import Clip, mirror
+from controller.motion.importing import IMPORTER_VERSION, ImportOptions, import_clip, not_motion_reason
+from controller.motion.retarget import RETARGET_VERSION, default_body
+from controller.motion.source import MotionFormatError, NotMotionFile
+
+TEST_FRACTION = 0.1
+INDEX_SUFFIXES = (".list", ".index")
+DEFAULT_CACHE = Path.home() / ".cache" / "evo-design" / "clips"
+
+
+class ClipNotFound(InputError, KeyError):
+    """A clip name or category the library does not hold (a ``KeyError`` too, as a lookup)."""
+
+    def __str__(self) -> str:            # the message, not KeyError's repr of it
+        return str(self.args[0]) if self.args else ""
+
+
+def builtin_motion_files() -> list[Path]:
+    """The DeepMimic clips that the ``pybullet`` wheel ships (15 files)."""
+    import pybullet_data
+
+    return sorted((Path(pybullet_data.getDataPath()) / "data" / "motions").glob("humanoid3d_*.txt"))
+
+
+def default_motion_paths() -> list[str]:
+    """The library the project trains and evaluates on: ``../shared/motions`` beside the
+    checkout when it is there (its DeepMimic folder holds the built-in clips too, same names),
+    else the built-in clips."""
+    shared = Path(__file__).resolve().parents[3] / "shared" / "motions"
+    return [str(shared)] if shared.is_dir() else [str(p) for p in builtin_motion_files()]
+
+
+def base_name(name: str) -> str:
+    return name[: -len("_mirror")] if name.endswith("_mirror") else name
+
+
+def _hash(text: str) -> str:
+    return hashlib.sha1(text.encode()).hexdigest()
+
+
+def assign_splits(clips: Sequence[Clip], *, test_fraction: float = TEST_FRACTION) -> dict[str, str]:
+    """name -> "train" | "test": per category, round(fraction x n) originals go to test, chosen
+    by a hash of their names (deterministic, independent of order); a mirrored copy follows
+    its original."""
+    by_cat: dict[str, set[str]] = {}
+    for c in clips:
+        by_cat.setdefault(c.category, set()).add(base_name(c.name))
+    test: set[str] = set()
+    for names in by_cat.values():
+        ranked = sorted(names, key=lambda n: (_hash(n), n))
+        test.update(ranked[: int(np.floor(test_fraction * len(ranked) + 0.5))])
+    return {c.name: "test" if base_name(c.name) in test else "train" for c in clips}
+
+
+def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
+    """Files from folders (recursively, sorted), plain files, and index files (one path per
+    line, relative to the index, ``#`` comments)."""
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            out += sorted(f for f in p.rglob("*") if f.is_file())
+        elif p.suffix.lower() in INDEX_SUFFIXES and p.is_file():
+            for line in p.read_text().splitlines():
+                line = line.split("#", 1)[0].strip()
+                if line:
+                    q = Path(line)
+                    out += expand_paths([q if q.is_absolute() else p.parent / q])
+        else:
+            out.append(p)
+    return out
+
+
+def _code_signature() -> str:
+    """A hash of the motion sub-package's code (every module under ``controller/motion``,
+    found by walking it, with its path), so an edit anywhere in the import pipeline re-imports
+    even where nobody bumped ``IMPORTER_VERSION``."""
+    h = hashlib.sha1()
+    here = Path(__file__).resolve().parent
+    for path in sorted(here.rglob("*.py")):
+        h.update(path.relative_to(here).as_posix().encode() + b"\0")
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+_IMPORTER_CODE_SIG = _code_signature()
+
+
+class ClipCache:
+    """Imported clips as ``.npz``, keyed by the source bytes (and its ASF), the importer and
+    retargeter versions, the options, the base body and its hinge orders and limits, so any
+    change re-imports."""
+
+    def __init__(self, root: str | Path | None = DEFAULT_CACHE) -> None:
+        self.root = Path(root) if root else None
+        self._body_sig: str | None = None
+
+    def _key(self, path: Path, options: ImportOptions) -> str:
+        if self._body_sig is None:
+            from bodies.skeleton import HINGE_ORDER, JOINT_LIMITS_DEG
+            h = hashlib.sha1(np.round(default_body().geometry.joints, 9).tobytes())
+            # the retargeter reads the hinge orders and limits (the twists it picks)
+            h.update(repr(sorted(HINGE_ORDER.items())).encode())
+            h.update(repr(sorted(JOINT_LIMITS_DEG.items())).encode())
+            self._body_sig = h.hexdigest()
+        h = hashlib.sha1()
+        h.update(path.read_bytes())
+        if path.suffix.lower() == ".amc":
+            from controller.motion.formats.asf_amc import find_asf
+            try:
+                asf, _ = find_asf(path, options.asf)
+                h.update(Path(asf).read_bytes())
+            except (MotionFormatError, OSError):
+                pass
+        h.update(_IMPORTER_CODE_SIG.encode())
+        h.update(f"{IMPORTER_VERSION}/{RETARGET_VERSION}/{options.fps}/{options.project_limits}/"
+                 f"{self._body_sig}".encode())
+        return h.hexdigest()[:16]
+
+    def load(self, path: Path, options: ImportOptions) -> Clip:
+        if self.root is None:
+            return import_clip(path, options=options)
+        entry = self.root / f"{path.stem}-{self._key(path, options)}.npz"
+        if entry.is_file():
+            try:
+                # the key is the content: an identical file elsewhere shares the entry
+                return replace(Clip.load(entry), source=str(path))
+            except (OSError, ValueError, KeyError):
+                entry.unlink(missing_ok=True)
+        clip = import_clip(path, options=options)
+        self.root.mkdir(parents=True, exist_ok=True)
+        # a name of its own per writer: processes importing the same file at once (training
+        # workers, a search) each rename a whole file into place, the last one winning
+        fd, tmp = tempfile.mkstemp(dir=self.root, prefix=f".{path.stem}-", suffix=".npz")
+        os.close(fd)
+        try:
+            clip.save(tmp)
+            os.replace(tmp, entry)
+        finally:
+            Path(tmp).unlink(missing_ok=True)
+        return clip
+
+
+@dataclass
+class ImportReport:
+    clips: list[Clip] = field(default_factory=list)
+    failed: list[tuple[str, str]] = field(default_factory=list)   # (file, error message)
+    skipped: list[tuple[str, str]] = field(default_factory=list)  # (file, reason)
+
+    def summary(self) -> dict:
+        return {"imported": len(self.clips), "failed": len(self.failed), "skipped": len(self.skipped),
+                "categories": dict(sorted(Counter(c.category for c in self.clips).items()))}
+
+
+def _load_one(path: Path, options: ImportOptions, cache_root: str | None):
+    try:
+        return "ok", ClipCache(cache_root).load(path, options)
+    except NotMotionFile as err:
+        return "skipped", str(err)
+    except MotionFormatError as err:
+        return "failed", str(err)
+    except Exception as err:  # noqa: BLE001 - an importer bug on one odd file must not stop
+        # the import of a whole folder (or a training run's library): that file fails
+        return "failed", f"{path}: cannot import ({type(err).__name__}: {str(err)[:200]})"
+
+
+def import_paths(paths: Iterable[str | Path], *, options: ImportOptions = ImportOptions(),
+                 cache: str | Path | None = DEFAULT_CACHE, jobs: int = 1,
+                 progress: bool = False) -> ImportReport:
+    """Import every motion file under ``paths``; broken files are reported, not raised."""
+    files = expand_paths(paths)
+    report = ImportReport()
+    todo = []
+    for f in files:
+        if not f.exists():
+            report.failed.append((str(f), f"{f}: no such file or folder"))
+            continue
+        reason = not_motion_reason(f)
+        if reason:
+            report.skipped.append((str(f), reason))
+        else:
+            todo.append(f)
+    cache_root = str(cache) if cache else None
+    if jobs > 1 and len(todo) > 8:
+        from joblib import Parallel, delayed
+
+        results = Parallel(n_jobs=jobs, backend="loky")(
+            delayed(_load_one)(f, options, cache_root) for f in todo)
+    else:
+        results = []
+        for k, f in enumerate(todo):
+            results.append(_load_one(f, options, cache_root))
+            if progress:
+                print(f"\r{k + 1}/{len(todo)} {f.name[:50]:50s}", end="", file=sys.stderr, flush=True)
+        if progress and todo:
+            print(file=sys.stderr)
+    for f, (status, value) in zip(todo, results):
+        if status == "ok":
+            report.clips.append(value)
+        elif status == "skipped":
+            report.skipped.append((str(f), value))
+        else:
+            report.failed.append((str(f), value))
+    return report
+
+
+class MotionLibrary:
+    """Clips by name, with categories and the train/test split."""
+
+    def __init__(self, clips: Iterable[Clip], *, mirrored: bool = False) -> None:
+        clips = list(clips)
+        if mirrored:
+            clips += [mirror(c) for c in clips if not c.mirrored]
+        self.clips: dict[str, Clip] = {}
+        for c in clips:
+            if c.name in self.clips:
+                raise ValueError(f"two clips are named {c.name!r} ({self.clips[c.name].source} and {c.source})")
+            self.clips[c.name] = c
+        self.split = assign_splits(list(self.clips.values()))
+
+    @classmethod
+    def load(cls, paths: Iterable[str | Path] | None = None, *, mirrored: bool = False,
+             options: ImportOptions = ImportOptions(), cache: str | Path | None = DEFAULT_CACHE,
+             jobs: int = 1) -> tuple["MotionLibrary", ImportReport]:
+        """From folders, files or index files (default: the built-in DeepMimic clips)."""
+        report = import_paths(builtin_motion_files() if paths is None else paths, options=options,
+                              cache=cache, jobs=jobs)
+        return cls(report.clips, mirrored=mirrored), report
+
+    def __len__(self) -> int:
+        return len(self.clips)
+
+    def __getitem__(self, name: str) -> Clip:
+        try:
+            return self.clips[name]
+        except KeyError:
+            raise ClipNotFound(f"no clip named {name!r}; the library has {sorted(self.clips)[:10]}"
+                           f"{' ...' if len(self.clips) > 10 else ''}") from None
+
+    def categories(self) -> dict[str, list[str]]:
+        out: dict[str, list[str]] = {}
+        for c in self.clips.values():
+            out.setdefault(c.category, []).append(c.name)
+        return {k: sorted(v) for k, v in sorted(out.items())}
+
+    def category(self, name: str) -> list[Clip]:
+        cats = self.categories()
+        if name not in cats:
+            raise ClipNotFound(f"no clips in category {name!r}; categories: {sorted(cats)}")
+        return [self.clips[n] for n in cats[name]]
+
+    def names(self, split: str | None = None) -> list[str]:
+        if split not in (None, "train", "test"):
+            raise ValueError(f"split must be 'train' or 'test', got {split!r}")
+        return sorted(n for n in self.clips if split is None or self.split[n] == split)

@@ -1,0 +1,437 @@
+"""Residual force control (RFC): external forces the policy may add to help the body, by mode.
+
+- ``none``: no residual forces.
+- ``root``: one wrench on the pelvis (force and torque, 6 numbers, heading frame).
+- ``foot`` (the paper's): 5 forces on each foot geom (L/R ankle and toe), each = a contact
+  point in the geom's frame (3, scaled to the geom's bounding box), a direction in the geom's
+  frame (3, normalised) and a magnitude (1, body weights, negative = 0); applied only while
+  that geom touches the ground, which is checked at every physics substep (``gate="contact"``,
+  the paper's and the default; ``gate="near"`` is UHC's code instead: a foot segment whose body
+  origin is within ``NEAR_FOOT_M`` of the floor, touching or not — an experiment, see
+  docs/results.md).
+- ``footroot``: the foot forces (first 140 numbers) plus the root wrench (last 6), each of
+  the latter's numbers clipped to +-``root_cap`` body weights: a training curriculum from
+  RFC-Root to RFC-Foot (the cap anneals to 0 while the policy learns to do without;
+  ``controller.train.ppo`` stages). A clip, not a scale, so the wrenches the policy already uses keep
+  their meaning until the cap reaches them (RFC-Root's policy pushes ~0.03-0.07 body weights,
+  99% of the time below 0.3). Its foot numbers are laid out as RFC-Foot's, so the head
+  truncates to RFC-Foot's.
+- ``relay``: RFC-Root's 6 numbers (a wrench on the pelvis, heading frame, body weights;
+  torque x 1 m), relayed through the feet so that the only external forces are on foot
+  geoms that touch the ground, as in RFC-Foot: each substep the wrench is split evenly
+  over the feet on the floor (within a foot through its ankle geom when that touches, else
+  its toe: ``relay_shares``), moved to their bodies (same force, the torque plus the lever
+  between the pelvis's COM and the geom body's), and the motors of the chain from each of
+  those bodies up to the pelvis get the torques ``-J^T w`` that pass it on (``J`` the geom
+  body's COM Jacobian over the chain's joints, ``w`` its share). External wrench at the foot
+  plus those torques is, as generalised forces, the pelvis wrench exactly, so with a foot on
+  the ground the body moves as under RFC-Root while the torques stay within the motors'
+  limits (they go through the servos' clamp); with no foot on the ground there is no
+  residual force at all. The residual term penalises the 6 numbers, as RFC-Root's.
+- ``contact`` (an experiment, session 8): ``relay`` through every segment that touches the
+  floor, not only the feet (hands in a cartwheel, knees in a crawl, the back lying down):
+  split evenly over the touching segments (a toe not when its ankle touches), found from
+  MuJoCo's contact list each substep; in the air nothing. External forces still act only
+  where the body touches the ground, but no longer only at the feet (RFC-Foot's rule).
+- ``all``: a wrench on every one of the 24 bodies (the paper's oracle, RFC-All), each scaled
+  by its segment's weight (``ALL_FORCE_SCALE`` times m_i*g, torque arm ``ALL_TORQUE_ARM_M``):
+  a hand must not get the pelvis's force.
+
+Root and foot magnitudes are in units of the body's weight M*g (root torque: M*g times one
+metre), so one action means the same help on a light body and a heavy one; the reward's
+residual term ``exp(-||e||^2)`` takes every magnitude in body weights.
+"""
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from bodies.skeleton import FOOT_CONTACT_GEOMS, JOINTS
+from controller.motion.vecmath import cross
+
+RFC_MODES = ("none", "root", "foot", "all", "footroot", "relay", "contact")
+FOOT_MODES = ("foot", "footroot")
+"""Modes with the 140 foot-force numbers (batched in ``controller.sim.vec_env``)."""
+GATED_MODES = FOOT_MODES + ("relay", "contact")
+"""Modes whose forces are gated by each substep's foot contacts."""
+FOOT_GATES = ("contact", "near")
+NEAR_FOOT_M = 0.12
+"""``gate="near"``: foot forces act while the segment's body origin is this low (m; UHC's
+``foot_pos <= 0.12`` in ``rfc_explicit``)."""
+FOOT_GEOMS = FOOT_CONTACT_GEOMS
+FORCES_PER_GEOM = 5
+FOOT_FORCE_DIM = 7
+ALL_FORCE_SCALE = 3.0
+ALL_TORQUE_ARM_M = 0.3
+
+
+FOOT_DIM = len(FOOT_GEOMS) * FORCES_PER_GEOM * FOOT_FORCE_DIM
+
+
+def rfc_blocks(mode: str) -> list[tuple[str, int]]:
+    """The RFC part of a mode's action, in order, as named blocks of numbers: a head can carry
+    a block over between modes that share it (``controller.train.ppo.swap_rfc_head``)."""
+    check_mode(mode)
+    return {"none": [], "root": [("root", 6)], "relay": [("root", 6)], "contact": [("root", 6)],
+            "foot": [("foot", FOOT_DIM)],
+            "all": [("all", 6 * len(JOINTS))],
+            "footroot": [("foot", FOOT_DIM), ("root", 6)]}[mode]
+
+
+def rfc_action_dim(mode: str) -> int:
+    """Action numbers the RFC mode adds."""
+    return sum(n for _, n in rfc_blocks(mode))
+
+
+def check_mode(mode: str) -> None:
+    if mode not in RFC_MODES:
+        raise ValueError(f"rfc mode must be one of {RFC_MODES}, got {mode!r}")
+
+
+def foot_wrenches(rfcs: "list[ResidualForces]", actions: np.ndarray,
+                  datas: list[mujoco.MjData]) -> tuple[np.ndarray, np.ndarray]:
+    """The foot-mode forces of several environments at once (numpy's per-call cost, not
+    the arithmetic, dominates on 140 numbers): ``actions`` (E, 140) in [-1, 1] -> per body
+    the (E, 4, 6) world wrench on each foot geom's body at its COM and the (E, 20) force
+    magnitudes (body weights). Each force's point, direction and magnitude are as in the
+    module docstring; points and directions are placed with the geoms' current poses (a foot
+    in contact hardly moves within one 1/30 s step)."""
+    E = len(rfcs)
+    f = np.asarray(actions, dtype=np.float64).reshape(E, len(FOOT_GEOMS), FORCES_PER_GEOM, FOOT_FORCE_DIM)
+    magnitude = np.maximum(f[..., 6], 0.0)
+    wrench = np.zeros((E, len(FOOT_GEOMS), 6))
+    if not magnitude.any():
+        return wrench, magnitude.reshape(E, -1)
+    if E == 1:              # one environment (ImitationEnv.step): no stacking of lists
+        r, dt = rfcs[0], datas[0]
+        center, half = r.aabb_center[None, :, None], r.aabb_half[None, :, None]
+        weight = r.weight_n
+        R = dt.geom_xmat[r.foot_geoms].reshape(1, -1, 3, 3)
+        offset = (dt.geom_xpos[r.foot_geoms] - dt.xipos[r.foot_bodies])[None]
+    else:
+        center = np.stack([r.aabb_center for r in rfcs])[:, :, None]
+        half = np.stack([r.aabb_half for r in rfcs])[:, :, None]
+        weight = np.array([r.weight_n for r in rfcs])[:, None, None]
+        R = np.stack([dt.geom_xmat[r.foot_geoms] for r, dt in zip(rfcs, datas)]).reshape(E, -1, 3, 3)
+        offset = np.stack([dt.geom_xpos[r.foot_geoms] - dt.xipos[r.foot_bodies]
+                           for r, dt in zip(rfcs, datas)])
+    point = center + f[..., :3] * half                  # geom frames, a in [-1, 1] of the box
+    d = f[..., 3:6]
+    scale = magnitude * weight / np.sqrt(np.maximum((d * d).sum(axis=-1), 1e-12))
+    force = d * scale[..., None]                        # (E, 4, 5, 3) N, geom frames
+    # sum in each geom's frame, then rotate once: R p x R f = R (p x f)
+    local = np.empty((E, len(FOOT_GEOMS), 3, 2))
+    local[..., 0] = force.sum(axis=2)
+    local[..., 1] = cross(point, force).sum(axis=2)
+    world = R @ local
+    wrench[..., :3] = world[..., 0]
+    wrench[..., 3:] = world[..., 1] + cross(offset, world[..., 0])
+    return wrench, magnitude.reshape(E, -1)
+
+
+def relay_shares(touching: tuple[bool, ...]) -> np.ndarray:
+    """``relay``: the part of the wrench each foot geom (FOOT_GEOMS order: L ankle, L toe, R
+    ankle, R toe) passes on, given which touch: even over the feet on the floor, and within a
+    foot through its ankle geom when that touches, so that the toe's motor (the weakest of the
+    leg, 60 N*m on the base body against the ankle's 200) carries it only when the toe alone
+    is down. Zeros when no foot touches."""
+    return _RELAY_SHARES[touching]
+
+
+def _relay_share_table() -> dict[tuple[bool, ...], np.ndarray]:
+    table = {}
+    for bits in range(16):
+        on = tuple(bool(bits >> k & 1) for k in range(4))
+        use = np.zeros(4)
+        for ankle, toe in ((0, 1), (2, 3)):
+            if on[ankle]:
+                use[ankle] = 1.0
+            elif on[toe]:
+                use[toe] = 1.0
+        table[on] = use / use.sum() if use.any() else use
+    return table
+
+
+_RELAY_SHARES = _relay_share_table()
+
+
+def relay_wrenches(rfcs: "list[ResidualForces]", actions: np.ndarray,
+                   datas: list[mujoco.MjData], headings: np.ndarray) -> None:
+    """``relay`` for several environments at once (numpy's per-call cost dominates on a few
+    dozen numbers): ``actions`` (E, 6) pelvis wrenches (heading frames ``headings`` (E, 3, 3),
+    body weights; torque x 1 m) become each environment's wrench on every foot geom's body
+    (world frame, at the body's COM: the force, and the torque plus the lever between the
+    pelvis's COM and that body's) and the motor torques ``-J^T w`` (N*m) that pass it up the
+    chain. The Jacobians come from each ``data``'s last dynamics pass (at most one 1/180 s
+    substep old, as the foot forces' placement); the step keeps them, as a foot in contact
+    hardly moves. Bodies share the skeleton, so one einsum serves them all."""
+    E = len(rfcs)
+    r0 = rfcs[0]
+    # one code path for any E, so that a body's numbers do not depend on the batch it is in
+    ft = (headings[:, None] @ actions[:, :6].reshape(E, 2, 3, 1))[..., 0]    # (E, 2, 3) world
+    ft *= np.array([r.weight_n for r in rfcs])[:, None, None]
+    lever = np.stack([d.xipos[r.body_ids[0]] - d.xipos[r.foot_bodies] for r, d in zip(rfcs, datas)])
+    w = np.empty((E, len(FOOT_GEOMS), 6))
+    w[..., :3] = ft[:, None, 0]
+    w[..., 3:] = ft[:, None, 1] + cross(lever, ft[:, None, 0])
+    jac = np.empty((E, len(FOOT_GEOMS), 6, r0.model.nv))
+    for e, (r, d) in enumerate(zip(rfcs, datas)):
+        m = r.model
+        for k, b in enumerate(r._foot_body_list):
+            mujoco.mj_jacBodyCom(m, d, jac[e, k, :3], jac[e, k, 3:], b)
+    # -J^T w on the chain's joints (J is zero off the chain)
+    tau = (w[:, :, None, :] @ jac)[:, :, 0, r0._act_dof]
+    np.negative(tau, out=tau)
+    for e, r in enumerate(rfcs):
+        r._relay_wrench[:] = w[e]
+        r._relay_torque[:] = tau[e]
+        r.magnitudes = actions[e, :6].copy()
+        r._last_touching = None
+
+
+class ResidualForces:
+    """Turns the RFC part of an action into ``xfrc_applied`` on one model's data."""
+
+    def __init__(self, model: mujoco.MjModel, mode: str, *, gate: str = "contact") -> None:
+        check_mode(mode)
+        if gate not in FOOT_GATES:
+            raise ValueError(f"foot force gate must be one of {FOOT_GATES}, got {gate!r}")
+        self.model, self.mode, self.gate = model, mode, gate
+        self.weight_n = float(model.body_mass.sum() * -model.opt.gravity[2])
+        self.body_ids = np.array([model.body(n).id for n in JOINTS])
+        self.floor = model.geom("floor").id
+        self.foot_geoms = np.array([model.geom(n).id for n in FOOT_GEOMS])
+        self.foot_bodies = model.geom_bodyid[self.foot_geoms]
+        aabb = model.geom_aabb[self.foot_geoms]          # (4, 6): center, half sizes, geom frame
+        self.aabb_center, self.aabb_half = aabb[:, :3], aabb[:, 3:]
+        self.dim = rfc_action_dim(mode)
+        self._slot_of = {int(g): k for k, g in enumerate(self.foot_geoms)}
+        self._sensor_adr = self._contact_sensors(model)
+        self._last_touching: tuple[bool, ...] | None = None
+        self._foot_wrench = np.zeros((len(self.foot_geoms), 6))
+        self._foot_magnitudes = np.zeros(0)
+        self._wrench = np.zeros((model.nbody, 6))
+        self._root_wrench = np.zeros((model.nbody, 6))    # footroot: the capped root wrench
+        self._background = np.zeros((model.nbody, 6))     # foot modes: base + root wrench
+        self.root_cap = 1.0
+        """``footroot`` only: the root wrench's limit (body weights; torque x 1 m), the curriculum's cap."""
+        self.base = np.zeros((model.nbody, 6))
+        """Wrenches (world frame, at each body's COM) added under the residual forces every
+        substep: the environment's training assist (``controller.sim.assist``); zero otherwise."""
+        if mode in ("relay", "contact"):
+            self._act_dof = model.jnt_dofadr[model.actuator_trnid[:, 0]]
+            self._gear = model.actuator_gear[:, 0]
+            self._ctrl_base = np.zeros(model.nu)      # this step's servo targets
+            self._pelvis_wrench = np.zeros(6)         # contact: world, at the pelvis's COM
+            self._jac1 = np.zeros((6, model.nv))
+            self._torque_to_ctrl = np.zeros(model.nu)
+            toe_of = {int(self.foot_bodies[1]): int(self.foot_bodies[0]),
+                      int(self.foot_bodies[3]): int(self.foot_bodies[2])}
+            self._ankle_of_toe = toe_of
+            self._relay_wrench = np.zeros((len(self.foot_geoms), 6))   # world, at the bodies' COMs
+            self._relay_torque = np.zeros((len(self.foot_geoms), model.nu))  # N*m per motor
+            self._relay_ctrl = np.zeros((len(self.foot_geoms), model.nu))  # ... their offsets (rad)
+        self._foot_body_list = self.foot_bodies.tolist()
+        self._gainprm = model.actuator_gainprm
+        self._bound: mujoco.MjData | None = None     # the data whose array views are kept
+        self._sensors = self._xfrc = self._ctrl = None
+        if mode == "all":
+            seg = model.body_mass[self.body_ids] / model.body_mass.sum()
+            self._scale = ALL_FORCE_SCALE * seg[:, None] * np.array([1.0, 1.0, 1.0] + [ALL_TORQUE_ARM_M] * 3)
+        else:
+            self._scale = np.ones((1, 6))
+        self.magnitudes = np.zeros(0)
+
+    def set_action(self, action: np.ndarray, data: mujoco.MjData, heading: np.ndarray) -> np.ndarray:
+        """Take the RFC part of an action (``dim`` numbers in [-1, 1], as the environment
+        clips them) for this control step; ``heading``
+        (3, 3) is the character's heading frame (root and all-body wrenches are given in it).
+        Foot forces are placed in the world from the geoms' poses at the start of the step
+        (a foot in contact hardly moves within one 1/30 s step). Returns the magnitudes (body
+        weights) the reward's residual term penalises."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (self.dim,):
+            raise ValueError(f"rfc {self.mode!r} expects {self.dim} action numbers, got {a.shape}")
+        if self.mode == "none":
+            self.magnitudes = np.zeros(0)
+            self._wrench[:] = self.base
+        elif self.mode in ("root", "all"):
+            w = a.reshape(-1, 6) * self._scale          # body weights (torques: x 1 m)
+            ids = self.body_ids[:1] if self.mode == "root" else self.body_ids
+            self._wrench[:] = self.base
+            self._wrench[ids, :3] += (w[:, :3] @ heading.T) * self.weight_n
+            self._wrench[ids, 3:] += (w[:, 3:] @ heading.T) * self.weight_n
+            self.magnitudes = w.ravel()
+        elif self.mode == "relay":
+            self.set_relay(a, data, heading)
+        elif self.mode == "contact":
+            self._pelvis_wrench[:3] = (heading @ a[:3]) * self.weight_n
+            self._pelvis_wrench[3:] = (heading @ a[3:]) * self.weight_n
+            self.magnitudes = a.copy()
+            self._last_touching = None
+        else:
+            w, mag = foot_wrenches([self], a[None, :FOOT_DIM], [data])
+            self.set_foot_wrench(w[0], mag[0])
+            if self.mode == "footroot":
+                self.set_root_wrench(a[FOOT_DIM:], heading)
+        return self.magnitudes
+
+    def set_relay(self, action: np.ndarray, data: mujoco.MjData, heading: np.ndarray) -> None:
+        """``relay``: the pelvis wrench of ``action`` (6 numbers, heading frame, body weights;
+        torque x 1 m) as a wrench on each foot geom's body and the motor torques that pass it
+        up the leg, for whichever geoms will touch (``apply`` splits it): ``relay_wrenches``
+        for one environment."""
+        relay_wrenches([self], np.asarray(action, dtype=np.float64)[None], [data], heading[None])
+
+    def set_foot_wrench(self, wrench: np.ndarray, magnitudes: np.ndarray) -> None:
+        """Take this step's foot wrenches ((4, 6) world frame at the foot bodies' COMs, from
+        ``foot_wrenches``) and their force magnitudes (20,), body weights."""
+        self._foot_wrench[:] = wrench
+        self._foot_magnitudes = self.magnitudes = magnitudes
+        self._last_touching = None          # new forces: write them at the next substep
+
+    def set_root_wrench(self, action: np.ndarray, heading: np.ndarray) -> None:
+        """``footroot``: take the root wrench's 6 numbers in [-1, 1] (heading frame, body
+        weights; torque x 1 m), each clipped to +-``root_cap``; call after ``set_foot_wrench``.
+        The magnitudes become the foot forces' 20 and the capped wrench's 6."""
+        if self.mode != "footroot":
+            raise ValueError(f"a root wrench beside foot forces needs rfc 'footroot', not {self.mode!r}")
+        cap = self.root_cap
+        w = np.minimum(np.maximum(np.asarray(action, dtype=np.float64), -cap), cap)
+        root = self.body_ids[0]
+        self._root_wrench[root, :3] = (heading @ w[:3]) * self.weight_n
+        self._root_wrench[root, 3:] = (heading @ w[3:]) * self.weight_n
+        self.magnitudes = np.concatenate([self._foot_magnitudes, w])
+        self._last_touching = None
+
+    def apply(self, data: mujoco.MjData) -> None:
+        """Write this substep's ``xfrc_applied`` (and, ``relay``, the servo targets). Foot
+        forces are gated by ``data``'s contacts, i.e. those MuJoCo found at the start of the
+        previous substep (``mj_step`` keeps them): one substep (1/180 s) late, which spares
+        splitting every step into ``mj_step1`` and ``mj_step2``; they are rewritten only when
+        those contacts change."""
+        if self.mode not in GATED_MODES:
+            data.xfrc_applied[:] = self._wrench
+            return
+        if data is not self._bound:           # views of data's arrays, taken once per data
+            self._bind(data)
+        if self.mode == "contact":
+            self._apply_contact(data)
+            return
+        if self._sensors is not None and self.gate == "contact":
+            touching = tuple((self._sensors > 0.0).tolist())
+        else:
+            touching = self.touching(data)
+        if touching == self._last_touching:
+            return
+        xfrc, feet = self._xfrc, self.foot_bodies
+        if self.mode == "relay":
+            if self._last_touching is None:      # the step's first substep: its targets and gains
+                self._ctrl_base[:] = self._ctrl
+                # torques (N*m) -> servo target offsets (rad): / kp
+                np.divide(self._relay_torque, self._gear * self._gainprm[:, 0], out=self._relay_ctrl)
+                xfrc[:] = self.base
+            share = relay_shares(touching)
+            xfrc[feet] = self.base[feet] + share[:, None] * self._relay_wrench
+            np.add(self._ctrl_base, share @ self._relay_ctrl, out=self._ctrl)
+        else:
+            if self._last_touching is None:
+                np.add(self.base, self._root_wrench, out=self._background)
+                xfrc[:] = self._background
+            xfrc[feet] = self._background[feet] + self._foot_wrench * np.array(touching)[:, None]
+        self._last_touching = touching
+
+    def touching_bodies(self, data: mujoco.MjData) -> tuple[int, ...]:
+        """``contact``: the bodies with a geom on the floor in ``data``'s contacts, a toe left
+        out when its ankle touches (sorted body ids)."""
+        bodies = set(self.model.geom_bodyid[self._floor_geoms(data)].tolist())
+        return tuple(sorted(b for b in bodies if self._ankle_of_toe.get(b) not in bodies))
+
+    def _floor_geoms(self, data: mujoco.MjData) -> np.ndarray:
+        """The geoms in contact with the floor in ``data``'s contact list."""
+        g = data.contact.geom[:data.ncon]
+        other = np.where(g[:, 0] == self.floor, g[:, 1], np.where(g[:, 1] == self.floor, g[:, 0], -1))
+        return other[other >= 0]
+
+    def _apply_contact(self, data: mujoco.MjData) -> None:
+        touching = self.touching_bodies(data)
+        if touching == self._last_touching:
+            return
+        if self._last_touching is None:
+            self._ctrl_base[:] = self._ctrl
+            np.divide(1.0, self._gear * self._gainprm[:, 0], out=self._torque_to_ctrl)
+        xfrc = self._xfrc
+        xfrc[:] = self.base
+        tau = np.zeros(self.model.nu)
+        if touching:
+            share = 1.0 / len(touching)
+            F, T = self._pelvis_wrench[:3] * share, self._pelvis_wrench[3:] * share
+            pelvis = data.xipos[self.body_ids[0]]
+            jac = self._jac1
+            for b in touching:
+                w = np.concatenate([F, T + cross(pelvis - data.xipos[b], F)])
+                xfrc[b] += w
+                mujoco.mj_jacBodyCom(self.model, data, jac[:3], jac[3:], b)
+                tau -= (w @ jac)[self._act_dof]
+        np.add(self._ctrl_base, tau * self._torque_to_ctrl, out=self._ctrl)
+        self._last_touching = touching
+
+    def step(self, data: mujoco.MjData, substeps: int) -> None:
+        """Advance ``data`` one control step of ``substeps`` physics steps under these residual
+        forces: the gated modes ``apply`` them before every substep, the others write them
+        once and step in one call."""
+        m = self.model
+        if self.mode not in GATED_MODES:
+            data.xfrc_applied[:] = self._wrench
+            mujoco.mj_step(m, data, substeps)
+            return
+        for _ in range(substeps):
+            self.apply(data)
+            mujoco.mj_step(m, data)
+
+    def _bind(self, data: mujoco.MjData) -> None:
+        self._bound = data
+        self._xfrc, self._ctrl = data.xfrc_applied, data.ctrl
+        self._sensors = None if self._sensor_adr is None else data.sensordata[slice(*self._sensor_adr)]
+
+    def relay_torques(self, touching: tuple[bool, ...] | None = None) -> np.ndarray:
+        """``relay``: the motor torques (N*m, one per actuator) that pass this step's wrench up
+        the legs for the foot geoms ``touching`` (default: those of the last substep applied),
+        before the servos' clamp."""
+        if self.mode != "relay":
+            raise ValueError(f"relay torques need rfc 'relay', not {self.mode!r}")
+        touching = self._last_touching if touching is None else touching
+        return relay_shares(tuple(touching or (False,) * len(self.foot_geoms))) @ self._relay_torque
+
+    @property
+    def last_touching(self) -> tuple[bool, ...] | None:
+        """Which foot geoms the last applied substep gated on (None before the first)."""
+        return self._last_touching
+
+    @staticmethod
+    def _contact_sensors(model: mujoco.MjModel) -> tuple[int, int] | None:
+        """The sensordata slice of the four ``floor_<geom>`` contact sensors (``bodies`` puts
+        them in every humanoid, in FOOT_GEOMS order), or None for a model without them."""
+        try:
+            adr = [int(model.sensor_adr[model.sensor(f"floor_{g}").id]) for g in FOOT_GEOMS]
+        except KeyError:
+            return None
+        if adr != list(range(adr[0], adr[0] + len(adr))):
+            return None
+        return adr[0], adr[0] + len(adr)
+
+    def touching(self, data: mujoco.MjData) -> tuple[bool, ...]:
+        """Which of the four foot geoms touch the floor: the model's contact sensors, computed
+        by MuJoCo in the same step as ``data``'s contacts (``touching_from_contacts`` is the
+        slow reference that scans the contact list). With ``gate="near"``: which are within
+        ``NEAR_FOOT_M`` of the floor (body origins, from the same step's kinematics)."""
+        if self.gate == "near":
+            return tuple((data.xpos[self.foot_bodies, 2] <= NEAR_FOOT_M).tolist())
+        if self._sensor_adr is None:
+            return self.touching_from_contacts(data)
+        a, b = self._sensor_adr
+        return tuple((data.sensordata[a:b] > 0.0).tolist())
+
+    def touching_from_contacts(self, data: mujoco.MjData) -> tuple[bool, ...]:
+        """Which of the four foot geoms touch the floor in ``data``'s contacts."""
+        return tuple(np.isin(self.foot_geoms, self._floor_geoms(data)).tolist())

@@ -1,0 +1,157 @@
+"""What a training run is: its stages (RFC mode, samples, guide-force, exploration and
+learning-rate ramps, parsed from ``--stages``) and its hyperparameters (``TrainConfig``)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from controller.sim.env import EnvConfig
+from controller.sim.rfc import check_mode
+
+
+def _check_optional_ramp(name: str, start: float | None, end: float | None, valid, bounds: str) -> None:
+    """A ramp a stage may leave unset: both ends or neither, each inside its bounds."""
+    if (start is None) != (end is None):
+        raise ValueError(f"a stage's {name} needs both its start and end (or neither)")
+    for a in (start, end):
+        if a is not None and not valid(a):
+            raise ValueError(f"{bounds}, got {a}")
+
+
+@dataclass
+class Stage:
+    rfc: str                  # residual forces in this stage
+    samples: int              # environment steps it runs for
+    assist_start: float = 0.0  # guide-force strength at the stage's start (controller.sim.assist)
+    assist_end: float = 0.0    # ... and at its end, linear in between
+    cap_start: float = 1.0     # rfc footroot: the root wrench's limit (body weights) at the stage's start
+    cap_end: float = 1.0       # ... and at its end, linear in between
+    log_std_start: float | None = None  # the policy's fixed action log-std at the stage's start; None: keep it
+    log_std_end: float | None = None    # ... and at its end, linear in between
+    lr_start: float | None = None       # the policy's Adam step at the stage's start; None: TrainConfig.policy_lr
+    lr_end: float | None = None         # ... and at its end, linear in between
+
+    def __post_init__(self) -> None:
+        check_mode(self.rfc)
+        if self.samples <= 0:
+            raise ValueError(f"a stage needs a positive sample budget, got {self.samples}")
+        for a in (self.assist_start, self.assist_end):
+            if not 0.0 <= a <= 1.0:
+                raise ValueError(f"assist strengths are in [0, 1], got {a}")
+        for a in (self.cap_start, self.cap_end):
+            if not 0.0 <= a <= 1.0:
+                raise ValueError(f"root caps are in [0, 1], got {a}")
+        if (self.cap_start, self.cap_end) != (1.0, 1.0) and self.rfc != "footroot":
+            raise ValueError(f"a root cap needs rfc 'footroot', this stage has {self.rfc!r}")
+        _check_optional_ramp("log-std", self.log_std_start, self.log_std_end,
+                             lambda a: -7.0 <= a <= 1.0, "action log-stds are in [-7, 1]")
+        _check_optional_ramp("learning rate", self.lr_start, self.lr_end,
+                             lambda a: 0.0 <= a <= 1e-2,
+                             "policy learning rates are in [0, 1e-2] (0: only the value function learns)")
+
+    def _at(self, done: int, start: float, end: float) -> float:
+        f = min(max(done / self.samples, 0.0), 1.0)
+        return start + (end - start) * f
+
+    def assist(self, done: int) -> float:
+        """The guide-force strength after ``done`` of the stage's samples."""
+        return self._at(done, self.assist_start, self.assist_end)
+
+    def root_cap(self, done: int) -> float:
+        """The root wrench's limit (rfc footroot, body weights) after ``done`` of the stage's samples."""
+        return self._at(done, self.cap_start, self.cap_end)
+
+    def log_std(self, done: int) -> float | None:
+        """The policy's fixed action log-std after ``done`` of the stage's samples (None: the
+        stage leaves it as it is): lowering it late trades exploration for precise tracking."""
+        return self._optional_at(done, self.log_std_start, self.log_std_end, None)
+
+    def policy_lr(self, done: int, default: float) -> float:
+        """The policy's Adam step after ``done`` of the stage's samples (``default``, the
+        run's ``policy_lr``, where the stage sets none): a late, smaller step polishes a
+        policy whose updates stop at the KL limit after one epoch."""
+        return self._optional_at(done, self.lr_start, self.lr_end, default)
+
+    def _optional_at(self, done: int, start: float | None, end: float | None, default):
+        """A ramp the stage may leave unset (``default`` then)."""
+        return default if start is None else self._at(done, start, end)
+
+
+def _ramp(text: str, part: str) -> tuple[float, float]:
+    a, _, b = text.partition(">")
+    try:
+        return float(a), float(b) if b else float(a)
+    except ValueError:
+        raise ValueError(f"expected a number or START>END in stage {part!r}, got {text!r}") from None
+
+
+def parse_stages(text: str) -> list[Stage]:
+    """``"foot:2e6:1>0,foot:8e6"`` -> RFC-Foot for 2e6 samples with guide forces annealed
+    from 1 to 0, then 8e6 samples without; ``MODE:SAMPLES[:A]`` holds the strength at A.
+    ``"footroot:3e6:cap=0.2>0,foot:1e6"``: foot forces with a root wrench whose limit anneals
+    from 0.2 body weights to 0, then foot forces only; ``"relay:2e6:logstd=-2.3>-2.9"``: the
+    policy's fixed action log-std lowered from -2.3 to -2.9 over the stage; ``lr=1e-4>2e-5``:
+    the policy's Adam step lowered over the stage; ``lr=0``: the policy holds still while the
+    value function learns (a warm-up for ``--init``, whose value function starts afresh) (a
+    field is ``assist=``, ``cap=``, ``logstd=``, ``lr=`` or a bare assist)."""
+    out = []
+    for part in text.split(","):
+        fields = part.strip().split(":")
+        if len(fields) < 2:
+            raise ValueError(f"a stage is MODE:SAMPLES[:ASSIST[>END]][:cap=|logstd=|lr=A[>B]], got {part!r}")
+        ramps = {"assist": (0.0, 0.0), "cap": (1.0, 1.0), "logstd": (None, None), "lr": (None, None)}
+        for extra in fields[2:]:
+            key, eq, value = extra.partition("=")
+            key, value = (key, value) if eq else ("assist", extra)
+            if key not in ramps:
+                raise ValueError(f"unknown stage field {key!r} in {part!r} (expected assist=, cap=, logstd= or lr=)")
+            ramps[key] = _ramp(value, part)
+        out.append(Stage(fields[0], int(float(fields[1])), *ramps["assist"], *ramps["cap"],
+                         *ramps["logstd"], *ramps["lr"]))
+    return out
+
+
+@dataclass
+class TrainConfig:
+    out: str = "runs/controller"              # run directory: TensorBoard logs, checkpoint.pt
+    motions: list[str] = field(default_factory=list)  # motion paths; empty: ../shared, else built-in
+    mirrored: bool = True                     # add left-right mirrored copies of every clip
+    stages: str = "all:1e6,foot:9e6"          # curriculum: RFC mode and samples per stage
+    n_workers: int = 2                        # sampling processes (or Dask tasks)
+    scheduler: str | None = None              # Dask scheduler address; None: local processes
+    envs_per_worker: int = 16                 # environments stepped together per worker
+    steps_per_env: int = 256                  # steps per environment per iteration
+    window: int = 300                         # most frames per episode
+    substeps: int = 6                         # physics steps per control step
+    velocity_feedforward: bool = True         # servos damp towards the reference's joint velocity
+    foot_gate: str = "contact"                # foot forces while touching; "near": UHC's 0.12 m test
+    fail_on: str = "mean"                     # episodes end on the mean joint distance, or "max"
+    gamma: float = 0.95                       # discount
+    lam: float = 0.95                         # GAE lambda
+    clip: float = 0.2                         # PPO ratio clip
+    epochs: int = 5                           # passes over each batch
+    minibatch: int = 2048                     # samples per gradient step
+    policy_lr: float = 1e-4                   # Adam step of the policy
+    value_lr: float = 3e-4                    # Adam step of the value function
+    max_grad_norm: float = 1.0                # gradient clipping
+    target_kl: float = 0.05                   # stop an update's epochs past this KL
+    hidden: list[int] = field(default_factory=lambda: [1024, 512])  # MLP widths
+    log_std: float = -2.3                     # fixed action log-std
+    hard_negative_prob: float = 0.5           # clips drawn by hard negatives, else by base weight
+    boost_categories: list[str] = field(default_factory=list)  # categories drawn more often ...
+    boost: float = 1.0                        # ... by this factor in the base (non-hard) draw
+    tau: float = 0.1                          # temperature of exp(-s/tau)
+    ewma_alpha: float = 0.05                  # EWMA rate of each clip's success
+    history: int = 50                         # outcomes kept per clip
+    new_design_prob: float = 0.25             # episodes that build a new body
+    design_mix: list[float] = field(default_factory=lambda: [0.2, 0.3, 0.3, 0.2])  # base/near/shape/far
+    checkpoint_minutes: float = 5.0           # how often checkpoint.pt is written
+    seed: int = 0
+    torch_threads: int = 2                    # threads of the PPO update
+
+    def stage_list(self) -> list[Stage]:
+        return parse_stages(self.stages)
+
+    def env_config(self, rfc: str) -> EnvConfig:
+        return EnvConfig(rfc=rfc, substeps=self.substeps, window=self.window,
+                         velocity_feedforward=self.velocity_feedforward, foot_gate=self.foot_gate,
+                         fail_on=self.fail_on)
