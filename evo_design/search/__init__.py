@@ -1,0 +1,60 @@
+"""The design search methods and their registry.
+
+``METHODS`` maps a method's name (the CLI's ``--method``) to a :class:`SearchMethod`. Every
+entry keeps one calling convention: ``method.config(...)`` builds its settings from the options
+the methods share, and ``method.run(clips, evaluator=, config=, state_path=, resume=,
+keep_clips=, on_start=, on_result=, on_generation=)`` runs (or resumes) one search and returns a
+``SearchResult``. A method's module is imported only when it is used, so that choosing CMA-ES
+never imports torch.
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Any, Callable
+
+
+@dataclass(frozen=True)
+class SearchMethod:
+    """One search method: where it lives and how the shared options map onto its settings."""
+
+    name: str          # the CLI's --method value
+    title: str         # how messages and plots name it
+    state_file: str    # its resumable state inside a search's output folder
+    module: str        # the module holding the search function and its config class
+    function: str      # the search function in ``module``
+    config_class: str  # the settings dataclass in ``module``
+
+    def _attr(self, name: str) -> Any:
+        return getattr(importlib.import_module(self.module), name)
+
+    @property
+    def run(self) -> Callable[..., Any]:
+        """The search function (see the module docstring for its calling convention)."""
+        return self._attr(self.function)
+
+    def config(self, *, budget: int, popsize: int | None, sigma0: float, symmetric: bool,
+               seed: int, objective: str, keep_weight: float) -> Any:
+        """The method's settings from the shared options: ``popsize`` is CMA-ES's population
+        and the PPO design policy's designs per update (``None``: the method's default);
+        ``sigma0`` the initial step size (CMA-ES) or standard deviation (PPO), in normalised
+        design units."""
+        return self._attr(self.config_class).from_options(
+            budget=budget, popsize=popsize, sigma0=sigma0, symmetric=symmetric, seed=seed,
+            objective=objective, keep_weight=keep_weight)
+
+
+METHODS: dict[str, SearchMethod] = {
+    "cma": SearchMethod("cma", "CMA-ES", "cma_state.pkl", "evo_design.search.cma",
+                        "cma_search", "CmaConfig"),
+    "ppo": SearchMethod("ppo", "PPO design policy", "ppo_state.pkl", "evo_design.search.ppo",
+                        "ppo_search", "PpoConfig"),
+}
+
+
+def method(name: str) -> SearchMethod:
+    """The registered method called ``name``; a ``ValueError`` naming the choices otherwise."""
+    try:
+        return METHODS[name]
+    except KeyError:
+        raise ValueError(f"search method must be one of {tuple(METHODS)}, got {name!r}") from None

@@ -64,6 +64,13 @@ class CmaConfig:
         if self.budget < 1:
             raise ValueError(f"budget must be >= 1 control step, got {self.budget}")
 
+    @classmethod
+    def from_options(cls, *, budget: int, popsize: int | None, sigma0: float, symmetric: bool,
+                     seed: int, objective: str, keep_weight: float) -> "CmaConfig":
+        """The settings from the options every search method shares (``search.METHODS``)."""
+        return cls(budget=budget, sigma0=sigma0, popsize=popsize, symmetric=symmetric,
+                   seed=seed, objective=objective, keep_weight=keep_weight)
+
 
 @dataclass
 class Evaluation:

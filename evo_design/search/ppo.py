@@ -124,6 +124,14 @@ class PpoConfig:
         if self.hidden < 1:
             raise ValueError(f"hidden must be >= 1, got {self.hidden}")
 
+    @classmethod
+    def from_options(cls, *, budget: int, popsize: int | None, sigma0: float, symmetric: bool,
+                     seed: int, objective: str, keep_weight: float) -> "PpoConfig":
+        """The settings from the options every search method shares (``search.METHODS``):
+        ``popsize`` is the designs per update (``None``: the default batch size)."""
+        return cls(budget=budget, batch_size=popsize or cls.batch_size, sigma0=sigma0,
+                   symmetric=symmetric, seed=seed, objective=objective, keep_weight=keep_weight)
+
 
 # ---- networks -------------------------------------------------------------------------------
 class DesignPolicy(nn.Module):
