@@ -150,8 +150,8 @@ def _t_pose_arms(points: list[np.ndarray], joints: np.ndarray) -> None:
 
 
 def _straighten_legs(points: list[np.ndarray], joints: np.ndarray) -> None:
-    """Make each leg straight in the side view (Anny's knee stands ~4 cm forward of the
-    hip-ankle line, a 9 deg bend): thigh and shin are turned onto the hip-to-ankle line with
+    """Make each leg straight in the side view (Anny's knee stands forward of the
+    hip-ankle line, a slight bend): thigh and shin are turned onto the hip-to-ankle line with
     its forward lean removed, keeping the legs' natural splay; the foot is turned back so the
     sole stays level. Knee angle 0 is then a straight knee."""
     index = {name: i for i, name in enumerate(JOINTS)}

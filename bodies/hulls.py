@@ -1,8 +1,8 @@
 """Convex hulls of the segment point clouds, with outward-facing triangles.
 
 SciPy's Qhull (the library trimesh itself calls) on the raw points, then each facet turned to
-face outwards; trimesh's own ``convex_hull`` does the same plus mesh repair and took ~50 ms for
-the 24 segments, scipy ~5 ms, which matters for the <= 100 ms design -> model budget.
+face outwards; trimesh's own ``convex_hull`` does the same plus mesh repair, several times
+slower, and a design -> model build has a budget of 100 ms.
 """
 from __future__ import annotations
 

@@ -178,8 +178,8 @@ ARMATURE = _by_group({
     "Spine3": 0.1, "Neck": 0.1, "Head": 0.1, "Collar": 0.1, "Shoulder": 0.1, "Elbow": 0.1,
     "Wrist": 0.1, "Hand": 0.1,
 })
-"""Rotor inertia per hinge, kg*m^2: >= 0.1 kept random full-strength torques stable at
-dt = 1/450 s on the lightest segments (hands, toes)."""
+"""Rotor inertia per hinge, kg*m^2: at least 0.1, so that random full-strength torques stay
+stable at dt = 1/450 s on the lightest segments (hands, toes)."""
 
 DAMPING = _by_group({
     "Hip": 5.0, "Knee": 5.0, "Ankle": 3.0, "Toe": 1.0, "Spine1": 5.0, "Spine2": 5.0,

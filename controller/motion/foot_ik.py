@@ -2,7 +2,7 @@
 world orientation (a retargeting step of ``controller.motion.contacts.plant_feet``).
 
 Lowering the whole clip cannot always plant a standing foot: lying on its back with the knees
-up, our body's thicker torso reaches the floor while the feet still hang 5-20 cm above it. Then
+up, our body's thicker torso reaches the floor while the feet still hang above it. Then
 the standing leg itself is bent: the knee's flexion hinge (its first, x) is turned until the
 hip-to-ankle distance is the one the lowered ankle needs, the hip swings the leg onto that
 ankle by the smallest rotation, and the ankle turns back so the foot keeps its orientation.

@@ -69,8 +69,8 @@ choosing between the fits started from the previous frame and from the clamped a
 def _hinge_matrices(order: str, angles: np.ndarray) -> np.ndarray:
     """(3, 3) rotation of intrinsic hinge rotations ``angles`` (rad) about axes ``order``:
     scipy's ``Rotation.from_euler(order.upper(), angles).as_matrix()`` (tested against it),
-    written out because the fit calls it thousands of times a clip (10 vs 16 us a call; a
-    library import 1.5x faster in the fit)."""
+    written out because the fit calls it thousands of times a clip, where scipy's per-call
+    overhead dominates."""
     out = np.eye(3)
     for axis, a in zip(order, angles):
         c, s = np.cos(a), np.sin(a)

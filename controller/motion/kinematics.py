@@ -109,10 +109,10 @@ def euler_in_limits(rot: Rotation, joint: str) -> np.ndarray:
     the one chosen minimises, over the whole sequence, how far the hinges leave the joint's
     limits (rad, weighted by ``SWITCH_EXCESS_WEIGHT``) plus how far they jump between frames
     (rad, wrapped): a two-state Viterbi path. Choosing frame by frame by the limits alone
-    switched solution wherever the other one was a degree further inside, a jump of ~180 deg
+    would switch solution wherever the other one is a degree further inside, a jump of ~180 deg
     in two hinges within one frame that no simulated joint can follow (a raised arm near the
-    shoulder's singularity: 101 of 277 library clips had such jumps). Switching now happens
-    only where staying would leave the limits by more, summed over the frames, than the jump.
+    shoulder's singularity). Switching happens only where staying would leave the limits by
+    more, summed over the frames, than the jump.
     (No unwrapping: a hinge cannot turn past half a turn inside its limits.)"""
     order = HINGE_ORDER[joint]
     with np.errstate(all="ignore"):

@@ -69,8 +69,8 @@ _MAX_HINGE_TWIST_RAD = np.deg2rad(90.0)
 def _flexion_axes(D: dict[str, Rotation], a_root: Rotation) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """For the knees and elbows the source clearly bends, (our flexion axis, the source's),
     both in our rest body frame. A minimal rotation between bone directions leaves each bone's
-    twist free; sources disagree on it (an ASF's elbow hinge sits 30 deg off the vertical of
-    our T-pose), so the twist is taken where the source bends: the dominant axis of the joint's
+    twist free; sources disagree on it (an ASF's elbow hinge sits off the vertical of our
+    T-pose), so the twist is taken where the source bends: the dominant axis of the joint's
     rotation relative to its parent over the clip. Only a clear hinge counts: bending past
     ``_MIN_FLEXION_RAD`` in a tenth of the frames about one axis at least ``_AXIS_DOMINANCE``
     times stronger than any other; otherwise the minimal rotation stands. Returned for the joint

@@ -1,5 +1,5 @@
-"""Small array helpers used on every control step (numpy's own versions cost ~10x more on
-arrays of a few dozen numbers)."""
+"""Small array helpers used on every control step (on arrays of a few dozen numbers, the
+per-call overhead of numpy's own versions dominates)."""
 from __future__ import annotations
 
 import numpy as np

@@ -41,12 +41,11 @@ DEFAULT_FPS = 120.0
 JOINT_MAP: dict[str, str] = {
     "Pelvis": "root",
     "Spine1": "lowerback", "Spine2": "upperback", "Spine3": "thorax",
-    # lowerneck starts at the thorax's end, the base of the neck. In all six ASFs upperneck
-    # starts 0.16-0.20 m below the head bone's end (the crown: chin level, mid-neck) and the
-    # head bone 0.08-0.10 m below it (ear level, where the skull pivots on the atlas), so the
-    # head bone's start is the skull joint; its global rotation is also the only one that
-    # carries the head bone's own dofs (upperneck's would drop them: up to 21 deg in HDM05,
-    # 24 deg in CMU), and the retargeter takes each mapped joint's global rotation.
+    # lowerneck starts at the thorax's end, the base of the neck. upperneck starts at chin
+    # level (mid-neck) and the head bone at ear level, where the skull pivots on the atlas, so
+    # the head bone's start is the skull joint; its global rotation is also the only one that
+    # carries the head bone's own dofs (upperneck's would drop them), and the retargeter takes
+    # each mapped joint's global rotation.
     "Neck": "lowerneck", "Head": "head",
 }
 for _s, _a in (("L", "l"), ("R", "r")):

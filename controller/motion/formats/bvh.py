@@ -44,8 +44,9 @@ HEIGHT_RANGE_M = (1.4, 2.0)
 LEG_TO_STATURE = 0.49
 """Hip-knee-ankle length / standing height of an adult (SMPL's and our default body's 0.49).
 The unit is chosen by this stature estimate rather than by the rest pose's extent: skeletons
-miss the soles and often the head top, and CMU's BVH drops the thorax length (02_01's rest
-extent is 1.42 m for a 1.7 m performer), while bone lengths ignore an A-pose's splay."""
+miss the soles and often the head top, and CMU's BVH drops the thorax length (its rest
+extent falls well short of the performer's height), while bone lengths ignore an A-pose's
+splay."""
 
 
 # ------------------------------------------------------------------------------------ joint map
