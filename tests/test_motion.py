@@ -2,6 +2,7 @@
 resampling, the AMASS layout, categories, split and the cache."""
 import json
 import shutil
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -187,6 +188,27 @@ def test_cache_hits_and_invalidates_on_change(tmp_path):
     src.write_text(json.dumps(data))
     shorter = cache.load(src, ImportOptions())
     assert len(list((tmp_path / "cache").glob("*.npz"))) == 2 and shorter.n_frames < first.n_frames
+
+
+def test_cache_code_signature_walks_every_motion_module(tmp_path):
+    """The cache key's code hash covers every module of controller/motion, formats/ included,
+    found by walking the folder: editing any of them, or adding one, changes it."""
+    from controller.motion import library
+
+    here = Path(library.__file__).resolve().parent
+    assert library._code_signature() == library._code_signature(here) == library._IMPORTER_CODE_SIG
+    copy = tmp_path / "motion"
+    shutil.copytree(here, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    base = library._code_signature(copy)
+    assert base == library._IMPORTER_CODE_SIG
+    for module in ("formats/asf_file.py", "formats/amc_file.py", "formats/bvh_file.py", "clip.py"):
+        original = (copy / module).read_bytes()
+        (copy / module).write_bytes(original + b"# edited\n")
+        assert library._code_signature(copy) != base, module
+        (copy / module).write_bytes(original)
+    assert library._code_signature(copy) == base
+    (copy / "formats" / "new_format.py").write_text("")
+    assert library._code_signature(copy) != base
 
 
 def test_library_categories_and_lookup():

@@ -90,12 +90,12 @@ def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
     return out
 
 
-def _code_signature() -> str:
-    """A hash of the motion sub-package's code (every module under ``controller/motion``,
-    found by walking it, with its path), so an edit anywhere in the import pipeline re-imports
-    even where nobody bumped ``IMPORTER_VERSION``."""
+def _code_signature(root: Path | None = None) -> str:
+    """A hash of the motion sub-package's code (every module under ``root``, default
+    ``controller/motion``, found by walking it, with its path), so an edit anywhere in the
+    import pipeline, or a new module, re-imports even where nobody bumped ``IMPORTER_VERSION``."""
     h = hashlib.sha1()
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parent if root is None else Path(root)
     for path in sorted(here.rglob("*.py")):
         h.update(path.relative_to(here).as_posix().encode() + b"\0")
         h.update(path.read_bytes())
