@@ -43,6 +43,34 @@ class CheckpointError(InputError):
     """A file that is not a controller checkpoint, or one this code cannot run."""
 
 
+REMOVED_FIELDS = {"foot_gate": "contact", "fail_on": "mean"}
+"""Settings that were removed (environment and training configs), by the value every run had
+unless it asked otherwise: the foot-force gate ``near`` and ``fail_on="max"``."""
+REMOVED_VALUES = {"rfc": ("contact", "footroot"), "reward": ("imitation_no_rfc",)}
+"""Values of the remaining settings that were removed: the rfc modes ``contact`` and
+``footroot``, the reward without its residual-force term."""
+
+
+def removed_error(source: str, where: str, value: object) -> CheckpointError:
+    """The error for a checkpoint (or config) that asks for a removed setting."""
+    return CheckpointError(f"{source}: {where} = {value!r}: this setting was removed "
+                           "(it helped nothing; see docs/results.md)")
+
+
+def drop_removed(values: dict, *, source: str, where: str) -> dict:
+    """``values`` (an ``EnvConfig`` or ``TrainConfig`` as a dict) without the removed fields,
+    which must hold their old defaults; a ``CheckpointError`` naming ``source``, the field
+    (``where.field``) and its value for a removed field or value that is set otherwise."""
+    out = dict(values)
+    for name, default in REMOVED_FIELDS.items():
+        if name in out and out.pop(name) != default:
+            raise removed_error(source, f"{where}.{name}", values[name])
+    for name, removed in REMOVED_VALUES.items():
+        if out.get(name) in removed:
+            raise removed_error(source, f"{where}.{name}", out[name])
+    return out
+
+
 @dataclass
 class Controller:
     net: ActorCritic
@@ -65,9 +93,11 @@ class Controller:
         return out[0] if x.ndim == 1 else out
 
     @staticmethod
-    def env_from_dict(env: dict) -> EnvConfig:
-        """``EnvConfig`` from its ``asdict`` form (the reward weights a nested dict)."""
-        env = dict(env)
+    def env_from_dict(env: dict, *, source: str = "checkpoint") -> EnvConfig:
+        """``EnvConfig`` from its ``asdict`` form (the reward weights a nested dict), as
+        recorded in the checkpoint ``source``. Removed settings at their old defaults are
+        dropped; a checkpoint that asks for a removed one raises ``CheckpointError``."""
+        env = drop_removed(env, source=source, where="env")
         env["weights"] = RewardWeights(**env.get("weights", {}))
         return EnvConfig(**env)
 
@@ -91,7 +121,8 @@ class Controller:
             raise CheckpointError(f"{path}: actor weights missing: {missing[:3]}")
         norm = ObsNormalizer(net.obs_dim)
         norm.load_state_dict(st["obs_norm"])
-        return cls(net=net, norm=norm, env=Controller.env_from_dict(st["env"]), info=dict(st["info"]))
+        return cls(net=net, norm=norm, env=Controller.env_from_dict(st["env"], source=str(path)),
+                   info=dict(st["info"]))
 
 
 def lineage_info(lineage: list[dict], samples: int, hours: float) -> dict:
@@ -142,5 +173,5 @@ def from_training_state(st: dict, *, source: str, record: dict | None = None) ->
     net.load_state_dict(st["net"])
     norm = ObsNormalizer(net.obs_dim)
     norm.load_state_dict(st["obs_norm"])
-    return Controller(net=net, norm=norm, env=Controller.env_from_dict(record["env"]),
+    return Controller(net=net, norm=norm, env=Controller.env_from_dict(record["env"], source=source),
                       info={**record["info"], "source": source})

@@ -60,9 +60,9 @@ PLAY_ERRORS = (ValueError, RuntimeError, FloatingPointError)
 def rollout_env(controller: Controller, clip: Clip, design: Design | None = None, rfc: str | None = None,
                 relative_positions: bool | None = None) -> ImitationEnv:
     """The environment an evaluation plays ``clip`` in: from its first frame to its end, the
-    controller's settings, failure judged on the mean joint distance (one rule for all)."""
+    controller's settings (failure judged on the mean joint distance, as in training)."""
     config = replace(controller.env, random_start=False, window=max(clip.n_frames, 2),
-                     rfc=rfc or controller.env.rfc, fail_on="mean")   # one success rule for all
+                     rfc=rfc or controller.env.rfc)
     if relative_positions is not None:
         config = replace(config, relative_positions=relative_positions)
     env = ImitationEnv([clip], design=design or Design.default(), config=config)

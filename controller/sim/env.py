@@ -38,7 +38,7 @@ from controller.sim.per_clip import PerClip
 from controller.sim.pd import ACTUATED, PDServos
 from controller.sim.reference import Reference, fitted_root, heading_frames, make_reference
 from controller.sim.rewards import RewardWeights, get_reward
-from controller.sim.rfc import FOOT_DIM, FOOT_GATES, ResidualForces, check_mode, rfc_action_dim
+from controller.sim.rfc import ResidualForces, check_mode, rfc_action_dim
 
 N_JOINTS_PD = len(ACTUATED)
 _DIVERGED = np.array([mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
@@ -51,40 +51,28 @@ def action_dim(rfc: str) -> int:
     return BASE_ACTION_DIM + rfc_action_dim(rfc)
 
 
-FAIL_ON = ("mean", "max")
-"""How the joint distances to the reference make the one that ends an episode: their mean (ours,
-and what evaluation always uses) or their largest (UHC's ``calc_body_diff``), which ends an
-episode earlier, while a tipping body may still be recoverable."""
-
-
-def joint_distance(dx: np.ndarray, fail_on: str) -> np.ndarray:
-    """The distance (m) that ``fail_on`` judges failure by, from joint offsets (..., 24, 3) to
-    the reference: their norms' mean or largest over the joints."""
+def joint_distance(dx: np.ndarray) -> np.ndarray:
+    """The distance (m) that ends an episode, from joint offsets (..., 24, 3) to the
+    reference: their norms' mean over the joints."""
     joint = np.sqrt((dx * dx).sum(axis=-1))
-    return joint.max(axis=-1) if fail_on == "max" else joint.mean(axis=-1)
+    return joint.mean(axis=-1)
 
 
 @dataclass
 class EnvConfig:
-    rfc: str = "foot"                    # residual forces: none, root, foot, all, footroot, relay
+    rfc: str = "foot"                    # residual forces: none, root, foot, all, relay
     substeps: int = 6                    # physics steps per 30 Hz control step
     window: int = 300                    # most frames per episode
     random_start: bool = True            # reference state initialisation at a random frame
     fail_distance_m: float = FAIL_DISTANCE_M  # mean joint distance that ends an episode
-    fail_on: str = "mean"                # ... over the joints, or "max" (UHC's; training only)
     reward: str = "imitation"            # a name in controller.sim.rewards.REWARDS
     weights: RewardWeights = field(default_factory=RewardWeights)
     body_cache: int = 8                  # compiled bodies kept per environment
     velocity_feedforward: bool = False   # servos damp towards the reference's joint velocity
     relative_positions: bool = False     # position errors in base-body heights (see _Body)
-    foot_gate: str = "contact"           # foot forces act while touching ("near": UHC's height test)
 
     def __post_init__(self) -> None:
         check_mode(self.rfc)
-        if self.fail_on not in FAIL_ON:
-            raise ValueError(f"fail_on must be one of {FAIL_ON}, got {self.fail_on!r}")
-        if self.foot_gate not in FOOT_GATES:
-            raise ValueError(f"foot_gate must be one of {FOOT_GATES}, got {self.foot_gate!r}")
         if self.substeps < 1:
             raise ValueError(f"substeps must be >= 1, got {self.substeps}")
         if self.window < 2:
@@ -132,7 +120,7 @@ class _Body:
         self.model = m
         self.data = mujoco.MjData(m)
         self.pd = PDServos(m)
-        self.rfc = ResidualForces(m, config.rfc, gate=config.foot_gate)
+        self.rfc = ResidualForces(m, config.rfc)
         self.body_ids = humanoid.body_ids
         self.segment_mass = m.body_mass[self.body_ids].copy()
         self.design_vec = humanoid.design.normalized()
@@ -177,8 +165,6 @@ class ImitationEnv(gym.Env):
         self._bodies: OrderedDict[Design, _Body] = OrderedDict()
         self.assist = 0.0
         """Strength in [0, 1] of the training guide forces (``controller.sim.assist``); 0 = none."""
-        self.root_cap = 1.0
-        """Limit (body weights) of the root wrench in rfc ``footroot`` (a training curriculum)."""
         self.body: _Body | None = None
         self.ref: Reference | None = None
         self.t = 0
@@ -290,7 +276,7 @@ class ImitationEnv(gym.Env):
                                        qvel_ref=ref.qvel[t], xpos=k * self.xpos, xpos_ref=k * ref.xpos[t],
                                        residual=residual, weights=self.config.weights)
         dx = self.xpos - ref.xpos[t]
-        distance = k * float(joint_distance(dx, self.config.fail_on))
+        distance = k * float(joint_distance(dx))
         return self._outcome(float(reward), {k: float(v) for k, v in terms.items()}, distance,
                              self._obs())
 
@@ -324,11 +310,8 @@ class ImitationEnv(gym.Env):
                 xipos=d.xipos[b.body_ids], gravity=m.opt.gravity)
         elif b.rfc.base.any():
             b.rfc.base[:] = 0.0
-        b.rfc.root_cap = self.root_cap
         if not residuals_set:
             b.rfc.set_action(a[BASE_ACTION_DIM:], d, self.heading)
-        elif b.rfc.mode == "footroot":      # the batched foot forces are set; the root is not
-            b.rfc.set_root_wrench(a[BASE_ACTION_DIM + FOOT_DIM:], self.heading)
         residual = b.rfc.magnitudes
         b.rfc.step(d, self.config.substeps)     # foot and relay forces: gated at every substep
         self.t = target

@@ -49,20 +49,12 @@ def imitation_reward(*, xmat: np.ndarray, xmat_ref: np.ndarray, qvel: np.ndarray
     return total, terms
 
 
-def imitation_reward_no_rfc_term(**kw) -> tuple:
-    """The same without the residual-force term (its weight spread over the other three), for
-    controllers that have no residual forces."""
-    w = RewardWeights()
-    scale = 1.0 / (1.0 - w.w_rfc)
-    weights = RewardWeights(w_pose=w.w_pose * scale, w_vel=w.w_vel * scale,
-                            w_pos=w.w_pos * scale, w_rfc=0.0)
-    return imitation_reward(weights=weights, **kw)
-
-
 REWARDS: dict[str, Callable[..., tuple]] = {
     "imitation": imitation_reward,
-    "imitation_no_rfc": imitation_reward_no_rfc_term,
 }
+"""Rewards by name (``EnvConfig.reward``). Every entry takes the keyword arguments the
+environment passes (``xmat``, ``xmat_ref``, ``qvel``, ``qvel_ref``, ``xpos``, ``xpos_ref``,
+``residual``, ``weights``) and returns the total and a dict of its terms."""
 
 
 def get_reward(name: str) -> Callable[..., tuple]:

@@ -5,17 +5,7 @@
 - ``foot`` (the paper's): 5 forces on each foot geom (L/R ankle and toe), each = a contact
   point in the geom's frame (3, scaled to the geom's bounding box), a direction in the geom's
   frame (3, normalised) and a magnitude (1, body weights, negative = 0); applied only while
-  that geom touches the ground, which is checked at every physics substep (``gate="contact"``,
-  the paper's and the default; ``gate="near"`` is UHC's code instead: a foot segment whose body
-  origin is within ``NEAR_FOOT_M`` of the floor, touching or not — an experiment, see
-  docs/results.md).
-- ``footroot``: the foot forces (first 140 numbers) plus the root wrench (last 6), each of
-  the latter's numbers clipped to +-``root_cap`` body weights: a training curriculum from
-  RFC-Root to RFC-Foot (the cap anneals to 0 while the policy learns to do without;
-  ``controller.train.ppo`` stages). A clip, not a scale, so the wrenches the policy already uses keep
-  their meaning until the cap reaches them (RFC-Root's policy pushes ~0.03-0.07 body weights,
-  99% of the time below 0.3). Its foot numbers are laid out as RFC-Foot's, so the head
-  truncates to RFC-Foot's.
+  that geom touches the ground, which is checked at every physics substep.
 - ``relay``: RFC-Root's 6 numbers (a wrench on the pelvis, heading frame, body weights;
   torque x 1 m), relayed through the feet so that the only external forces are on foot
   geoms that touch the ground, as in RFC-Foot: each substep the wrench is split evenly
@@ -28,11 +18,6 @@
   the ground the body moves as under RFC-Root while the torques stay within the motors'
   limits (they go through the servos' clamp); with no foot on the ground there is no
   residual force at all. The residual term penalises the 6 numbers, as RFC-Root's.
-- ``contact`` (an experiment, session 8): ``relay`` through every segment that touches the
-  floor, not only the feet (hands in a cartwheel, knees in a crawl, the back lying down):
-  split evenly over the touching segments (a toe not when its ankle touches), found from
-  MuJoCo's contact list each substep; in the air nothing. External forces still act only
-  where the body touches the ground, but no longer only at the feet (RFC-Foot's rule).
 - ``all``: a wrench on every one of the 24 bodies (the paper's oracle, RFC-All), each scaled
   by its segment's weight (``ALL_FORCE_SCALE`` times m_i*g, torque arm ``ALL_TORQUE_ARM_M``):
   a hand must not get the pelvis's force.
@@ -49,15 +34,9 @@ import numpy as np
 from bodies.skeleton import FOOT_CONTACT_GEOMS, JOINTS
 from controller.motion.vecmath import cross
 
-RFC_MODES = ("none", "root", "foot", "all", "footroot", "relay", "contact")
-FOOT_MODES = ("foot", "footroot")
-"""Modes with the 140 foot-force numbers (batched in ``controller.sim.vec_env``)."""
-GATED_MODES = FOOT_MODES + ("relay", "contact")
+RFC_MODES = ("none", "root", "foot", "all", "relay")
+GATED_MODES = ("foot", "relay")
 """Modes whose forces are gated by each substep's foot contacts."""
-FOOT_GATES = ("contact", "near")
-NEAR_FOOT_M = 0.12
-"""``gate="near"``: foot forces act while the segment's body origin is this low (m; UHC's
-``foot_pos <= 0.12`` in ``rfc_explicit``)."""
 FOOT_GEOMS = FOOT_CONTACT_GEOMS
 FORCES_PER_GEOM = 5
 FOOT_FORCE_DIM = 7
@@ -72,10 +51,9 @@ def rfc_blocks(mode: str) -> list[tuple[str, int]]:
     """The RFC part of a mode's action, in order, as named blocks of numbers: a head can carry
     a block over between modes that share it (``controller.train.ppo.swap_rfc_head``)."""
     check_mode(mode)
-    return {"none": [], "root": [("root", 6)], "relay": [("root", 6)], "contact": [("root", 6)],
+    return {"none": [], "root": [("root", 6)], "relay": [("root", 6)],
             "foot": [("foot", FOOT_DIM)],
-            "all": [("all", 6 * len(JOINTS))],
-            "footroot": [("foot", FOOT_DIM), ("root", 6)]}[mode]
+            "all": [("all", 6 * len(JOINTS))]}[mode]
 
 
 def rfc_action_dim(mode: str) -> int:
@@ -192,11 +170,9 @@ def relay_wrenches(rfcs: "list[ResidualForces]", actions: np.ndarray,
 class ResidualForces:
     """Turns the RFC part of an action into ``xfrc_applied`` on one model's data."""
 
-    def __init__(self, model: mujoco.MjModel, mode: str, *, gate: str = "contact") -> None:
+    def __init__(self, model: mujoco.MjModel, mode: str) -> None:
         check_mode(mode)
-        if gate not in FOOT_GATES:
-            raise ValueError(f"foot force gate must be one of {FOOT_GATES}, got {gate!r}")
-        self.model, self.mode, self.gate = model, mode, gate
+        self.model, self.mode = model, mode
         self.weight_n = float(model.body_mass.sum() * -model.opt.gravity[2])
         self.body_ids = np.array([model.body(n).id for n in JOINTS])
         self.floor = model.geom("floor").id
@@ -205,29 +181,17 @@ class ResidualForces:
         aabb = model.geom_aabb[self.foot_geoms]          # (4, 6): center, half sizes, geom frame
         self.aabb_center, self.aabb_half = aabb[:, :3], aabb[:, 3:]
         self.dim = rfc_action_dim(mode)
-        self._slot_of = {int(g): k for k, g in enumerate(self.foot_geoms)}
         self._sensor_adr = self._contact_sensors(model)
         self._last_touching: tuple[bool, ...] | None = None
         self._foot_wrench = np.zeros((len(self.foot_geoms), 6))
-        self._foot_magnitudes = np.zeros(0)
         self._wrench = np.zeros((model.nbody, 6))
-        self._root_wrench = np.zeros((model.nbody, 6))    # footroot: the capped root wrench
-        self._background = np.zeros((model.nbody, 6))     # foot modes: base + root wrench
-        self.root_cap = 1.0
-        """``footroot`` only: the root wrench's limit (body weights; torque x 1 m), the curriculum's cap."""
         self.base = np.zeros((model.nbody, 6))
         """Wrenches (world frame, at each body's COM) added under the residual forces every
         substep: the environment's training assist (``controller.sim.assist``); zero otherwise."""
-        if mode in ("relay", "contact"):
+        if mode == "relay":
             self._act_dof = model.jnt_dofadr[model.actuator_trnid[:, 0]]
             self._gear = model.actuator_gear[:, 0]
             self._ctrl_base = np.zeros(model.nu)      # this step's servo targets
-            self._pelvis_wrench = np.zeros(6)         # contact: world, at the pelvis's COM
-            self._jac1 = np.zeros((6, model.nv))
-            self._torque_to_ctrl = np.zeros(model.nu)
-            toe_of = {int(self.foot_bodies[1]): int(self.foot_bodies[0]),
-                      int(self.foot_bodies[3]): int(self.foot_bodies[2])}
-            self._ankle_of_toe = toe_of
             self._relay_wrench = np.zeros((len(self.foot_geoms), 6))   # world, at the bodies' COMs
             self._relay_torque = np.zeros((len(self.foot_geoms), model.nu))  # N*m per motor
             self._relay_ctrl = np.zeros((len(self.foot_geoms), model.nu))  # ... their offsets (rad)
@@ -264,16 +228,9 @@ class ResidualForces:
             self.magnitudes = w.ravel()
         elif self.mode == "relay":
             self.set_relay(a, data, heading)
-        elif self.mode == "contact":
-            self._pelvis_wrench[:3] = (heading @ a[:3]) * self.weight_n
-            self._pelvis_wrench[3:] = (heading @ a[3:]) * self.weight_n
-            self.magnitudes = a.copy()
-            self._last_touching = None
         else:
-            w, mag = foot_wrenches([self], a[None, :FOOT_DIM], [data])
+            w, mag = foot_wrenches([self], a[None], [data])
             self.set_foot_wrench(w[0], mag[0])
-            if self.mode == "footroot":
-                self.set_root_wrench(a[FOOT_DIM:], heading)
         return self.magnitudes
 
     def set_relay(self, action: np.ndarray, data: mujoco.MjData, heading: np.ndarray) -> None:
@@ -287,22 +244,8 @@ class ResidualForces:
         """Take this step's foot wrenches ((4, 6) world frame at the foot bodies' COMs, from
         ``foot_wrenches``) and their force magnitudes (20,), body weights."""
         self._foot_wrench[:] = wrench
-        self._foot_magnitudes = self.magnitudes = magnitudes
+        self.magnitudes = magnitudes
         self._last_touching = None          # new forces: write them at the next substep
-
-    def set_root_wrench(self, action: np.ndarray, heading: np.ndarray) -> None:
-        """``footroot``: take the root wrench's 6 numbers in [-1, 1] (heading frame, body
-        weights; torque x 1 m), each clipped to +-``root_cap``; call after ``set_foot_wrench``.
-        The magnitudes become the foot forces' 20 and the capped wrench's 6."""
-        if self.mode != "footroot":
-            raise ValueError(f"a root wrench beside foot forces needs rfc 'footroot', not {self.mode!r}")
-        cap = self.root_cap
-        w = np.minimum(np.maximum(np.asarray(action, dtype=np.float64), -cap), cap)
-        root = self.body_ids[0]
-        self._root_wrench[root, :3] = (heading @ w[:3]) * self.weight_n
-        self._root_wrench[root, 3:] = (heading @ w[3:]) * self.weight_n
-        self.magnitudes = np.concatenate([self._foot_magnitudes, w])
-        self._last_touching = None
 
     def apply(self, data: mujoco.MjData) -> None:
         """Write this substep's ``xfrc_applied`` (and, ``relay``, the servo targets). Foot
@@ -315,10 +258,7 @@ class ResidualForces:
             return
         if data is not self._bound:           # views of data's arrays, taken once per data
             self._bind(data)
-        if self.mode == "contact":
-            self._apply_contact(data)
-            return
-        if self._sensors is not None and self.gate == "contact":
+        if self._sensors is not None:
             touching = tuple((self._sensors > 0.0).tolist())
         else:
             touching = self.touching(data)
@@ -336,45 +276,15 @@ class ResidualForces:
             np.add(self._ctrl_base, share @ self._relay_ctrl, out=self._ctrl)
         else:
             if self._last_touching is None:
-                np.add(self.base, self._root_wrench, out=self._background)
-                xfrc[:] = self._background
-            xfrc[feet] = self._background[feet] + self._foot_wrench * np.array(touching)[:, None]
+                xfrc[:] = self.base
+            xfrc[feet] = self.base[feet] + self._foot_wrench * np.array(touching)[:, None]
         self._last_touching = touching
-
-    def touching_bodies(self, data: mujoco.MjData) -> tuple[int, ...]:
-        """``contact``: the bodies with a geom on the floor in ``data``'s contacts, a toe left
-        out when its ankle touches (sorted body ids)."""
-        bodies = set(self.model.geom_bodyid[self._floor_geoms(data)].tolist())
-        return tuple(sorted(b for b in bodies if self._ankle_of_toe.get(b) not in bodies))
 
     def _floor_geoms(self, data: mujoco.MjData) -> np.ndarray:
         """The geoms in contact with the floor in ``data``'s contact list."""
         g = data.contact.geom[:data.ncon]
         other = np.where(g[:, 0] == self.floor, g[:, 1], np.where(g[:, 1] == self.floor, g[:, 0], -1))
         return other[other >= 0]
-
-    def _apply_contact(self, data: mujoco.MjData) -> None:
-        touching = self.touching_bodies(data)
-        if touching == self._last_touching:
-            return
-        if self._last_touching is None:
-            self._ctrl_base[:] = self._ctrl
-            np.divide(1.0, self._gear * self._gainprm[:, 0], out=self._torque_to_ctrl)
-        xfrc = self._xfrc
-        xfrc[:] = self.base
-        tau = np.zeros(self.model.nu)
-        if touching:
-            share = 1.0 / len(touching)
-            F, T = self._pelvis_wrench[:3] * share, self._pelvis_wrench[3:] * share
-            pelvis = data.xipos[self.body_ids[0]]
-            jac = self._jac1
-            for b in touching:
-                w = np.concatenate([F, T + cross(pelvis - data.xipos[b], F)])
-                xfrc[b] += w
-                mujoco.mj_jacBodyCom(self.model, data, jac[:3], jac[3:], b)
-                tau -= (w @ jac)[self._act_dof]
-        np.add(self._ctrl_base, tau * self._torque_to_ctrl, out=self._ctrl)
-        self._last_touching = touching
 
     def step(self, data: mujoco.MjData, substeps: int) -> None:
         """Advance ``data`` one control step of ``substeps`` physics steps under these residual
@@ -423,10 +333,7 @@ class ResidualForces:
     def touching(self, data: mujoco.MjData) -> tuple[bool, ...]:
         """Which of the four foot geoms touch the floor: the model's contact sensors, computed
         by MuJoCo in the same step as ``data``'s contacts (``touching_from_contacts`` is the
-        slow reference that scans the contact list). With ``gate="near"``: which are within
-        ``NEAR_FOOT_M`` of the floor (body origins, from the same step's kinematics)."""
-        if self.gate == "near":
-            return tuple((data.xpos[self.foot_bodies, 2] <= NEAR_FOOT_M).tolist())
+        slow reference that scans the contact list)."""
         if self._sensor_adr is None:
             return self.touching_from_contacts(data)
         a, b = self._sensor_adr

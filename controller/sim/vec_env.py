@@ -17,7 +17,7 @@ from controller.sim.env import BASE_ACTION_DIM, N_HINGES, ImitationEnv, joint_di
 from controller.sim.features import observation
 from controller.sim.pd import set_gains_from_actions
 from controller.sim.reference import heading_frames
-from controller.sim.rfc import FOOT_DIM, FOOT_MODES, foot_wrenches, relay_wrenches
+from controller.sim.rfc import foot_wrenches, relay_wrenches
 
 
 def _set_servos(envs: Sequence[ImitationEnv], actions: np.ndarray) -> None:
@@ -41,7 +41,7 @@ def step_all(envs: Sequence[ImitationEnv], actions: np.ndarray) -> list[tuple]:
         raise ValueError(f"{len(envs)} environments but {len(actions)} actions")
     actions = np.asarray(actions, dtype=np.float64)
     ready = [i for i, env in enumerate(envs) if env.body is not None and env.ref is not None]
-    foot = [i for i in ready if envs[i].body.rfc.mode in FOOT_MODES]
+    foot = [i for i in ready if envs[i].body.rfc.mode == "foot"]
     relay = [i for i in ready if envs[i].body.rfc.mode == "relay"]
     batched = set()
     servos = ready if actions.ndim == 2 and ready and actions.shape[1] == envs[ready[0]].action_dim else []
@@ -50,7 +50,7 @@ def step_all(envs: Sequence[ImitationEnv], actions: np.ndarray) -> list[tuple]:
     if actions.ndim == 2:
         if foot and actions.shape[1] == envs[foot[0]].action_dim:
             rfcs = [envs[i].body.rfc for i in foot]
-            a = np.minimum(np.maximum(actions[foot, BASE_ACTION_DIM:BASE_ACTION_DIM + FOOT_DIM], -1.0), 1.0)
+            a = np.minimum(np.maximum(actions[foot, BASE_ACTION_DIM:], -1.0), 1.0)
             wrench, magnitude = foot_wrenches(rfcs, a, [envs[i].body.data for i in foot])
             for rfc, w, mag in zip(rfcs, wrench, magnitude):
                 rfc.set_foot_wrench(w, mag)
@@ -92,7 +92,7 @@ def step_all(envs: Sequence[ImitationEnv], actions: np.ndarray) -> list[tuple]:
         xpos_ref=scale * ref_x, residual=np.stack([residuals[i] for i in live]),
         weights=E[0].config.weights)
     dx = X - ref_x
-    distance = scale[:, 0, 0] * joint_distance(dx, E[0].config.fail_on)
+    distance = scale[:, 0, 0] * joint_distance(dx)
     obs = observation(
         heading=H, xpos=X, xmat=R, xvel=V, root_ang_vel=qvel[:, 3:6], hinges=hinges,
         hinge_vel=hinge_vel, ref_xpos=np.stack([e.ref.xpos[k] for e, k in zip(E, nxt)]),
