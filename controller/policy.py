@@ -102,9 +102,8 @@ class ActorCritic(nn.Module):
 def swap_rfc_head(net: ActorCritic, new_rfc: str, *, old_rfc: str | None = None) -> ActorCritic:
     """A copy of ``net`` whose actor acts for rfc ``new_rfc``: the first ``BASE_ACTION_DIM``
     rows (PD targets and gains) keep their weights, and so does every residual-force block
-    the two modes share (``rfc.rfc_blocks``: RFC-Root's wrench in ``footroot``'s last 6 rows,
-    ``footroot``'s foot forces as RFC-Foot's); the other rows start small as at
-    initialisation. ``old_rfc`` None: no block is shared."""
+    the two modes share (``rfc.rfc_blocks``: RFC-Root's wrench as ``relay``'s 6 numbers); the
+    other rows start small as at initialisation. ``old_rfc`` None: no block is shared."""
     new = ActorCritic(net.obs_dim, action_dim(new_rfc), copy.deepcopy(net.config))
     rows = [(slice(0, BASE_ACTION_DIM), slice(0, BASE_ACTION_DIM))]
     if old_rfc is not None:

@@ -23,8 +23,6 @@ class Stage:
     samples: int              # environment steps it runs for
     assist_start: float = 0.0  # guide-force strength at the stage's start (controller.sim.assist)
     assist_end: float = 0.0    # ... and at its end, linear in between
-    cap_start: float = 1.0     # rfc footroot: the root wrench's limit (body weights) at the stage's start
-    cap_end: float = 1.0       # ... and at its end, linear in between
     log_std_start: float | None = None  # the policy's fixed action log-std at the stage's start; None: keep it
     log_std_end: float | None = None    # ... and at its end, linear in between
     lr_start: float | None = None       # the policy's Adam step at the stage's start; None: TrainConfig.policy_lr
@@ -37,11 +35,6 @@ class Stage:
         for a in (self.assist_start, self.assist_end):
             if not 0.0 <= a <= 1.0:
                 raise ValueError(f"assist strengths are in [0, 1], got {a}")
-        for a in (self.cap_start, self.cap_end):
-            if not 0.0 <= a <= 1.0:
-                raise ValueError(f"root caps are in [0, 1], got {a}")
-        if (self.cap_start, self.cap_end) != (1.0, 1.0) and self.rfc != "footroot":
-            raise ValueError(f"a root cap needs rfc 'footroot', this stage has {self.rfc!r}")
         _check_optional_ramp("log-std", self.log_std_start, self.log_std_end,
                              lambda a: -7.0 <= a <= 1.0, "action log-stds are in [-7, 1]")
         _check_optional_ramp("learning rate", self.lr_start, self.lr_end,
@@ -55,10 +48,6 @@ class Stage:
     def assist(self, done: int) -> float:
         """The guide-force strength after ``done`` of the stage's samples."""
         return self._at(done, self.assist_start, self.assist_end)
-
-    def root_cap(self, done: int) -> float:
-        """The root wrench's limit (rfc footroot, body weights) after ``done`` of the stage's samples."""
-        return self._at(done, self.cap_start, self.cap_end)
 
     def log_std(self, done: int) -> float | None:
         """The policy's fixed action log-std after ``done`` of the stage's samples (None: the
@@ -87,26 +76,25 @@ def _ramp(text: str, part: str) -> tuple[float, float]:
 def parse_stages(text: str) -> list[Stage]:
     """``"foot:2e6:1>0,foot:8e6"`` -> RFC-Foot for 2e6 samples with guide forces annealed
     from 1 to 0, then 8e6 samples without; ``MODE:SAMPLES[:A]`` holds the strength at A.
-    ``"footroot:3e6:cap=0.2>0,foot:1e6"``: foot forces with a root wrench whose limit anneals
-    from 0.2 body weights to 0, then foot forces only; ``"relay:2e6:logstd=-2.3>-2.9"``: the
-    policy's fixed action log-std lowered from -2.3 to -2.9 over the stage; ``lr=1e-4>2e-5``:
-    the policy's Adam step lowered over the stage; ``lr=0``: the policy holds still while the
-    value function learns (a warm-up for ``--init``, whose value function starts afresh) (a
-    field is ``assist=``, ``cap=``, ``logstd=``, ``lr=`` or a bare assist)."""
+    ``"relay:2e6:logstd=-2.3>-2.9"``: the policy's fixed action log-std lowered from -2.3 to
+    -2.9 over the stage; ``lr=1e-4>2e-5``: the policy's Adam step lowered over the stage;
+    ``lr=0``: the policy holds still while the value function learns (a warm-up for ``--init``,
+    whose value function starts afresh) (a field is ``assist=``, ``logstd=``, ``lr=`` or a bare
+    assist)."""
     out = []
     for part in text.split(","):
         fields = part.strip().split(":")
         if len(fields) < 2:
-            raise ValueError(f"a stage is MODE:SAMPLES[:ASSIST[>END]][:cap=|logstd=|lr=A[>B]], got {part!r}")
-        ramps = {"assist": (0.0, 0.0), "cap": (1.0, 1.0), "logstd": (None, None), "lr": (None, None)}
+            raise ValueError(f"a stage is MODE:SAMPLES[:ASSIST[>END]][:logstd=|lr=A[>B]], got {part!r}")
+        ramps = {"assist": (0.0, 0.0), "logstd": (None, None), "lr": (None, None)}
         for extra in fields[2:]:
             key, eq, value = extra.partition("=")
             key, value = (key, value) if eq else ("assist", extra)
             if key not in ramps:
-                raise ValueError(f"unknown stage field {key!r} in {part!r} (expected assist=, cap=, logstd= or lr=)")
+                raise ValueError(f"unknown stage field {key!r} in {part!r} (expected assist=, logstd= or lr=)")
             ramps[key] = _ramp(value, part)
-        out.append(Stage(fields[0], int(float(fields[1])), *ramps["assist"], *ramps["cap"],
-                         *ramps["logstd"], *ramps["lr"]))
+        out.append(Stage(fields[0], int(float(fields[1])), *ramps["assist"], *ramps["logstd"],
+                         *ramps["lr"]))
     return out
 
 
@@ -123,8 +111,6 @@ class TrainConfig:
     window: int = 300                         # most frames per episode
     substeps: int = 6                         # physics steps per control step
     velocity_feedforward: bool = True         # servos damp towards the reference's joint velocity
-    foot_gate: str = "contact"                # foot forces while touching; "near": UHC's 0.12 m test
-    fail_on: str = "mean"                     # episodes end on the mean joint distance, or "max"
     gamma: float = 0.95                       # discount
     lam: float = 0.95                         # GAE lambda
     clip: float = 0.2                         # PPO ratio clip
@@ -153,5 +139,4 @@ class TrainConfig:
 
     def env_config(self, rfc: str) -> EnvConfig:
         return EnvConfig(rfc=rfc, substeps=self.substeps, window=self.window,
-                         velocity_feedforward=self.velocity_feedforward, foot_gate=self.foot_gate,
-                         fail_on=self.fail_on)
+                         velocity_feedforward=self.velocity_feedforward)

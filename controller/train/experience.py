@@ -46,7 +46,6 @@ class CollectTask:
     seed: int = 0
     new_design_prob: float = 0.25        # an episode builds a new body, else reuses a recent one
     assist: float = 0.0                  # strength of the training guide forces (controller.sim.assist)
-    root_cap: float = 1.0                # limit of the root wrench in rfc footroot (body weights)
     recent_designs: list = field(default_factory=list)  # the worker's design pool to start from
 
 
@@ -194,7 +193,6 @@ def collect(task: CollectTask) -> Batch:
         env.design_sampler = pool
         env.clip_sampler = clip_sampler
         env.assist = task.assist
-        env.root_cap = task.root_cap
     E, T, D, A = len(envs), task.n_steps, net.obs_dim, net.act_dim
     log_std = net.log_std.numpy().astype(np.float64)     # the weights' (a stage may lower it)
     std = np.exp(log_std)

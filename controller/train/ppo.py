@@ -192,7 +192,7 @@ class Trainer:
         tmp.replace(self.ckpt_path)
 
     # ---- one iteration --------------------------------------------------------------------
-    def _tasks(self, rfc: str, assist: float = 0.0, root_cap: float = 1.0) -> list[CollectTask]:
+    def _tasks(self, rfc: str, assist: float = 0.0) -> list[CollectTask]:
         c = self.config
         weights = {k: v.detach().numpy().copy() for k, v in self.net.state_dict().items()}
         probs = self.hard.probs()
@@ -201,7 +201,7 @@ class Trainer:
                             designs=DesignDistribution(*c.design_mix), n_envs=c.envs_per_worker,
                             n_steps=c.steps_per_env, gamma=c.gamma, lam=c.lam,
                             seed=c.seed * 1_000_003 + self.iteration * 101 + w,
-                            new_design_prob=c.new_design_prob, assist=assist, root_cap=root_cap,
+                            new_design_prob=c.new_design_prob, assist=assist,
                             recent_designs=list(self.design_pools[w]) if w < len(self.design_pools) else [])
                 for w in range(c.n_workers)]
 
@@ -281,14 +281,14 @@ class Trainer:
             if self.net.act_dim != action_dim(stage.rfc):
                 self._switch_stage()
             t0 = time.time()
-            assist, cap = stage.assist(self.stage_samples), stage.root_cap(self.stage_samples)
+            assist = stage.assist(self.stage_samples)
             log_std = stage.log_std(self.stage_samples)
             if log_std is not None:
                 self.net.log_std.fill_(log_std)
             lr = stage.policy_lr(self.stage_samples, c.policy_lr)
             for group in self.opt_pi.param_groups:   # a loaded optimiser state carries its own
                 group["lr"] = lr
-            batches = collect_parallel(self._tasks(stage.rfc, assist, cap), n_jobs=c.n_workers,
+            batches = collect_parallel(self._tasks(stage.rfc, assist), n_jobs=c.n_workers,
                                        scheduler=c.scheduler)
             self.design_pools = [list(b.recent_designs) for b in batches]
             batch = Batch.concat(batches)
@@ -308,8 +308,6 @@ class Trainer:
             stats["assist"] = assist
             stats["log_std"] = float(self.net.log_std.mean())
             stats["policy_lr"] = lr
-            if stage.rfc == "footroot":
-                stats["root_cap"] = cap
             self._log(batch, stats, n / dt, n / max(t_collect, 1e-9), stage.rfc)
             done_iters += 1
             if time.time() - last_ckpt > 60 * c.checkpoint_minutes:
@@ -352,10 +350,6 @@ class Trainer:
                 "update_s": round(stats["update_s"], 1), "assist": round(stats["assist"], 3),
                 "log_std": round(stats["log_std"], 3), "policy_lr": stats["policy_lr"],
                 "hours": round(self.wall / 3600, 3)}
-        if "root_cap" in stats:
-            line["root_cap"] = round(stats["root_cap"], 3)
-            cap = stats["root_cap"]
-            line["root_bw"] = round(float(np.abs(np.clip(batch.actions[:, -6:], -cap, cap)).mean()), 4)
         print(json.dumps(line), flush=True)
         with open(self.out / "progress.jsonl", "a") as fh:
             fh.write(json.dumps(line) + "\n")
