@@ -203,13 +203,12 @@ def bench_training(size: Sizes, report: Report, ctx: dict) -> None:
         config = TrainConfig(out=tmp, motions=motions, mirrored=False, n_workers=2,
                              envs_per_worker=size.train_envs, steps_per_env=size.train_steps,
                              stages=f"{ctx['rfc']}:1e12", checkpoint_minutes=1e9)
-        trainer = Trainer(config)
-        trainer.run(max_iterations=1)               # warm-up: workers start, load the library
-        samples, t0 = trainer.samples, time.perf_counter()
-        trainer.run(max_iterations=size.train_iterations)
-        wall = time.perf_counter() - t0
+        with Trainer(config) as trainer:
+            trainer.run(max_iterations=1)           # warm-up: workers start, load the library
+            samples, t0 = trainer.samples, time.perf_counter()
+            trainer.run(max_iterations=size.train_iterations)
+            wall = time.perf_counter() - t0
         lines = [json.loads(line) for line in (Path(tmp) / "progress.jsonl").read_text().splitlines()][1:]
-        trainer.writer.close()
     torch.set_num_threads(threads)
     n = trainer.samples - samples
     collect = sum(line["collect_s"] for line in lines)

@@ -19,6 +19,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from controller.checkpoint import drop_removed  # noqa: E402
 from controller.train.export import export_controller  # noqa: E402
 from controller.train.config import TrainConfig  # noqa: E402
 from controller.train.ppo import Trainer  # noqa: E402
@@ -52,7 +53,8 @@ def _parser() -> argparse.ArgumentParser:
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
     values: dict = {}
     if args.config:
-        values.update(json.loads(Path(args.config).read_text()))
+        values.update(drop_removed(json.loads(Path(args.config).read_text()), source=args.config,
+                                   where="config"))
         unknown = set(values) - {f.name for f in dataclasses.fields(TrainConfig)}
         if unknown:
             raise SystemExit(f"{args.config}: unknown TrainConfig fields {sorted(unknown)}")
@@ -67,14 +69,15 @@ def main(argv: list[str] | None = None) -> None:
     args = _parser().parse_args(argv)
     config = config_from_args(args)
     if args.resume and (Path(config.out) / "checkpoint.pt").exists():
-        saved = __import__("torch").load(Path(config.out) / "checkpoint.pt", weights_only=False)["config"]
+        path = Path(config.out) / "checkpoint.pt"
+        saved = __import__("torch").load(path, weights_only=False)["config"]
         given = {f.name for f in dataclasses.fields(TrainConfig) if getattr(args, f.name) is not None}
-        config = TrainConfig(**{"velocity_feedforward": False, **saved,
-                                **{k: getattr(config, k) for k in given}})
+        config = TrainConfig.from_dict({**saved, **{k: getattr(config, k) for k in given}},
+                                       source=str(path))
     Path(config.out).mkdir(parents=True, exist_ok=True)
     (Path(config.out) / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=2))
-    trainer = Trainer(config, resume=args.resume, init=args.init)
-    trainer.run(max_iterations=args.max_iterations, max_minutes=args.max_minutes)
+    with Trainer(config, resume=args.resume, init=args.init) as trainer:
+        trainer.run(max_iterations=args.max_iterations, max_minutes=args.max_minutes)
     if args.export:
         print(f"wrote {export_controller(trainer.ckpt_path, args.export)}")
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from controller.checkpoint import CheckpointError, drop_removed
 from controller.sim.env import EnvConfig
 from controller.sim.rfc import check_mode
 
@@ -133,6 +134,20 @@ class TrainConfig:
     checkpoint_minutes: float = 5.0           # how often checkpoint.pt is written
     seed: int = 0
     torch_threads: int = 2                    # threads of the PPO update
+
+    @classmethod
+    def from_dict(cls, values: dict, *, source: str) -> "TrainConfig":
+        """The config a training state recorded (``asdict`` form) in ``source``: runs from before
+        the velocity feed-forward existed trained without it; removed settings at their old
+        defaults are dropped; one set otherwise, or stages this code cannot run, raise a
+        ``CheckpointError`` naming the field and value."""
+        values = drop_removed({"velocity_feedforward": False, **values}, source=source, where="config")
+        config = cls(**values)
+        try:
+            config.stage_list()
+        except ValueError as e:
+            raise CheckpointError(f"{source}: config.stages = {config.stages!r}: {e}") from None
+        return config
 
     def stage_list(self) -> list[Stage]:
         return parse_stages(self.stages)

@@ -276,8 +276,8 @@ def collect_parallel(tasks: Sequence[CollectTask], *, n_jobs: int | None = None,
 _CLIENTS: dict = {}
 
 
-def close_clients() -> None:
-    """Disconnect from every Dask scheduler ``collect_parallel`` connected to."""
-    while _CLIENTS:
-        _, client = _CLIENTS.popitem()
-        client.close()
+def close_clients(scheduler: str | None = None) -> None:
+    """Disconnect from the Dask scheduler at ``scheduler`` (None: from every one) that
+    ``collect_parallel`` connected to; a later call connects afresh."""
+    for key in [k for k in _CLIENTS if scheduler is None or k == ("client", scheduler)]:
+        _CLIENTS.pop(key).close()

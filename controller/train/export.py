@@ -12,12 +12,11 @@ from controller.policy import swap_rfc_head
 from controller.train.config import TrainConfig
 
 
-def controller_record(st: dict) -> dict:
+def controller_record(st: dict, *, source: str = "training state") -> dict:
     """The environment (``asdict`` of its ``EnvConfig``) and ``info`` (motions, split, samples
     per stage, hours, lineage, config) of the controller in a training state ``st``
-    (``Trainer.state_dict`` without its ``controller`` entry)."""
-    # runs from before the velocity feed-forward existed trained without it
-    config = TrainConfig(**{"velocity_feedforward": False, **st["config"]})
+    (``Trainer.state_dict`` without its ``controller`` entry), read from ``source``."""
+    config = TrainConfig.from_dict(st["config"], source=source)
     stages = config.stage_list()
     stage = stages[min(st["stage"], len(stages) - 1)]
     info = {"motions": list(config.motions), "mirrored": config.mirrored,
@@ -39,7 +38,7 @@ def load_training_state(path: str | Path) -> Controller:
     st = read_checkpoint(path)
     if not is_training_state(st):
         return Controller.load(path)
-    return from_training_state(st, source=str(path), record=st.get("controller") or controller_record(st))
+    return from_training_state(st, source=str(path), record=st.get("controller") or controller_record(st, source=str(path)))
 
 
 def export_controller(training_checkpoint: str | Path, out: str | Path = SHIPPED, *,

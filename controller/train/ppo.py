@@ -27,7 +27,8 @@ from controller.policy import ActorCritic, NetConfig, ObsNormalizer, swap_rfc_he
 from controller.train.config import TrainConfig
 from controller.checkpoint import lineage_of
 from controller.train.export import controller_record, load_training_state
-from controller.train.experience import Batch, CollectTask, LibrarySpec, collect_parallel
+from controller.train.experience import (Batch, CollectTask, LibrarySpec, close_clients,
+                                         collect_parallel)
 
 
 class HardNegatives:
@@ -118,6 +119,20 @@ class Trainer:
             self._warm_start(init)
         from torch.utils.tensorboard import SummaryWriter
         self.writer = SummaryWriter(str(self.out / "tb"))
+
+    def close(self) -> None:
+        """Release what the run holds open: the Dask client of ``config.scheduler`` (if
+        ``run`` connected one) and the TensorBoard writer. Safe to call twice; ``with
+        Trainer(...) as t:`` calls it on leaving."""
+        if self.config.scheduler:
+            close_clients(self.config.scheduler)
+        self.writer.close()
+
+    def __enter__(self) -> "Trainer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     def _make_optimizers(self) -> None:
         self.opt_pi = torch.optim.Adam(self.net.actor.parameters(), lr=self.config.policy_lr)
