@@ -37,10 +37,13 @@ def test_layouts():
     assert OBS_DIM == sum(n for _, n in OBS_LAYOUT) == 843
     s = obs_slices()
     assert s["design"].stop == OBS_DIM and s["design"].stop - s["design"].start == 121
-    assert [action_dim(m) for m in ("none", "root", "foot", "all", "footroot", "relay")] == [115, 121, 255, 259, 261, 121]
+    assert [action_dim(m) for m in ("none", "root", "foot", "all", "relay")] == [115, 121, 255, 259, 121]
     assert rfc_action_dim("foot") == 4 * 5 * 7
     with pytest.raises(ValueError, match="rfc mode must be one of"):
         EnvConfig(rfc="hands")
+    for removed in ("footroot", "contact"):          # removed modes are unknown ones
+        with pytest.raises(ValueError, match="rfc mode must be one of"):
+            EnvConfig(rfc=removed)
 
 
 def test_reset_on_reference_gives_known_features(walk_env):
@@ -375,12 +378,11 @@ def test_batched_steps_equal_single_steps(library):
     """controller.sim.vec_env.step_all (features and rewards batched) against ImitationEnv.step."""
     from controller.sim.vec_env import step_all
     clips = [library["humanoid3d_walk"], library["humanoid3d_cartwheel"], library["humanoid3d_run"]]
-    for mode in ("foot", "all", "footroot", "relay"):
+    for mode in ("foot", "all", "relay"):
         single = [ImitationEnv(clips, config=EnvConfig(rfc=mode)) for _ in range(3)]
         batch = [ImitationEnv(clips, config=EnvConfig(rfc=mode)) for _ in range(3)]
         for k, (a, b) in enumerate(zip(single, batch)):
             a.assist = b.assist = 0.5 * k
-            a.root_cap = b.root_cap = 1.0 - 0.4 * k
             oa, _ = a.reset(seed=k)
             ob, _ = b.reset(seed=k)
             np.testing.assert_array_equal(oa, ob)
@@ -429,97 +431,43 @@ def test_relative_positions_measure_errors_in_base_body_heights(library):
     assert i_abs["distance_m"] > 0.01                 # the body has drifted: the test sees errors
 
 
-def test_footroot_is_foot_forces_plus_a_capped_root_wrench(library):
-    """rfc footroot: its first 140 RFC numbers act as RFC-Foot's, its last 6 as RFC-Root's
-    wrench clipped to +-``root_cap``; at cap 0 it steps exactly as RFC-Foot."""
-    clip = library["humanoid3d_walk"]
-    rng = np.random.default_rng(3)
-    act = rng.uniform(-1.0, 1.0, action_dim("footroot"))
-    act[-6:] = [0.9, -0.2, 0.05, -0.7, 0.3, -0.45]    # some past the 0.5 cap, some inside
-    foot_act = act[:action_dim("foot")]
-    root_act = np.concatenate([act[:BASE_ACTION_DIM], act[-6:]])
-    envs = {m: ImitationEnv([clip], config=EnvConfig(rfc=m, random_start=False)) for m in ("foot", "root")}
-    fr = {cap: ImitationEnv([clip], config=EnvConfig(rfc="footroot", random_start=False)) for cap in (0.0, 0.5)}
-    for e in [*envs.values(), *fr.values()]:
-        e.reset(options={"start": 10})
-    for cap, e in fr.items():
-        e.root_cap = cap
-    o_foot = envs["foot"].step(foot_act)
-    o0 = fr[0.0].step(act)
-    np.testing.assert_array_equal(o0[0], o_foot[0])
-    np.testing.assert_array_equal(fr[0.0].body.rfc.magnitudes[:20], envs["foot"].body.rfc.magnitudes)
-    assert np.all(fr[0.0].body.rfc.magnitudes[20:] == 0.0)
-    H = fr[0.5].heading.copy()      # the wrench is given in the heading frame of the step's start
-    fr[0.5].step(act)
-    capped = np.clip(act[-6:], -0.5, 0.5)
-    np.testing.assert_allclose(fr[0.5].body.rfc.magnitudes[20:], capped)
-    # the root wrench sits in the background of every substep, the foot forces on top
-    rfc = fr[0.5].body.rfc
-    pelvis = rfc.body_ids[0]
-    np.testing.assert_allclose(rfc._root_wrench[pelvis, :3], H @ capped[:3] * rfc.weight_n)
-    d = fr[0.5].body.data
-    np.testing.assert_allclose(d.xfrc_applied[pelvis], rfc._root_wrench[pelvis])
-    with pytest.raises(ValueError, match="footroot"):
-        envs["foot"].body.rfc.set_root_wrench(np.zeros(6), np.eye(3))
-
-
-def test_near_gate_acts_a_little_above_the_floor_and_not_higher():
-    """gate="near" (UHC's code): foot forces while a foot segment's origin is within 0.12 m of
-    the floor, touching or not; the default contact gate needs the touch."""
-    from controller.sim.rfc import NEAR_FOOT_M
-    h = build_humanoid(Design.default())
-    m = h.model
-    d = mujoco.MjData(m)
-    near, contact = ResidualForces(m, "foot", gate="near"), ResidualForces(m, "foot")
-    action = np.zeros(near.dim).reshape(4, 5, 7)
-    action[..., 5], action[..., 6] = 1.0, 0.1
-    for lift, want_near in ((0.03, True), (0.5, False)):
-        d.qpos[:] = m.qpos0
-        d.qpos[2] += lift
-        mujoco.mj_forward(m, d)
-        z = d.xpos[near.foot_bodies, 2]
-        assert np.all((z <= NEAR_FOOT_M) == want_near)
-        assert not any(contact.touching(d))          # lifted: nothing touches
-        near.set_action(action.ravel(), d, np.eye(3))
-        near.apply(d)
-        force = np.linalg.norm(d.xfrc_applied[near.foot_bodies, :3], axis=1)
-        np.testing.assert_allclose(force, 5 * 0.1 * near.weight_n if want_near else 0.0)
-    with pytest.raises(ValueError, match="gate"):
-        ResidualForces(m, "foot", gate="air")
-    with pytest.raises(ValueError, match="foot_gate"):
-        EnvConfig(foot_gate="air")
-
-
-def test_fail_on_max_ends_on_the_farthest_joint_and_evaluation_keeps_the_mean(library):
-    """fail_on="max" (UHC's): one joint 0.6 m off fails the step while the mean is far below
-    0.5 m; batched steps agree; evaluation rollouts always judge by the mean."""
+def test_failure_is_judged_by_the_mean_joint_distance(library):
+    """One joint 0.6 m off the reference leaves the mean joint distance far below the 0.5 m
+    that ends an episode: the step does not fail; batched steps agree."""
     from dataclasses import replace
-    from controller.rollouts import rollout
     from controller.sim.vec_env import step_all
     clip = library["humanoid3d_walk"]
-    envs = {k: ImitationEnv([clip], config=EnvConfig(rfc="none", random_start=False, fail_on=k))
-            for k in ("mean", "max")}
-    batch = ImitationEnv([clip], config=EnvConfig(rfc="none", random_start=False, fail_on="max"))
+    single = ImitationEnv([clip], config=EnvConfig(rfc="none", random_start=False))
+    batch = ImitationEnv([clip], config=EnvConfig(rfc="none", random_start=False))
     outs = {}
-    for k, e in [*envs.items(), ("batch", batch)]:
+    for k, e in (("single", single), ("batch", batch)):
         e.reset(options={"start": 3})
         xpos = e.ref.xpos.copy()                       # (the reference may share a cached array)
         xpos[1, 10] += [0.6, 0.0, 0.0]                 # next frame: the reference's joint 10 moved away
         e.ref = replace(e.ref, xpos=xpos)
-        outs[k] = e.step(np.zeros(e.action_dim)) if k != "batch" else step_all([e], np.zeros((1, e.action_dim)))[0]
-    assert outs["mean"][4]["distance_m"] < 0.1 and not outs["mean"][2]
-    assert outs["max"][4]["distance_m"] > 0.5 and outs["max"][2]
-    assert outs["batch"][4]["distance_m"] == pytest.approx(outs["max"][4]["distance_m"], abs=1e-12)
-    with pytest.raises(ValueError, match="fail_on"):
-        EnvConfig(fail_on="median")
-    from controller.checkpoint import Controller
-    ctrl = Controller.load()
-    ctrl.env = replace(ctrl.env, fail_on="max")
-    a = rollout(ctrl, clip)
-    ctrl.env = replace(ctrl.env, fail_on="mean")
-    b = rollout(ctrl, clip)
-    assert a.resets == b.resets
-    np.testing.assert_array_equal(a.pred, b.pred)
+        outs[k] = e.step(np.zeros(e.action_dim)) if k == "single" else step_all([e], np.zeros((1, e.action_dim)))[0]
+    assert outs["single"][4]["distance_m"] < 0.1 and not outs["single"][2]
+    assert outs["batch"][4]["distance_m"] == pytest.approx(outs["single"][4]["distance_m"], abs=1e-12)
+    assert not outs["batch"][2]
+
+
+def test_every_registered_reward_takes_the_environments_call():
+    """Each entry of ``REWARDS`` called as the environment calls it (single and batched
+    states, keyword arguments, the config's weights) gives a finite total and its terms."""
+    from controller.sim.rewards import REWARDS
+    rng = np.random.default_rng(4)
+    xmat = Rotation.random(24, random_state=5).as_matrix()
+    single = dict(xmat=xmat, xmat_ref=xmat, qvel=rng.normal(size=75), qvel_ref=rng.normal(size=75),
+                  xpos=rng.normal(size=(24, 3)), xpos_ref=rng.normal(size=(24, 3)),
+                  residual=rng.uniform(0.0, 0.5, 20), weights=EnvConfig().weights)
+    batched = {k: (np.stack([v, v]) if isinstance(v, np.ndarray) else v) for k, v in single.items()}
+    assert "imitation" in REWARDS
+    for name in REWARDS:
+        fn = get_reward(name)
+        for kw, shape in ((single, ()), (batched, (2,))):
+            total, terms = fn(**kw)
+            assert np.shape(total) == shape and np.all(np.isfinite(total)), name
+            assert terms and all(np.shape(v) == shape and np.all(np.isfinite(v)) for v in terms.values()), name
 
 
 def test_relay_moves_the_body_as_the_root_wrench_with_forces_only_on_touching_feet(library):
@@ -602,29 +550,3 @@ def test_batched_relay_and_servos_equal_one_body_at_a_time(library):
                                    one.body.rfc.relay_torques((True,) * 4), rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(many.body.rfc.magnitudes, acts[k, BASE_ACTION_DIM:])
         assert np.abs(one.body.rfc.relay_torques((True,) * 4)).max() > 1.0   # the wrench is real
-
-
-def test_contact_relay_moves_the_body_as_the_root_wrench_through_touching_hands(library):
-    """rfc contact: in a cartwheel's handstand both hands touch; the pelvis wrench passed
-    through them (their shares plus the arm and spine motors' ``-J^T w``) gives RFC-Root's
-    accelerations, with external forces on the hands alone."""
-    clip = library["humanoid3d_cartwheel"]
-    wrench = np.array([0.04, -0.03, 0.02, 0.03, -0.05, 0.02])
-    qacc, envs = {}, {}
-    for mode in ("root", "contact"):
-        env = ImitationEnv([clip], config=EnvConfig(rfc=mode, random_start=False, window=clip.n_frames))
-        env.reset(options={"start": 36})
-        b, d = env.body, env.body.data
-        d.ctrl[:] = d.qpos[b.pd.qpos_adr]
-        b.rfc.set_action(wrench, d, env.heading)
-        b.rfc.apply(d)
-        mujoco.mj_forward(b.model, d)
-        qacc[mode], envs[mode] = d.qacc.copy(), env
-    rfc, d, m = envs["contact"].body.rfc, envs["contact"].body.data, envs["contact"].body.model
-    touching = rfc.touching_bodies(d)
-    assert [m.body(b).name for b in touching] == ["L_Hand", "R_Hand"]
-    np.testing.assert_allclose(qacc["contact"], qacc["root"], rtol=1e-5, atol=1e-4 * np.abs(qacc["root"]).max())
-    others = np.setdiff1d(np.arange(m.nbody), touching)
-    assert np.all(d.xfrc_applied[others] == 0.0)
-    np.testing.assert_allclose(d.xfrc_applied[list(touching), :3].sum(axis=0),
-                               envs["contact"].heading @ wrench[:3] * rfc.weight_n, rtol=1e-9)

@@ -4,12 +4,13 @@ exact resume, and the shipped-checkpoint round trip."""
 from __future__ import annotations
 
 import json
+from dataclasses import asdict
 
 import numpy as np
 import pytest
 import torch
 
-from controller.checkpoint import CheckpointError, Controller
+from controller.checkpoint import SHIPPED, CheckpointError, Controller
 from controller.train.export import export_controller
 from controller.train.design_distribution import DesignDistribution
 from controller.sim.env import BASE_ACTION_DIM, EnvConfig, action_dim
@@ -89,30 +90,79 @@ def test_stages_and_head_swap():
         swap_rfc_head(net, "foot", old_rfc="root")
 
 
-def test_root_to_foot_curriculum_carries_the_shared_blocks():
-    """RFC-Root -> footroot keeps the root wrench's rows (now last); footroot -> RFC-Foot keeps
-    the foot forces' rows; the cap ramps linearly and only footroot takes one."""
-    st = parse_stages("footroot:100:cap=1>0, foot:50")
-    assert [st[0].root_cap(k) for k in (0, 25, 100, 200)] == [1.0, 0.75, 0.0, 0.0]
-    assert st[1].root_cap(10) == 1.0 and st[1].assist(10) == 0.0
-    st = parse_stages("footroot:100:0.5>0:cap=0.5")
-    assert (st[0].assist(50), st[0].root_cap(50)) == (0.25, 0.5)
-    with pytest.raises(ValueError, match="needs rfc 'footroot'"):
-        parse_stages("foot:100:cap=1>0")
+def test_unknown_stage_fields_and_removed_modes_are_errors():
     with pytest.raises(ValueError, match="unknown stage field"):
-        parse_stages("footroot:100:cop=1")
-    with pytest.raises(ValueError, match="root caps"):
-        parse_stages("footroot:100:cap=2")
+        parse_stages("foot:100:cop=1")
+    with pytest.raises(ValueError, match="unknown stage field 'cap'"):
+        parse_stages("foot:100:cap=1>0")
+    with pytest.raises(ValueError, match="rfc mode must be one of"):
+        parse_stages("footroot:100")
+
+
+def test_head_swap_carries_the_blocks_two_modes_share():
+    """RFC-Root -> relay keeps the root wrench's rows (the modes share that block); without
+    the old mode no block is shared."""
     torch.manual_seed(0)
     root = ActorCritic(OBS_DIM, action_dim("root"), NetConfig(hidden=[32, 16]))
     x = torch.randn(4, OBS_DIM)
-    fr = swap_rfc_head(root, "footroot", old_rfc="root")
-    torch.testing.assert_close(fr.actor(x)[:, -6:], root.actor(x)[:, -6:])
-    torch.testing.assert_close(fr.actor(x)[:, :BASE_ACTION_DIM], root.actor(x)[:, :BASE_ACTION_DIM])
-    foot = swap_rfc_head(fr, "foot", old_rfc="footroot")
-    torch.testing.assert_close(foot.actor(x), fr.actor(x)[:, :-6])
-    fresh = swap_rfc_head(root, "footroot")       # no shared block without the old mode
+    relay = swap_rfc_head(root, "relay", old_rfc="root")
+    torch.testing.assert_close(relay.actor(x), root.actor(x))
+    fresh = swap_rfc_head(root, "relay")
+    torch.testing.assert_close(fresh.actor(x)[:, :BASE_ACTION_DIM], root.actor(x)[:, :BASE_ACTION_DIM])
     assert not torch.allclose(fresh.actor(x)[:, -6:], root.actor(x)[:, -6:])
+
+
+def test_training_configs_with_removed_settings():
+    """A training state's config that records the removed settings at their old defaults
+    loads as today's; one that asks for a removed value is a CheckpointError naming the
+    field and value."""
+    old = {**asdict(TrainConfig()), "foot_gate": "contact", "fail_on": "mean"}
+    del old["velocity_feedforward"]                   # runs from before it trained without it
+    assert TrainConfig.from_dict(old, source="run.pt") == TrainConfig(velocity_feedforward=False)
+    for field, value in (("foot_gate", "near"), ("fail_on", "max")):
+        with pytest.raises(CheckpointError, match=f"run.pt: config.{field} = '{value}'"):
+            TrainConfig.from_dict({**old, field: value}, source="run.pt")
+    with pytest.raises(CheckpointError, match="run.pt: config.stages = 'footroot:1e6:cap=0.2>0'"):
+        TrainConfig.from_dict({**old, "stages": "footroot:1e6:cap=0.2>0"}, source="run.pt")
+
+
+def test_old_shipped_checkpoints_load_and_removed_values_are_named(tmp_path):
+    """The shipped checkpoint records ``foot_gate`` and ``fail_on`` at their defaults: it
+    loads; the same file asking for a removed mode, gate or failure rule does not."""
+    st = torch.load(SHIPPED, weights_only=False)
+    assert st["env"]["foot_gate"] == "contact" and st["env"]["fail_on"] == "mean"
+    ctrl = Controller.load(SHIPPED)
+    assert "foot_gate" not in asdict(ctrl.env) and ctrl.rfc == st["env"]["rfc"]
+    for field, value in (("rfc", "contact"), ("rfc", "footroot"), ("foot_gate", "near"),
+                         ("fail_on", "max"), ("reward", "imitation_no_rfc")):
+        path = tmp_path / f"{field}_{value}.pt"
+        torch.save({**st, "env": {**st["env"], field: value}}, path)
+        with pytest.raises(CheckpointError, match=f"{path.name}: env.{field} = '{value}'"):
+            Controller.load(path)
+
+
+def test_trainer_closes_its_dask_client(tmp_path, monkeypatch):
+    """``with Trainer(...)`` closes the client of its scheduler on leaving (and only that
+    one); closing again is harmless."""
+    from controller.train import experience
+
+    class FakeClient:
+        closed = 0
+
+        def close(self):
+            self.closed += 1
+
+    mine, other = FakeClient(), FakeClient()
+    monkeypatch.setattr(experience, "_CLIENTS", {("client", "tcp://a:1"): mine,
+                                                 ("client", "tcp://b:2"): other})
+    with Trainer(_short_config(tmp_path, scheduler="tcp://a:1", hidden=[32, 32])) as trainer:
+        assert mine.closed == 0
+    assert mine.closed == 1 and other.closed == 0
+    assert list(experience._CLIENTS) == [("client", "tcp://b:2")]
+    trainer.close()
+    assert mine.closed == 1
+    close_clients()
+    assert other.closed == 1 and not experience._CLIENTS
 
 
 def test_obs_normalizer_matches_numpy():
@@ -158,7 +208,7 @@ def test_loky_and_dask_workers_give_the_in_process_batch():
         _same_batches(w, g)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         dask = collect_parallel([_tiny_task(0), _tiny_task(1)], scheduler=cluster.scheduler_address)
-        close_clients()
+        close_clients(cluster.scheduler_address)
     for w, g in zip(want, dask):
         _same_batches(w, g)
 
