@@ -24,11 +24,10 @@ SHIPPED = Path(__file__).resolve().parents[1] / "data" / "controller" / "control
 def actor_rows(actor: torch.nn.Sequential, z: torch.Tensor) -> torch.Tensor:
     """``actor(z)`` for (N, obs_dim) rows, each computed as a product of one row
     (``torch.baddbmm`` over N 1 x n matrices). torch's CPU kernels round a row of a many-row
-    product by its place in the product and the product's size (~1e-7; on an AMD EPYC with
-    AVX2 only the first row of a product of 1-3 rows matches a row alone), which would make
-    a rollout's numbers depend on the batch it was played in. The price, one thread
-    (``scripts/bench_act.py``, measured beside a design search): 1.4-1.6x one product's time
-    for 2-8 rows, 2.4-2.6x for 16-32."""
+    product by its place in the product and the product's size (relative differences of
+    order 1e-7), which would make a rollout's numbers depend on the batch it was played in.
+    The price is time: slower than one product of all rows (``scripts/bench_act.py``
+    measures by how much)."""
     h = z[:, None, :]
     for layer in actor:
         if isinstance(layer, torch.nn.Linear):
@@ -53,8 +52,8 @@ REMOVED_VALUES = {"rfc": ("contact", "footroot"), "reward": ("imitation_no_rfc",
 
 def removed_error(source: str, where: str, value: object) -> CheckpointError:
     """The error for a checkpoint (or config) that asks for a removed setting."""
-    return CheckpointError(f"{source}: {where} = {value!r}: this setting was removed "
-                           "(it helped nothing; see docs/results.md)")
+    return CheckpointError(f"{source}: {where} = {value!r}: this setting was removed; "
+                           "this code cannot run it")
 
 
 def drop_removed(values: dict, *, source: str, where: str) -> dict:

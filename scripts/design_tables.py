@@ -6,7 +6,7 @@ drop (and the found MPJPE scaled to the base body's height, since a smaller body
 shrink with it); Table 3: the found body's success on the test split as a fraction of the base body's
 (the issue's bar: >= 90%). The found body's height and mass are measured on its MuJoCo model.
 
-    python scripts/design_tables.py out/s5/search_* [--json]
+    python scripts/design_tables.py out/search_* [--json]
 """
 from __future__ import annotations
 

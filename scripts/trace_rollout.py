@@ -4,8 +4,7 @@ frame, until the first failure (or the clip's end).
 Per control step (1/30 s): the mean joint distance that judges failure (m, in base-body
 heights), the pelvis height of the simulation and the reference (m), the pelvis orientation
 error (deg), the pelvis's horizontal offset from the reference (m) and which foot geoms touch
-the floor (L_Ankle, L_Toe, R_Ankle, R_Toe). Session 10 found with it that the backflip fails at
-its take-off, not in the air.
+the floor (L_Ankle, L_Toe, R_Ankle, R_Toe).
 
     python scripts/trace_rollout.py humanoid3d_backflip [--checkpoint F] [--design FILE] [--every 2]
 """

@@ -1,9 +1,7 @@
 """The imitation environment (Gymnasium API): a ``bodies`` humanoid tracks a reference clip.
 
-30 Hz control; ``substeps`` physics steps per control step (default 6, dt = 1/180 s: with
-random full-range PD targets every 0.1 s at twice the base stiffness on random designs, 5, 6,
-8, 10 and 15 substeps all stayed finite with the same peak speeds; UHC uses 15). Each control
-step the action, clipped to [-1, 1], sets
+30 Hz control; ``substeps`` physics steps per control step (default 6, dt = 1/180 s). Each
+control step the action, clipped to [-1, 1], sets
 
   [0:69)     PD targets as residuals on the reference pose's hinge angles (rad)
   [69:92)    meta-PD kp scales - 1 per actuated joint (scale = 1 + a, see ``pd.META_PD_RANGE``)
@@ -80,8 +78,8 @@ class EnvConfig:
 
 
 class BodyCache:
-    """Compiled humanoids by design, the ``size`` most recently used (building one takes
-    ~40-60 ms; environments share a cache and each copies the model it steps, ~1 ms)."""
+    """Compiled humanoids by design, the ``size`` most recently used (building one costs far
+    more than copying its model; environments share a cache and each copies the model it steps)."""
 
     def __init__(self, size: int = 16) -> None:
         self.size = size
@@ -184,7 +182,7 @@ class ImitationEnv(gym.Env):
 
     def _root_path(self, clip: int, design: Design) -> np.ndarray:
         """The whole clip's fitted root path on the design's body (cached for the process, as
-        environments share clips and designs: grounding looks at every frame, ~1 ms per 100)."""
+        environments share clips and designs: grounding looks at every frame)."""
         c = self.clips[clip]
         return _ROOTS.get(c, design, lambda: fitted_root(c, self._bodies[design].humanoid))
 

@@ -28,9 +28,8 @@ KD_RATIO = 0.1
 BASE_MASS_KG = 80.35
 ACTUATED = JOINTS[1:]
 META_PD_RANGE = (0.5, 2.0)
-"""Meta-PD scales are 1 + action, clipped to this range. UHC allows [0, 10]; here kd below
-half its base let full-strength random targets blow the simulation up at every substep rate
-tried (1/150-1/450 s)."""
+"""Meta-PD scales are 1 + action, clipped to this range: kd below half its base lets
+full-strength random targets make the simulation diverge."""
 
 
 def _group(joint: str) -> str:

@@ -76,7 +76,7 @@ class ClipPose:
 
 _POSES = PerClip()
 """``ClipPose.of`` per clip object, for the process: a pose is body-independent and costs
-~5 ms per 100 frames, which every episode reset paid again before."""
+time per frame that every episode reset would otherwise pay again."""
 
 
 def clip_pose(clip: Clip) -> ClipPose:
@@ -162,8 +162,8 @@ def heading_yaw(root_xmat: np.ndarray) -> np.ndarray:
 
 def heading_frames(root_xmat: np.ndarray) -> np.ndarray:
     """(..., 3, 3) heading frames of root orientations (..., 3, 3): ``yaw_matrix(heading_yaw)``
-    without trigonometry (this runs every control step; one matrix takes a scalar path, a
-    quarter of the time of the array one)."""
+    without trigonometry (this runs every control step; one matrix takes a scalar path,
+    cheaper than the array one)."""
     if root_xmat.ndim == 2:
         c, s = float(root_xmat[1, 1]), -float(root_xmat[0, 1])
         n = math.hypot(c, s)

@@ -1,8 +1,8 @@
 """Checkpoint averaging: one controller whose actor weights are the mean of several checkpoints
 of one training lineage (stochastic weight averaging over snapshots, a "model soup").
 
-PPO's last iterate moves by a few clips of 249 from checkpoint to checkpoint (docs/results.md,
-session 10); the mean of nearby checkpoints sits nearer the centre of that basin. The members
+PPO's last iterate wanders from checkpoint to checkpoint (clips succeed in one and fail in the
+next); the mean of nearby checkpoints sits nearer the centre of that basin. The members
 normalise observations with their own running statistics, so before averaging each member's
 first layer is re-expressed in the last member's statistics (exactly, up to the +-5 std
 clip): with x_i = (x - m_i) / s_i and x = m + s * z,  W_i x_i + b_i = (W_i diag(s / s_i)) z +

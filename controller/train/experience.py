@@ -75,10 +75,10 @@ class Batch:
 
 class DesignPool:
     """Designs for episodes: with probability ``p_new`` a fresh draw from the distribution
-    (building a body costs ~130 ms, and each environment copies its model), else one of the
+    (building a body is slow, and each environment copies its model), else one of the
     ``size`` most recent draws. The trainer carries each worker's pool from one batch to the
-    next (``recent``; a fresh pool per batch drew new bodies for every environment at each
-    batch's start) and checkpoints it, so a resumed run draws what an uninterrupted one would."""
+    next (``recent``; a fresh pool per batch would draw new bodies for every environment at
+    each batch's start) and checkpoints it, so a resumed run draws what an uninterrupted one would."""
 
     def __init__(self, dist: DesignDistribution, *, p_new: float, size: int,
                  recent: Sequence = ()) -> None:
@@ -118,8 +118,8 @@ it (loky's own default, 300 MB, is meant to catch leaks)."""
 def keep_loky_worker() -> None:
     """Keep this loky worker process for the next tasks. loky replaces a worker whose memory
     grew by 300 MB since its first task; ours grow by design (the motion library, compiled
-    bodies kept warm, both bounded by their caches), and a replaced worker reloads all of it:
-    training replaced one every ~1.3 iterations, ~10 s of a core each time. loky reads the
+    bodies kept warm, both bounded by their caches), and a replaced worker reloads all of it,
+    seconds of a core each time. loky reads the
     threshold from its module at every check, in the worker, so the worker raises its own.
     (No effect outside loky workers; the Dask backend keeps its workers anyway.)"""
     try:
