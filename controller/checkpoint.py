@@ -24,11 +24,10 @@ SHIPPED = Path(__file__).resolve().parents[1] / "data" / "controller" / "control
 def actor_rows(actor: torch.nn.Sequential, z: torch.Tensor) -> torch.Tensor:
     """``actor(z)`` for (N, obs_dim) rows, each computed as a product of one row
     (``torch.baddbmm`` over N 1 x n matrices). torch's CPU kernels round a row of a many-row
-    product by its place in the product and the product's size (~1e-7; on an AMD EPYC with
-    AVX2 only the first row of a product of 1-3 rows matches a row alone), which would make
-    a rollout's numbers depend on the batch it was played in. The price, one thread
-    (``scripts/bench_act.py``, measured beside a design search): 1.4-1.6x one product's time
-    for 2-8 rows, 2.4-2.6x for 16-32."""
+    product by its place in the product and the product's size (relative differences of
+    order 1e-7), which would make a rollout's numbers depend on the batch it was played in.
+    The price is time: slower than one product of all rows (``scripts/bench_act.py``
+    measures by how much)."""
     h = z[:, None, :]
     for layer in actor:
         if isinstance(layer, torch.nn.Linear):
@@ -41,6 +40,34 @@ def actor_rows(actor: torch.nn.Sequential, z: torch.Tensor) -> torch.Tensor:
 
 class CheckpointError(InputError):
     """A file that is not a controller checkpoint, or one this code cannot run."""
+
+
+REMOVED_FIELDS = {"foot_gate": "contact", "fail_on": "mean"}
+"""Settings that were removed (environment and training configs), by the value every run had
+unless it asked otherwise: the foot-force gate ``near`` and ``fail_on="max"``."""
+REMOVED_VALUES = {"rfc": ("contact", "footroot"), "reward": ("imitation_no_rfc",)}
+"""Values of the remaining settings that were removed: the rfc modes ``contact`` and
+``footroot``, the reward without its residual-force term."""
+
+
+def removed_error(source: str, where: str, value: object) -> CheckpointError:
+    """The error for a checkpoint (or config) that asks for a removed setting."""
+    return CheckpointError(f"{source}: {where} = {value!r}: this setting was removed; "
+                           "this code cannot run it")
+
+
+def drop_removed(values: dict, *, source: str, where: str) -> dict:
+    """``values`` (an ``EnvConfig`` or ``TrainConfig`` as a dict) without the removed fields,
+    which must hold their old defaults; a ``CheckpointError`` naming ``source``, the field
+    (``where.field``) and its value for a removed field or value that is set otherwise."""
+    out = dict(values)
+    for name, default in REMOVED_FIELDS.items():
+        if name in out and out.pop(name) != default:
+            raise removed_error(source, f"{where}.{name}", values[name])
+    for name, removed in REMOVED_VALUES.items():
+        if out.get(name) in removed:
+            raise removed_error(source, f"{where}.{name}", out[name])
+    return out
 
 
 @dataclass
@@ -65,9 +92,11 @@ class Controller:
         return out[0] if x.ndim == 1 else out
 
     @staticmethod
-    def env_from_dict(env: dict) -> EnvConfig:
-        """``EnvConfig`` from its ``asdict`` form (the reward weights a nested dict)."""
-        env = dict(env)
+    def env_from_dict(env: dict, *, source: str = "checkpoint") -> EnvConfig:
+        """``EnvConfig`` from its ``asdict`` form (the reward weights a nested dict), as
+        recorded in the checkpoint ``source``. Removed settings at their old defaults are
+        dropped; a checkpoint that asks for a removed one raises ``CheckpointError``."""
+        env = drop_removed(env, source=source, where="env")
         env["weights"] = RewardWeights(**env.get("weights", {}))
         return EnvConfig(**env)
 
@@ -91,7 +120,8 @@ class Controller:
             raise CheckpointError(f"{path}: actor weights missing: {missing[:3]}")
         norm = ObsNormalizer(net.obs_dim)
         norm.load_state_dict(st["obs_norm"])
-        return cls(net=net, norm=norm, env=Controller.env_from_dict(st["env"]), info=dict(st["info"]))
+        return cls(net=net, norm=norm, env=Controller.env_from_dict(st["env"], source=str(path)),
+                   info=dict(st["info"]))
 
 
 def lineage_info(lineage: list[dict], samples: int, hours: float) -> dict:
@@ -142,5 +172,5 @@ def from_training_state(st: dict, *, source: str, record: dict | None = None) ->
     net.load_state_dict(st["net"])
     norm = ObsNormalizer(net.obs_dim)
     norm.load_state_dict(st["obs_norm"])
-    return Controller(net=net, norm=norm, env=Controller.env_from_dict(record["env"]),
+    return Controller(net=net, norm=norm, env=Controller.env_from_dict(record["env"], source=source),
                       info={**record["info"], "source": source})

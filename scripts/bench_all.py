@@ -20,7 +20,8 @@ their ratio: writes docs/benchmarks.md and docs/benchmarks.json. Never part of t
 
 ``--quick`` shrinks every measurement and the search budget (and says so in the files) to
 prove the pipeline in a few minutes; ``make bench`` runs the full set (about half an hour on
-two free cores). Run it on an idle machine: the files record the load average.
+two free cores). Run it on an idle machine: the files record the load average. The rows and
+the files are ``scripts/bench_report.py``'s.
 """
 from __future__ import annotations
 
@@ -30,12 +31,11 @@ import datetime
 import io
 import json
 import os
-import platform
 import statistics
 import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,6 +45,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 from bench_build import measure_build  # noqa: E402  (sets OMP/MKL threads to 1 first)
 from bench_env import measure_env  # noqa: E402
 from bench_evaluator import _cpu_seconds, _designs, measure_evaluator  # noqa: E402
+from bench_report import Report, machine_info, write_files  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -76,44 +77,6 @@ QUICK = Sizes(build_n=10, env_steps=200, env_repeats=1, env_modes=("foot",), eva
               eval_rounds=1, train_iterations=2, train_envs=8, train_steps=32,
               search_budget=4000, window=30, window_designs=4, window_rounds=1,
               category_generations=1, category_popsize=4)
-
-
-@dataclass
-class Row:
-    """One figure, the reference measured in the same run, and figure / reference."""
-
-    benchmark: str
-    what: str
-    figure: float
-    unit: str
-    reference: str
-    ref_value: float
-    ref_unit: str
-    ratio: float
-    note: str = ""
-
-
-@dataclass
-class Report:
-    rows: list[Row] = field(default_factory=list)
-    details: dict = field(default_factory=dict)
-    notes: dict[str, list[str]] = field(default_factory=dict)
-
-    def add(self, benchmark: str, what: str, figure: float, unit: str, reference: str,
-            ref_value: float, ref_unit: str, *, note: str = "") -> Row:
-        ratio = figure / ref_value if ref_value else float("nan")
-        row = Row(benchmark, what, float(figure), unit, reference, float(ref_value), ref_unit,
-                  float(ratio), note)
-        self.rows.append(row)
-        print(f"  {what}: {_fmt(figure)} {unit} | {reference}: {_fmt(ref_value)} {ref_unit} | "
-              f"ratio {ratio:.3g}", flush=True)
-        return row
-
-
-def _fmt(v: float) -> str:
-    if not np.isfinite(v):
-        return "-"
-    return f"{v:,.0f}" if abs(v) >= 100 else f"{v:.3g}"
 
 
 @contextlib.contextmanager
@@ -203,13 +166,12 @@ def bench_training(size: Sizes, report: Report, ctx: dict) -> None:
         config = TrainConfig(out=tmp, motions=motions, mirrored=False, n_workers=2,
                              envs_per_worker=size.train_envs, steps_per_env=size.train_steps,
                              stages=f"{ctx['rfc']}:1e12", checkpoint_minutes=1e9)
-        trainer = Trainer(config)
-        trainer.run(max_iterations=1)               # warm-up: workers start, load the library
-        samples, t0 = trainer.samples, time.perf_counter()
-        trainer.run(max_iterations=size.train_iterations)
-        wall = time.perf_counter() - t0
+        with Trainer(config) as trainer:
+            trainer.run(max_iterations=1)           # warm-up: workers start, load the library
+            samples, t0 = trainer.samples, time.perf_counter()
+            trainer.run(max_iterations=size.train_iterations)
+            wall = time.perf_counter() - t0
         lines = [json.loads(line) for line in (Path(tmp) / "progress.jsonl").read_text().splitlines()][1:]
-        trainer.writer.close()
     torch.set_num_threads(threads)
     n = trainer.samples - samples
     collect = sum(line["collect_s"] for line in lines)
@@ -405,75 +367,6 @@ def _category_notes(d: dict) -> list[str]:
     return out
 
 
-# ---- the files --------------------------------------------------------------------------------
-def _machine() -> dict:
-    import mujoco
-    import torch
-    model = platform.processor()
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    return {"cpus": os.cpu_count(), "cpu": model, "python": platform.python_version(),
-            "mujoco": mujoco.__version__, "torch": torch.__version__,
-            "platform": platform.platform()}
-
-
-def write_files(out: Path, report: Report, meta: dict) -> tuple[Path, Path]:
-    out.mkdir(parents=True, exist_ok=True)
-    doc = {**meta, "rows": [asdict(r) for r in report.rows], "details": report.details,
-           "notes": report.notes}
-    json_path = out / "benchmarks.json"
-    json_path.write_text(json.dumps(doc, indent=2, default=float) + "\n")
-    m = meta["machine"]
-    lines = ["# Benchmarks", "",
-             f"Generated by `{meta['command']}` on {meta['date']}; {m['cpus']} CPUs ({m['cpu']}), "
-             f"load average {meta['load_start']:.2f} at the start and {meta['load_end']:.2f} at the "
-             f"end; Python {m['python']}, MuJoCo {m['mujoco']}, torch {m['torch']}. "
-             f"{meta['minutes']:.1f} minutes. The numbers are in `benchmarks.json` beside this file.", ""]
-    warn = []
-    if meta["quick"]:
-        warn.append("measured with `--quick` (small samples and a search budget of "
-                    f"{meta['sizes']['search_budget']:,} steps, not the default)")
-    if meta["loaded"]:
-        warn.append(f"under load (load average {meta['load_start']:.2f} on {m['cpus']} CPUs at the "
-                    "start: other work shared the cores)")
-    if warn:
-        lines += [f"> **Not final: {' and '.join(warn)}.** Every figure and its reference were "
-                  "measured in the same run, so the ratios say more than the absolute numbers; "
-                  "regenerate with `make bench` on an idle machine before quoting them.", ""]
-    lines += ["| benchmark | figure | reference (same run) | ratio |", "|---|---|---|---|"]
-    for r in report.rows:
-        note = f" ({r.note})" if r.note else ""
-        lines.append(f"| {r.benchmark}: {r.what}{note} | {_fmt(r.figure)} {r.unit} | "
-                     f"{r.reference}: {_fmt(r.ref_value)} {r.ref_unit} | {r.ratio:.3g} |")
-    if "scaling_length" in report.details:
-        d = report.details["scaling_length"]
-        lines += ["", "## How cost grows", "", f"### Evaluation time against clip length ({d['clip']})", "",
-                  "| frames | median CPU s per pair | x the 1x window | proportional | median wall s | resets per 100 frames |",
-                  "|---|---|---|---|---|---|"]
-        for f, t, w, rs in zip(d["frames"], d["median_cpu_s_per_pair"], d["median_wall_s_per_pair"],
-                               d["resets_per_100_frames"]):
-            lines.append(f"| {f:.0f} | {t:.3f} | {t / d['median_cpu_s_per_pair'][0]:.2f} | "
-                         f"{f / d['frames'][0]:.0f} | {w:.3f} | {rs:.1f} |")
-        lines += [""] + report.notes["scaling_length"]
-    if "scaling_category" in report.details:
-        d = report.details["scaling_category"]
-        lines += ["", f"### Search time against the number of clips ({d['category']}; "
-                  f"{d['generations']} generation(s) of {d['popsize']} designs, 2 loky workers)", "",
-                  "| clips | control steps | designs | seconds | CPU seconds | CPU ms per step | tasks per design |",
-                  "|---|---|---|---|---|---|---|"]
-        for r in d["runs"]:
-            lines.append(f"| {r['clips']} | {r['steps']:,} | {r['designs']} | {r['seconds']:.1f} | "
-                         f"{r['cpu_seconds']:.1f} | {r['cpu_ms_per_step']:.2f} | {r['tasks_per_design']} |")
-        lines += [""] + report.notes["scaling_category"]
-    lines += ["", "## Settings", "", "`" + json.dumps(meta["sizes"]) + "`", ""]
-    md_path = out / "benchmarks.md"
-    md_path.write_text("\n".join(lines))
-    return md_path, json_path
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
@@ -509,7 +402,7 @@ def main(argv: list[str] | None = None) -> int:
             "sizes": {**asdict(size), "search_budget": size.search_budget or DEFAULT_BUDGET},
             "load_start": load_start, "load_end": load_end,
             "loaded": max(load_start, load_end) > 0.5,
-            "minutes": (time.perf_counter() - t0) / 60, "machine": _machine()}
+            "minutes": (time.perf_counter() - t0) / 60, "machine": machine_info()}
     md, js = write_files(Path(args.out), report, meta)
     print(f"wrote {md} and {js}")
     return 0

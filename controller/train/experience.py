@@ -46,7 +46,6 @@ class CollectTask:
     seed: int = 0
     new_design_prob: float = 0.25        # an episode builds a new body, else reuses a recent one
     assist: float = 0.0                  # strength of the training guide forces (controller.sim.assist)
-    root_cap: float = 1.0                # limit of the root wrench in rfc footroot (body weights)
     recent_designs: list = field(default_factory=list)  # the worker's design pool to start from
 
 
@@ -76,10 +75,10 @@ class Batch:
 
 class DesignPool:
     """Designs for episodes: with probability ``p_new`` a fresh draw from the distribution
-    (building a body costs ~130 ms, and each environment copies its model), else one of the
+    (building a body is slow, and each environment copies its model), else one of the
     ``size`` most recent draws. The trainer carries each worker's pool from one batch to the
-    next (``recent``; a fresh pool per batch drew new bodies for every environment at each
-    batch's start) and checkpoints it, so a resumed run draws what an uninterrupted one would."""
+    next (``recent``; a fresh pool per batch would draw new bodies for every environment at
+    each batch's start) and checkpoints it, so a resumed run draws what an uninterrupted one would."""
 
     def __init__(self, dist: DesignDistribution, *, p_new: float, size: int,
                  recent: Sequence = ()) -> None:
@@ -119,8 +118,8 @@ it (loky's own default, 300 MB, is meant to catch leaks)."""
 def keep_loky_worker() -> None:
     """Keep this loky worker process for the next tasks. loky replaces a worker whose memory
     grew by 300 MB since its first task; ours grow by design (the motion library, compiled
-    bodies kept warm, both bounded by their caches), and a replaced worker reloads all of it:
-    training replaced one every ~1.3 iterations, ~10 s of a core each time. loky reads the
+    bodies kept warm, both bounded by their caches), and a replaced worker reloads all of it,
+    seconds of a core each time. loky reads the
     threshold from its module at every check, in the worker, so the worker raises its own.
     (No effect outside loky workers; the Dask backend keeps its workers anyway.)"""
     try:
@@ -194,7 +193,6 @@ def collect(task: CollectTask) -> Batch:
         env.design_sampler = pool
         env.clip_sampler = clip_sampler
         env.assist = task.assist
-        env.root_cap = task.root_cap
     E, T, D, A = len(envs), task.n_steps, net.obs_dim, net.act_dim
     log_std = net.log_std.numpy().astype(np.float64)     # the weights' (a stage may lower it)
     std = np.exp(log_std)
@@ -278,8 +276,8 @@ def collect_parallel(tasks: Sequence[CollectTask], *, n_jobs: int | None = None,
 _CLIENTS: dict = {}
 
 
-def close_clients() -> None:
-    """Disconnect from every Dask scheduler ``collect_parallel`` connected to."""
-    while _CLIENTS:
-        _, client = _CLIENTS.popitem()
-        client.close()
+def close_clients(scheduler: str | None = None) -> None:
+    """Disconnect from the Dask scheduler at ``scheduler`` (None: from every one) that
+    ``collect_parallel`` connected to; a later call connects afresh."""
+    for key in [k for k in _CLIENTS if scheduler is None or k == ("client", scheduler)]:
+        _CLIENTS.pop(key).close()
