@@ -56,8 +56,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
@@ -67,11 +66,10 @@ from torch import nn
 
 from bodies import Design
 from controller.motion.clip import Clip
-from evo_design.search.cma import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchStateError,
-                                   _design, _save, check_frozen, check_keep_weight,
-                                   checkpoint_digest, load_state, scorer, search_clips)
 from evo_design.evaluator import Evaluator, PairResult
 from evo_design.objectives import check_objective
+from evo_design.search.common import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchRun,
+                                      check_keep_weight, design_from_x)
 
 STATE_FORMAT = "evo-design ppo state 1"
 _DTYPE = torch.float64      # designs are keyed by their exact values: sample in double
@@ -386,12 +384,6 @@ class PpoSearchResult(SearchResult):
     updates: list[dict] = field(default_factory=list)    # per PPO update: loss, KL, sigma, ...
 
 
-def _load(path: Path, *, config: PpoConfig, clips: Sequence[Clip], checkpoint: str,
-          keep_clips: Sequence[Clip] = ()) -> dict:
-    return load_state(path, fmt=STATE_FORMAT, kind="PPO", config=config, clips=clips,
-                      checkpoint=checkpoint, keep_clips=keep_clips)
-
-
 def ppo_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: PpoConfig | None = None,
                state_path: str | Path, resume: bool = False, keep_clips: Sequence[Clip] = (),
                on_start: Callable[[int], None] | None = None,
@@ -402,58 +394,39 @@ def ppo_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: PpoConfig
     ``on_result`` every pair as it finishes, ``on_generation`` the history after an update;
     ``keep_clips`` as there (the design policy still sees only the targets' first frames)."""
     config = config or PpoConfig()
-    clips, keep_clips = list(clips), list(keep_clips)
-    scored = search_clips(clips, keep_clips, config.keep_weight)
-    state_path = Path(state_path)
-    checkpoint = str(evaluator.config.checkpoint)
-    cost = sum(c.n_frames - 1 for c in scored)    # control steps per design
-    score = scorer(config, len(clips))
+    run = SearchRun(clips, evaluator=evaluator, config=config, state_path=state_path,
+                    keep_clips=keep_clips, on_result=on_result)
     n = config.batch_size
     per_batch = n + int(config.eval_mean)          # designs evaluated per update
-    t_start = time.perf_counter()
 
-    if resume and state_path.exists():
-        state = _load(state_path, config=config, clips=clips, checkpoint=checkpoint,
-                      keep_clips=keep_clips)
-    else:
-        if state_path.exists():
-            raise SearchStateError(f"{state_path}: a search is saved here; resume it or start "
-                                   "in another folder")
-        if cost * (1 + per_batch) > config.budget:
+    def new() -> dict:
+        if not run.fits(1 + per_batch):
             raise ValueError(f"budget {config.budget} control steps is too small: the base "
                              f"design and one batch of {per_batch} designs cost "
-                             f"{cost * (1 + per_batch)} on these clips")
+                             f"{run.cost * (1 + per_batch)} on these clips")
         x0 = Design.default().normalized(symmetric=config.symmetric)
-        features = clip_features(clips, checkpoint)
+        features = clip_features(run.clips, run.checkpoint)
         agent = DesignAgent.create(features.shape[1], x0, config)
         generator = torch.Generator().manual_seed(config.seed)
-        state = {"format": STATE_FORMAT, "config": asdict(config), "clips": [c.name for c in clips],
-                 "keep_clips": [c.name for c in keep_clips], "checkpoint": checkpoint, "checkpoint_sha256": checkpoint_digest(checkpoint),
-                 "features": features, "x0": x0, "agent": agent.state_dict(),
-                 "generator": generator.get_state(), "pending": None, "mean_pending": False,
-                 "generation": 0,
-                 "history": [], "updates": [], "seconds": 0.0}
-        _save(state_path, state)
+        return {"features": features, "x0": x0, "agent": agent.state_dict(),
+                "generator": generator.get_state(), "pending": None, "mean_pending": False,
+                "updates": []}
+
+    state = run.open(resume=resume, fmt=STATE_FORMAT, kind="PPO", new=new)
     x0, features = state["x0"], state["features"]
     agent = DesignAgent.create(features.shape[1], x0, config)
     agent.load_state_dict(state["agent"])
     generator = torch.Generator()
     generator.set_state(state["generator"])
-    history: list[Evaluation] = state["history"]
 
     if on_start:
-        on_start(history[-1].steps if history else 0)
-
-    def seconds() -> float:
-        return state["seconds"] + time.perf_counter() - t_start
+        on_start(run.spent)
 
     def save() -> None:
-        state.update(agent=agent.state_dict(), generator=generator.get_state())
-        _save(state_path, {**state, "seconds": seconds()})
+        run.save(agent=agent.state_dict(), generator=generator.get_state())
 
-    if not history:                                      # the base design, evaluated first
-        row = evaluator.evaluate([_design(x0, config.symmetric)], scored, on_result=on_result)[0]
-        history.append(score(0, -1, cost, x0, row))
+    if not run.history:                                  # the base design, evaluated first
+        run.evaluate([x0], -1)
         save()
 
     def policy_mean() -> np.ndarray:
@@ -463,46 +436,34 @@ def ppo_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: PpoConfig
 
     while True:
         if state["pending"] is None and not state["mean_pending"]:
-            if history[-1].steps + per_batch * cost > config.budget:
+            if not run.fits(per_batch):
                 break
             log_std = None if config.learn_log_std else log_std_at(
-                config, history[-1].steps / config.budget)
+                config, run.spent / config.budget)
             state["pending"] = sample_designs(agent, features, n, generator=generator,
                                               log_std=log_std)
             save()
         generation = state["generation"]
         if state["pending"] is not None:                 # the control stage, then the update
             batch: DesignBatch = state["pending"]
-            grid = evaluator.evaluate([_design(x, config.symmetric) for x in batch.designs],
-                                      scored, on_result=on_result)
-            for x, row in zip(batch.designs, grid):
-                history.append(score(len(history), generation, history[-1].steps + cost, x, row))
-            # rounded to 1e-9: the rollouts' last bits differ between runs (seen: 1e-15
-            # relative, same design, another process); unrounded, PPO's update would carry
-            # that into the next designs' exact values and the search would not repeat
-            returns = np.round(np.array([e.objective for e in history[-n:]]), 9)
-            stats = ppo_update(agent, features, batch, returns, cost=cost, config=config,
+            scored = run.evaluate(list(batch.designs), generation)
+            # rounded to 1e-9: a rollout's last bits can differ between processes (~1e-15
+            # relative); unrounded, PPO's update would carry that into the next designs'
+            # exact values and the search would not repeat
+            returns = np.round(np.array([e.objective for e in scored]), 9)
+            stats = ppo_update(agent, features, batch, returns, cost=run.cost, config=config,
                                generator=generator)
-            state["updates"].append({"generation": generation, "steps": history[-1].steps,
-                                     **stats})
+            state["updates"].append({"generation": generation, "steps": run.spent, **stats})
             state.update(pending=None, mean_pending=config.eval_mean)
             save()
         if state["mean_pending"]:                        # the updated policy's own design
-            x = policy_mean()
-            row = evaluator.evaluate([_design(x, config.symmetric)], scored, on_result=on_result)[0]
-            history.append(score(len(history), generation, history[-1].steps + cost, x, row))
+            run.evaluate([policy_mean()], generation)
             state["mean_pending"] = False
         state["generation"] = generation + 1
         save()
         if on_generation:
-            on_generation(history)
+            on_generation(run.history)
 
-    check_frozen(checkpoint, state)
-    best = max(history, key=lambda e: (e.objective, -e.index))
-    return PpoSearchResult(best=_design(np.array(best.x), config.symmetric),
-                           best_objective=best.objective, base_objective=history[0].objective,
-                           history=history, steps=history[-1].steps,
-                           generations=state["generation"], stop="budget", seconds=seconds(),
-                           popsize=per_batch, dimension=len(x0),
-                           mean_design=_design(policy_mean(), config.symmetric),
-                           updates=list(state["updates"]))
+    return run.result(PpoSearchResult, stop="budget", popsize=per_batch,
+                      mean_design=design_from_x(policy_mean(), config.symmetric),
+                      updates=list(state["updates"]))

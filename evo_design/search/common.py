@@ -1,0 +1,332 @@
+"""What every design search method shares: the scored history, the result, the clips a design
+is judged on, the budget, the resumable state file and the loop's bookkeeping (``SearchRun``).
+
+A design lives in the search space as ``x``, the normalised design vector (the symmetric half
+with ``symmetric``), every field in [-1, 1]. Each design is scored with the frozen controller
+on the target clips (``evo_design.evaluator``), the imitation return summed over them, plus,
+with ``keep_weight`` > 0, that weight times the return on the keep clips (general motion: a
+body that still walks). The budget is counted in simulated control steps: a design costs the
+clips' frames - 1 (keep clips included), the base design's evaluation counts too, and a search
+stops before a batch that would pass it.
+
+The state is pickled to one file after every step that changes it (written to a temporary
+file, then renamed, so a kill leaves the previous state whole); with the evaluator's
+``ResultStore`` a resumed search repeats no finished evaluation and ends exactly where an
+uninterrupted one would. ``load_state`` also reads states saved when these classes lived in
+other modules (``evo_design.cma_search``, ``evo_design.design_ppo``, and the methods' own
+modules before this one held what they share).
+"""
+from __future__ import annotations
+
+import csv
+import hashlib
+import math
+import os
+import pickle
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from bodies import FIELDS, Design
+from bodies.errors import InputError
+from controller.motion.clip import Clip
+from evo_design.evaluator import Evaluator, PairResult, summarize_pairs
+
+DEFAULT_BUDGET = 200_000
+"""Control steps of a default search (see the README for what it takes on two cores)."""
+
+
+class SearchStateError(InputError):
+    """A saved search that cannot be resumed with these settings (the message names the file
+    and the field)."""
+
+
+@dataclass
+class Evaluation:
+    """One design's score on all target clips (a row of ``history.csv``)."""
+
+    index: int             # 0: the base design, then in order of evaluation
+    generation: int        # -1 for the base design
+    steps: int             # control steps spent so far, this evaluation included
+    objective: float       # OBJECTIVES' score summed over the targets (+ keep_weight x keep_return)
+    success_rate: float    # fraction of target clips imitated successfully
+    mpjpe: float           # mm, mean over the clips that ran
+    mpjpe_g: float         # mm
+    accel: float           # mm/frame^2
+    errors: int            # pairs that could not run or diverged
+    error: str             # the first pair's reason, if any
+    x: list[float]         # the design in the search space (normalised, maybe the symmetric half)
+    keep_return: float = 0.0           # the objective summed over the keep clips (none: 0)
+    keep_success: float = math.nan     # success rate on the keep clips (none: NaN)
+
+
+@dataclass
+class SearchResult:
+    best: Design
+    best_objective: float
+    base_objective: float
+    history: list[Evaluation]
+    steps: int             # control steps spent
+    generations: int
+    stop: str              # why the search ended: "budget" or the method's own criteria
+    seconds: float         # wall-clock over every session of the search
+    popsize: int
+    dimension: int
+
+    def best_curve(self) -> tuple[np.ndarray, np.ndarray]:
+        """(steps, best objective so far) after every evaluation."""
+        steps = np.array([e.steps for e in self.history])
+        best = np.maximum.accumulate(np.array([e.objective for e in self.history]))
+        return steps, best
+
+
+def design_from_x(x: np.ndarray | Sequence[float], symmetric: bool) -> Design:
+    """The design at ``x`` in the search space (values past [-1, 1] clamped to the bounds)."""
+    return Design.from_normalized(np.asarray(x, dtype=float), symmetric=symmetric, clip=True)
+
+
+def check_keep_weight(weight: float) -> None:
+    if not (math.isfinite(weight) and weight >= 0.0):
+        raise ValueError(f"keep_weight must be a finite number >= 0, got {weight}")
+
+
+def search_clips(clips: Sequence[Clip], keep_clips: Sequence[Clip], keep_weight: float) -> list[Clip]:
+    """The clips every design is evaluated on: the targets, then the keep clips (checked
+    against ``keep_weight``: keep clips without a weight would spend budget for nothing)."""
+    clips, keep = list(clips), list(keep_clips)
+    if not clips:
+        raise ValueError("a search needs at least one target clip")
+    if bool(keep) != (keep_weight > 0):
+        raise ValueError(f"keep clips ({len(keep)}) and keep_weight ({keep_weight}) go together: "
+                         "give both or neither")
+    short = [c.name for c in clips + keep if c.n_frames < 2]
+    if short:           # a one-frame clip costs no steps: the budget would never run out
+        raise ValueError(f"search clips need >= 2 frames to be imitated; too short: {short[:5]}")
+    return clips + keep
+
+
+def scorer(config: Any, n_target: int) -> Callable[..., Evaluation]:
+    """``score_design`` with a search's ``objective`` and ``keep_weight`` bound (any method's
+    config): (index, generation, steps, x, row) -> Evaluation, the row's first ``n_target``
+    pairs the targets'."""
+    return lambda *a: score_design(*a, config.objective, n_target=n_target,
+                                   keep_weight=config.keep_weight)
+
+
+def score_design(index: int, generation: int, steps: int, x: np.ndarray, row: Sequence[PairResult],
+                 objective: str, *, n_target: int | None = None,
+                 keep_weight: float = 0.0) -> Evaluation:
+    """A design's Evaluation from its pairs: the first ``n_target`` (default all) on the
+    target clips, the rest on the keep clips."""
+    n = len(row) if n_target is None else n_target
+    s = summarize_pairs(row[:n], objective=objective)
+    keep = summarize_pairs(row[n:], objective=objective) if len(row) > n else None
+    errors = [r.error for r in row if r.error]
+    keep_return = keep["objective"] if keep else 0.0
+    return Evaluation(index=index, generation=generation, steps=steps,
+                      objective=s["objective"] + keep_weight * keep_return,
+                      success_rate=s["success_rate"], mpjpe=s["mpjpe"], mpjpe_g=s["mpjpe_g"],
+                      accel=s["accel"], errors=len(errors), error=errors[0] if errors else "",
+                      x=[float(v) for v in x], keep_return=keep_return,
+                      keep_success=keep["success_rate"] if keep else math.nan)
+
+
+# ---- the state file -------------------------------------------------------------------------
+def save_state(path: Path, state: dict) -> None:
+    """Pickle ``state`` to ``path`` through a temporary file, so a kill leaves the old one."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        pickle.dump(state, fh)
+    os.replace(tmp, path)
+
+
+_OLD_MODULES = {"evo_design.cma_search": "evo_design.search.cma",
+                "evo_design.design_ppo": "evo_design.search.ppo"}
+"""Where the search modules of older layouts live now."""
+_METHOD_MODULES = ("evo_design.search.cma", "evo_design.search.ppo")
+_SHARED_NAMES = frozenset({"Evaluation", "SearchResult", "SearchStateError"})
+"""Classes a method's module once defined that this module holds now."""
+
+
+class _StateUnpickler(pickle.Unpickler):
+    """Unpickles a search state, finding classes pickled under an older module path where
+    they are now."""
+
+    def find_class(self, module: str, name: str) -> Any:
+        module = _OLD_MODULES.get(module, module)
+        if module in _METHOD_MODULES and name in _SHARED_NAMES:
+            module = __name__
+        return super().find_class(module, name)
+
+
+def read_state(path: Path) -> Any:
+    """The unpickled contents of a state file; ``SearchStateError`` naming the file when it
+    cannot be read."""
+    try:
+        with open(path, "rb") as fh:
+            return _StateUnpickler(fh).load()
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError, IndexError,
+            KeyError, TypeError, ValueError, OverflowError) as err:
+        raise SearchStateError(f"{path}: not a readable search state ({err})") from None
+
+
+def load_state(path: Path, *, fmt: str, kind: str, config: Any, clips: Sequence[Clip],
+               checkpoint: str, keep_clips: Sequence[Clip] = ()) -> dict:
+    """A search's pickled state (``fmt``), checked against this search's settings, clips and
+    controller so that a resume goes on with the same search; ``kind`` names the method in
+    messages."""
+    state = read_state(path)
+    if not isinstance(state, dict) or state.get("format") != fmt:
+        raise SearchStateError(f"{path}: not an evo-design {kind} search state")
+    saved = state["config"]
+    defaults = {f.name: f.default for f in fields(config)}   # settings newer than the state
+    for key, value in asdict(config).items():
+        if key != "budget" and saved.get(key, defaults[key]) != value:
+            raise SearchStateError(f"{path}: the saved search has {key} = {saved.get(key)!r}, "
+                                   f"this one {value!r}; resume with the same settings")
+    names = [c.name for c in clips]
+    if state["clips"] != names:
+        raise SearchStateError(f"{path}: the saved search targets clips {state['clips'][:5]}, "
+                               f"this one {names[:5]}")
+    keep = [c.name for c in keep_clips]
+    if state.get("keep_clips", []) != keep:
+        raise SearchStateError(f"{path}: the saved search keeps clips {state.get('keep_clips', [])[:5]}, "
+                               f"this one {keep[:5]}")
+    digest = state.get("checkpoint_sha256")
+    if digest is not None:          # the controller by content: a moved copy is the same judge
+        if checkpoint_digest(checkpoint) != digest:
+            raise SearchStateError(f"{path}: the saved search used another controller "
+                                   f"({state['checkpoint']}, sha256 {digest[:12]}...) than {checkpoint}")
+    elif state["checkpoint"] != str(checkpoint):    # a state that records no digest
+        raise SearchStateError(f"{path}: the saved search used controller {state['checkpoint']}, "
+                               f"this one {checkpoint}")
+    return state
+
+
+def checkpoint_digest(path: str | Path) -> str:
+    """sha256 of the controller file: what a search's saved state checks on resume."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def check_frozen(checkpoint: str | Path, state: dict) -> None:
+    """Raise when the controller file no longer has the sha256 the search started with: a
+    search's judge must not change under it (a state that records no digest: no check)."""
+    digest = state.get("checkpoint_sha256")
+    if digest is not None and checkpoint_digest(checkpoint) != digest:
+        raise RuntimeError(f"{checkpoint} changed during the search: the controller must stay "
+                           "frozen")
+
+
+# ---- the loop's bookkeeping -----------------------------------------------------------------
+class SearchRun:
+    """One session of a search: its clips and cost per design, the state (new or resumed),
+    the history, the budget and the wall-clock, shared by every method's loop.
+
+    ``state`` is the dict pickled to ``state_path``; ``history`` is its list of Evaluations.
+    """
+
+    def __init__(self, clips: Sequence[Clip], *, evaluator: Evaluator, config: Any,
+                 state_path: str | Path, keep_clips: Sequence[Clip] = (),
+                 on_result: Callable[[PairResult], None] | None = None) -> None:
+        self.clips, self.keep_clips = list(clips), list(keep_clips)
+        self.scored = search_clips(self.clips, self.keep_clips, config.keep_weight)
+        self.config = config
+        self.evaluator = evaluator
+        self.on_result = on_result
+        self.state_path = Path(state_path)
+        self.checkpoint = str(evaluator.config.checkpoint)
+        self.cost = sum(c.n_frames - 1 for c in self.scored)    # control steps per design
+        self.score = scorer(config, len(self.clips))
+        self.state: dict = {}
+        self._t_start = time.perf_counter()
+
+    def open(self, *, resume: bool, fmt: str, kind: str,
+             new: Callable[[], dict]) -> dict:
+        """The saved state with ``resume`` (when one is saved), else a new one: the header
+        every method keeps (format, settings, clips, controller) and what ``new()`` adds,
+        saved at once. A state saved where a new search would start is refused."""
+        if resume and self.state_path.exists():
+            self.state = load_state(self.state_path, fmt=fmt, kind=kind, config=self.config,
+                                    clips=self.clips, checkpoint=self.checkpoint,
+                                    keep_clips=self.keep_clips)
+            return self.state
+        if self.state_path.exists():
+            raise SearchStateError(f"{self.state_path}: a search is saved here; resume it or "
+                                   "start in another folder")
+        header = {"format": fmt, "config": asdict(self.config),
+                  "clips": [c.name for c in self.clips],
+                  "keep_clips": [c.name for c in self.keep_clips], "checkpoint": self.checkpoint,
+                  "checkpoint_sha256": checkpoint_digest(self.checkpoint)}
+        self.state = {**header, **new(), "generation": 0, "history": [], "seconds": 0.0}
+        save_state(self.state_path, self.state)
+        return self.state
+
+    @property
+    def history(self) -> list[Evaluation]:
+        return self.state["history"]
+
+    @property
+    def spent(self) -> int:
+        """Control steps spent so far (0 before the base design)."""
+        history = self.state.get("history")
+        return history[-1].steps if history else 0
+
+    def fits(self, designs: int) -> bool:
+        """Whether ``designs`` more evaluations stay within the budget."""
+        return self.spent + designs * self.cost <= self.config.budget
+
+    def seconds(self) -> float:
+        """Wall-clock over every session of the search so far."""
+        return self.state["seconds"] + time.perf_counter() - self._t_start
+
+    def save(self, **updates: Any) -> None:
+        """Update the state with ``updates`` and save it, with the wall-clock so far."""
+        self.state.update(updates)
+        save_state(self.state_path, {**self.state, "seconds": self.seconds()})
+
+    def evaluate(self, xs: Sequence[np.ndarray], generation: int) -> list[Evaluation]:
+        """Score the designs at ``xs`` (one evaluator call), append them to the history, each
+        charged ``cost`` control steps, and return their Evaluations."""
+        designs = [design_from_x(x, self.config.symmetric) for x in xs]
+        grid = self.evaluator.evaluate(designs, self.scored, on_result=self.on_result)
+        for x, row in zip(xs, grid):
+            self.history.append(self.score(len(self.history), generation, self.spent + self.cost,
+                                           x, row))
+        return self.history[len(self.history) - len(xs):]
+
+    def result(self, cls: type = SearchResult, *, stop: str, popsize: int,
+               **extra: Any) -> Any:
+        """The search's ``cls`` result, the best design the one with the highest objective
+        (the earliest of equals), after checking the controller stayed frozen."""
+        check_frozen(self.checkpoint, self.state)
+        history = self.history
+        best = max(history, key=lambda e: (e.objective, -e.index))
+        return cls(best=design_from_x(np.array(best.x), self.config.symmetric),
+                   best_objective=best.objective, base_objective=history[0].objective,
+                   history=history, steps=history[-1].steps,
+                   generations=self.state["generation"], stop=stop, seconds=self.seconds(),
+                   popsize=popsize, dimension=len(self.state["x0"]), **extra)
+
+
+def write_history_csv(path: str | Path, history: Sequence[Evaluation], *, symmetric: bool) -> None:
+    """One row per evaluated design: its scores, the best objective so far, and every design
+    field's value (``FIELDS`` keys, as ``evo-design body --set`` takes them)."""
+    best = -math.inf
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")     # a kill while writing leaves the old file whole
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["index", "generation", "steps", "objective", "best_objective", "success_rate",
+                    "mpjpe", "mpjpe_g", "accel", "errors", "error", "keep_return", "keep_success"]
+                   + [f.key for f in FIELDS])
+        for e in history:
+            best = max(best, e.objective)
+            values = design_from_x(np.array(e.x), symmetric).array()
+            w.writerow([e.index, e.generation, e.steps, f"{e.objective:.6g}", f"{best:.6g}",
+                        f"{e.success_rate:.4g}", f"{e.mpjpe:.4g}", f"{e.mpjpe_g:.4g}",
+                        f"{e.accel:.4g}", e.errors, e.error, f"{e.keep_return:.6g}",
+                        f"{e.keep_success:.4g}"] + [f"{v:.6g}" for v in values])
+    os.replace(tmp, path)
