@@ -12,7 +12,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from evo_design.search.cma import SearchResult
+from evo_design.search.common import SearchResult
 
 METHODS = ("ppo", "cma")
 COLUMNS = (("best_return", "best return", "{:.2f}"), ("success_rate", "success", "{:.3f}"),

@@ -29,8 +29,7 @@ def close_objective(r: "PairResult") -> float:
     ``(frames - 1) * exp(-mpjpe_judged / CLOSE_SCALE_MM)``: at most one per control step, so
     passing outranks getting further, and among passing bodies a closer one ranks higher, its
     error in base-body heights so that a small body is not closer by being small (the return
-    alone rewards getting through cleanly, which need not be close: docs/results.md, session 13,
-    ``88_01`` at 500,000 steps)."""
+    alone rewards getting through cleanly, which need not be close)."""
     bonus = 0.0
     if r.success and math.isfinite(r.mpjpe_judged):
         bonus = (r.frames - 1) * math.exp(-r.mpjpe_judged / CLOSE_SCALE_MM)

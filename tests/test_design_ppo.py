@@ -123,7 +123,7 @@ def test_ppo_search_is_resumable_and_leaves_the_controller_frozen(tiny_controlle
     pairs = [json.loads(line) for line in (tmp_path / "cut" / "pairs.jsonl").read_text().splitlines()]
     assert len(pairs) == 11 == len({(p["design"], p["clip"]) for p in pairs})
 
-    from evo_design.search.cma import SearchStateError
+    from evo_design.search.common import SearchStateError
     from evo_design.search.ppo import PpoConfig, ppo_search
     from evo_design.evaluator import Evaluator, EvaluatorConfig
     with pytest.raises(SearchStateError, match="batch_size"):

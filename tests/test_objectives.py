@@ -67,11 +67,11 @@ def test_an_unknown_objective_is_refused_by_name():
 
 
 def test_a_design_scores_its_targets_objective_plus_the_weighted_keep_clips():
-    """CMA-ES's and PPO's score of one design (``cma_search._score``) with ``close``."""
+    """CMA-ES's and PPO's score of one design (``search.common.score_design``) with ``close``."""
     import numpy as np
-    from evo_design.search.cma import _score
+    from evo_design.search.common import score_design
     target = _pair(success=True, episode_return=50.0, mpjpe_judged=0.0)
     keep = _pair(success=False, episode_return=20.0)
-    e = _score(3, 1, 500, np.zeros(2), [target, keep], "close", n_target=1, keep_weight=0.5)
+    e = score_design(3, 1, 500, np.zeros(2), [target, keep], "close", n_target=1, keep_weight=0.5)
     assert e.objective == pytest.approx(150.0 + 0.5 * 20.0) and e.keep_return == 20.0
     assert e.success_rate == 1.0 and e.mpjpe == pytest.approx(0.0)

@@ -180,7 +180,7 @@ def test_cma_resume_after_a_kill_repeats_no_evaluation_and_ends_where_a_whole_ru
 
     # the controller is checked by content: a copy elsewhere resumes, another controller does not
     import shutil
-    from evo_design.search.cma import SearchStateError
+    from evo_design.search.common import SearchStateError
     copy = shutil.copy(tiny_controller, tmp_path / "moved.pt")
     moved, ev = _search(copy, target, tmp_path / "cut", budget=budget + 8 * WALK_STEPS, resume=True)
     assert ev.evaluations == 4 and moved.generations == 5
@@ -290,7 +290,8 @@ def test_categories_command(tiny_controller):
 def test_keep_clips_add_their_weighted_return_and_their_steps(tiny_controller, clips, tmp_path):
     """keep_weight x the return on the keep clips joins the objective; every design costs the
     keep clips' steps too; target metrics stay the targets'; a resume must keep the same clips."""
-    from evo_design.search.cma import CmaConfig, SearchStateError, cma_search, search_clips
+    from evo_design.search.cma import CmaConfig, cma_search
+    from evo_design.search.common import SearchStateError, search_clips
     from evo_design.evaluator import summarize_pairs
     walk, keep = clips[:1], clips[1:]
     per_design = sum(c.n_frames - 1 for c in walk + keep)

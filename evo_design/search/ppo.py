@@ -31,26 +31,24 @@ for equal footing) to ``sigma_final`` over the budget, or learnt (``learn_log_st
 samples are kept for the likelihoods; the evaluated design is the sample clamped to [-1, 1].
 After every update the policy's mean design (the D Algorithm 1 returns) is scored as well
 (``eval_mean``; one evaluation per update, in the budget, not trained on): it is the
-policy's own answer, and its return shows whether the policy itself improves (in 121
-dimensions a sample lies ~11 sigma from the mean, so the samples alone say little about it).
+policy's own answer, and its return shows whether the policy itself improves (in d
+dimensions a sample lies ~sqrt(d) sigma from the mean, so the samples alone say little about
+it).
 
 The update: PPO's clipped surrogate on the design action, ``update_epochs`` full-batch Adam
-steps, with the value function regressed on both stages' GAE targets. Measured on synthetic
-quadratics in 121 dimensions with 16 designs per batch: any update that moves the mean
-usefully sends nearly every sample's likelihood ratio out of [1 - clip, 1 + clip] (clip
-fraction ~1 already at KL 0.1 nats), so the ratio clip does not bound the step; the learning
-rate and the epochs do (Adam moves each weight ~lr per step), and ``target_kl`` bounds it by
-the exact KL of the old and new Gaussians (checked before every step). The defaults
-(lr 3e-3, no target_kl) did best there; ``ppo_updates.csv`` records each update's KL.
+steps, with the value function regressed on both stages' GAE targets. In this many dimensions
+an update that moves the mean usefully sends nearly every sample's likelihood ratio out of
+[1 - clip, 1 + clip], so the ratio clip does not bound the step; the learning rate and the
+epochs do (Adam moves each weight ~lr per step), and ``target_kl`` bounds it by the exact KL of
+the old and new Gaussians (checked before every step); ``ppo_updates.csv`` records each
+update's KL.
 
-Budget, base design and outputs are CMA-ES's (``cma_search``): the base design is evaluated
-first, every design costs the clips' frames - 1 control steps (keep clips included: the
-objective is CMA-ES's, ``keep_weight`` too), the search stops before a batch
-that would pass the budget, and the result is a ``SearchResult`` whose ``best`` is the best
-design evaluated. Resumable like CMA-ES: after sampling a batch and after every update the
-networks, optimisers, the sampling generator, the pending batch and the history are pickled
-to ``state_path``; with the evaluator's ``ResultStore`` a resumed search repeats no finished
-evaluation and ends exactly where an uninterrupted one would.
+Budget, base design and outputs are those of ``evo_design.search.common``, as for CMA-ES: the
+base design is evaluated first, every design costs the clips' frames - 1 control steps (keep
+clips included, with ``keep_weight``), the search stops before a batch that would pass the
+budget, and the result is a ``SearchResult`` whose ``best`` is the best design evaluated.
+Resumable: after sampling a batch and after every update the networks, optimisers, the
+sampling generator, the pending batch and the history are pickled to ``state_path``.
 """
 from __future__ import annotations
 
@@ -91,8 +89,8 @@ class PpoConfig:
     update_epochs: int = 10          # PPO epochs over each batch
     minibatches: int = 1             # minibatches per epoch (a batch is a handful of designs)
     clip_coef: float = 0.2           # PPO's ratio clip
-    policy_lr: float = 3e-3          # Adam, design policy (1e-2 diverged on a 121-D quadratic:
-                                     # Adam moves every coordinate ~lr a step, even noisy ones)
+    policy_lr: float = 3e-3          # Adam, design policy (Adam moves every coordinate ~lr
+                                     # a step, even noisy ones)
     value_lr: float = 3e-3           # Adam, value function
     gae_lambda: float = 0.95         # weight of the design's own return against V(s_1, D)
     norm_adv: bool = True            # standardise advantages over the batch
@@ -318,8 +316,9 @@ def ppo_update(agent: DesignAgent, features: np.ndarray, batch: DesignBatch, ret
             order = torch.randperm(n, generator=generator)
             for mb in order.chunk(config.minibatches):
                 dist = agent.policy.dist(f, fixed_std)
-                # the exact KL of the two Gaussians (a 16-sample estimate is useless in 121-D);
-                # stop before a step once the policy has moved far enough (SB3's rule)
+                # the exact KL of the two Gaussians (a sample estimate from one batch is
+                # useless in this many dimensions); stop before a step once the policy has
+                # moved far enough (SB3's rule)
                 kl = torch.distributions.kl_divergence(old, dist).sum().detach()
                 if config.target_kl is not None and float(kl) > 1.5 * config.target_kl:
                     stats["early_stop"] = True

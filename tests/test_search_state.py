@@ -1,0 +1,139 @@
+"""A search's saved state (``evo_design.search.common``): corrupt and foreign files are refused
+naming the file, and states pickled when the search classes lived in other modules still
+resume, ending where an uninterrupted search does."""
+import pickle
+import shutil
+import sys
+import types
+
+import pytest
+
+import fault_hooks
+
+WALK_STEPS = 37          # the built-in walk: 38 frames
+
+
+@pytest.fixture(scope="module")
+def walk():
+    from controller.motion.library import MotionLibrary
+    lib, _ = MotionLibrary.load(None)
+    return [lib["humanoid3d_walk"]]
+
+
+def _evaluator(ckpt, out):
+    from evo_design.evaluator import Evaluator, EvaluatorConfig, ResultStore
+    return Evaluator(EvaluatorConfig(checkpoint=str(ckpt), jobs=1),
+                     store=ResultStore(out / "pairs.jsonl"))
+
+
+def _pickle_under(obj, monkeypatch, places: dict) -> bytes:
+    """``obj`` pickled with each class in ``places`` recorded under the module path given
+    there (registered in ``sys.modules`` only while pickling), as an older layout wrote it."""
+    with monkeypatch.context() as m:
+        for cls, module_name in places.items():
+            module = sys.modules.get(module_name) or types.ModuleType(module_name)
+            m.setitem(sys.modules, module_name, module)
+            m.setattr(module, cls.__name__, cls, raising=False)
+            m.setattr(cls, "__module__", module_name)
+        data = pickle.dumps(obj)
+    for module_name in places.values():
+        assert module_name.encode() in data
+    return data
+
+
+def _rewrite_state(path, monkeypatch, places: dict) -> None:
+    with open(path, "rb") as fh:
+        state = pickle.load(fh)
+    data = _pickle_under(state, monkeypatch, places)
+    assert b"evo_design.search.common" not in data
+    path.write_bytes(data)
+
+
+def _cma(ckpt, clips, out, *, budget, resume=False, kill_after=None):
+    from evo_design.search.cma import CmaConfig, cma_search
+    _seen, on_result = fault_hooks.kill_after(kill_after)
+    ev = _evaluator(ckpt, out)
+    result = cma_search(clips, evaluator=ev, config=CmaConfig(budget=budget, popsize=4, seed=3,
+                                                              symmetric=True),
+                        state_path=out / "state.pkl", resume=resume, on_result=on_result)
+    return result, ev
+
+
+def _ppo(ckpt, clips, out, *, budget, resume=False, kill_after=None):
+    from evo_design.search.ppo import PpoConfig, ppo_search
+    _seen, on_result = fault_hooks.kill_after(kill_after)
+    ev = _evaluator(ckpt, out)
+    result = ppo_search(clips, evaluator=ev, config=PpoConfig(budget=budget, batch_size=4, seed=5,
+                                                              symmetric=True),
+                        state_path=out / "state.pkl", resume=resume, on_result=on_result)
+    return result, ev
+
+
+def test_a_cma_state_pickled_under_an_old_module_resumes(tiny_controller, walk, tmp_path,
+                                                         monkeypatch):
+    from evo_design.search.common import Evaluation
+    budget = WALK_STEPS * (1 + 4 * 2)                  # the base design and two generations
+    whole, _ = _cma(tiny_controller, walk, tmp_path / "whole", budget=budget)
+    with pytest.raises(fault_hooks.Kill):               # killed in the second generation
+        _cma(tiny_controller, walk, tmp_path / "cut", budget=budget, kill_after=7)
+    for old in ("evo_design.cma_search", "evo_design.search.cma"):
+        folder = tmp_path / old
+        shutil.copytree(tmp_path / "cut", folder)
+        _rewrite_state(folder / "state.pkl", monkeypatch, {Evaluation: old})
+        resumed, ev = _cma(tiny_controller, walk, folder, budget=budget, resume=True)
+        assert ev.evaluations == 9 - 7, old             # nothing finished ran again
+        assert all(type(e) is Evaluation for e in resumed.history)
+        assert [e.objective for e in resumed.history] == [e.objective for e in whole.history]
+        assert [e.x for e in resumed.history] == [e.x for e in whole.history]
+        assert resumed.best == whole.best and resumed.generations == whole.generations == 2
+
+
+def test_a_ppo_state_pickled_under_an_old_module_resumes(tiny_controller, walk, tmp_path,
+                                                         monkeypatch):
+    from evo_design.search.common import Evaluation
+    from evo_design.search.ppo import DesignBatch
+    budget = WALK_STEPS * (1 + 2 * 5)          # the base design, two batches of 4 + their means
+    whole, _ = _ppo(tiny_controller, walk, tmp_path / "whole", budget=budget)
+    with pytest.raises(fault_hooks.Kill):       # killed in the second batch: one is pending
+        _ppo(tiny_controller, walk, tmp_path / "cut", budget=budget, kill_after=8)
+    layouts = ({Evaluation: "evo_design.cma_search", DesignBatch: "evo_design.design_ppo"},
+               {Evaluation: "evo_design.search.ppo", DesignBatch: "evo_design.design_ppo"},
+               {Evaluation: "evo_design.search.cma", DesignBatch: "evo_design.search.ppo"})
+    for k, places in enumerate(layouts):
+        folder = tmp_path / f"old{k}"
+        shutil.copytree(tmp_path / "cut", folder)
+        _rewrite_state(folder / "state.pkl", monkeypatch, places)
+        resumed, ev = _ppo(tiny_controller, walk, folder, budget=budget, resume=True)
+        assert ev.evaluations == 11 - 8, places
+        assert [e.objective for e in resumed.history] == [e.objective for e in whole.history]
+        assert [e.x for e in resumed.history] == [e.x for e in whole.history]
+        assert resumed.best == whole.best and resumed.mean_design == whole.mean_design
+
+
+def test_a_corrupt_or_foreign_state_file_is_refused_naming_it(tmp_path, monkeypatch):
+    from evo_design.search.cma import STATE_FORMAT, CmaConfig
+    from evo_design.search.common import SearchStateError, load_state
+
+    class Elsewhere:                 # a class of a module this process does not have
+        pass
+    Elsewhere.__qualname__ = "Elsewhere"
+
+    foreign = _pickle_under({"format": STATE_FORMAT, "x": Elsewhere()}, monkeypatch,
+                            {Elsewhere: "no_such_states_module"})
+    files = {"empty.pkl": (b"", "not a readable search state"),
+             "cut.pkl": (pickle.dumps({"format": STATE_FORMAT, "history": list(range(50))})[:40],
+                         "not a readable search state"),
+             "noise.pkl": (bytes(range(256)) * 4, "not a readable search state"),
+             "module.pkl": (foreign, "not a readable search state"),
+             "list.pkl": (pickle.dumps([1, 2, 3]), "not an evo-design CMA-ES search state"),
+             "other.pkl": (pickle.dumps({"format": "evo-design ppo state 1"}),
+                           "not an evo-design CMA-ES search state")}
+    for name, (data, message) in files.items():
+        path = tmp_path / name
+        path.write_bytes(data)
+        with pytest.raises(SearchStateError, match=f"{path}: {message}"):
+            load_state(path, fmt=STATE_FORMAT, kind="CMA-ES", config=CmaConfig(), clips=[],
+                       checkpoint="x")
+    with pytest.raises(SearchStateError, match="missing.pkl: not a readable search state"):
+        load_state(tmp_path / "missing.pkl", fmt=STATE_FORMAT, kind="CMA-ES", config=CmaConfig(),
+                   clips=[], checkpoint="x")
