@@ -31,33 +31,30 @@ for equal footing) to ``sigma_final`` over the budget, or learnt (``learn_log_st
 samples are kept for the likelihoods; the evaluated design is the sample clamped to [-1, 1].
 After every update the policy's mean design (the D Algorithm 1 returns) is scored as well
 (``eval_mean``; one evaluation per update, in the budget, not trained on): it is the
-policy's own answer, and its return shows whether the policy itself improves (in 121
-dimensions a sample lies ~11 sigma from the mean, so the samples alone say little about it).
+policy's own answer, and its return shows whether the policy itself improves (in d
+dimensions a sample lies ~sqrt(d) sigma from the mean, so the samples alone say little about
+it).
 
 The update: PPO's clipped surrogate on the design action, ``update_epochs`` full-batch Adam
-steps, with the value function regressed on both stages' GAE targets. Measured on synthetic
-quadratics in 121 dimensions with 16 designs per batch: any update that moves the mean
-usefully sends nearly every sample's likelihood ratio out of [1 - clip, 1 + clip] (clip
-fraction ~1 already at KL 0.1 nats), so the ratio clip does not bound the step; the learning
-rate and the epochs do (Adam moves each weight ~lr per step), and ``target_kl`` bounds it by
-the exact KL of the old and new Gaussians (checked before every step). The defaults
-(lr 3e-3, no target_kl) did best there; ``ppo_updates.csv`` records each update's KL.
+steps, with the value function regressed on both stages' GAE targets. In this many dimensions
+an update that moves the mean usefully sends nearly every sample's likelihood ratio out of
+[1 - clip, 1 + clip], so the ratio clip does not bound the step; the learning rate and the
+epochs do (Adam moves each weight ~lr per step), and ``target_kl`` bounds it by the exact KL of
+the old and new Gaussians (checked before every step); ``ppo_updates.csv`` records each
+update's KL.
 
-Budget, base design and outputs are CMA-ES's (``cma_search``): the base design is evaluated
-first, every design costs the clips' frames - 1 control steps (keep clips included: the
-objective is CMA-ES's, ``keep_weight`` too), the search stops before a batch
-that would pass the budget, and the result is a ``SearchResult`` whose ``best`` is the best
-design evaluated. Resumable like CMA-ES: after sampling a batch and after every update the
-networks, optimisers, the sampling generator, the pending batch and the history are pickled
-to ``state_path``; with the evaluator's ``ResultStore`` a resumed search repeats no finished
-evaluation and ends exactly where an uninterrupted one would.
+Budget, base design and outputs are those of ``evo_design.search.common``, as for CMA-ES: the
+base design is evaluated first, every design costs the clips' frames - 1 control steps (keep
+clips included, with ``keep_weight``), the search stops before a batch that would pass the
+budget, and the result is a ``SearchResult`` whose ``best`` is the best design evaluated.
+Resumable: after sampling a batch and after every update the networks, optimisers, the
+sampling generator, the pending batch and the history are pickled to ``state_path``.
 """
 from __future__ import annotations
 
 import contextlib
 import math
-import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
@@ -67,11 +64,10 @@ from torch import nn
 
 from bodies import Design
 from controller.motion.clip import Clip
-from evo_design.search.cma import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchStateError,
-                                   _design, _save, check_frozen, check_keep_weight,
-                                   checkpoint_digest, load_state, scorer, search_clips)
 from evo_design.evaluator import Evaluator, PairResult
 from evo_design.objectives import check_objective
+from evo_design.search.common import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchRun,
+                                      check_keep_weight, design_from_x)
 
 STATE_FORMAT = "evo-design ppo state 1"
 _DTYPE = torch.float64      # designs are keyed by their exact values: sample in double
@@ -93,8 +89,8 @@ class PpoConfig:
     update_epochs: int = 10          # PPO epochs over each batch
     minibatches: int = 1             # minibatches per epoch (a batch is a handful of designs)
     clip_coef: float = 0.2           # PPO's ratio clip
-    policy_lr: float = 3e-3          # Adam, design policy (1e-2 diverged on a 121-D quadratic:
-                                     # Adam moves every coordinate ~lr a step, even noisy ones)
+    policy_lr: float = 3e-3          # Adam, design policy (Adam moves every coordinate ~lr
+                                     # a step, even noisy ones)
     value_lr: float = 3e-3           # Adam, value function
     gae_lambda: float = 0.95         # weight of the design's own return against V(s_1, D)
     norm_adv: bool = True            # standardise advantages over the batch
@@ -320,8 +316,9 @@ def ppo_update(agent: DesignAgent, features: np.ndarray, batch: DesignBatch, ret
             order = torch.randperm(n, generator=generator)
             for mb in order.chunk(config.minibatches):
                 dist = agent.policy.dist(f, fixed_std)
-                # the exact KL of the two Gaussians (a 16-sample estimate is useless in 121-D);
-                # stop before a step once the policy has moved far enough (SB3's rule)
+                # the exact KL of the two Gaussians (a sample estimate from one batch is
+                # useless in this many dimensions); stop before a step once the policy has
+                # moved far enough (SB3's rule)
                 kl = torch.distributions.kl_divergence(old, dist).sum().detach()
                 if config.target_kl is not None and float(kl) > 1.5 * config.target_kl:
                     stats["early_stop"] = True
@@ -386,12 +383,6 @@ class PpoSearchResult(SearchResult):
     updates: list[dict] = field(default_factory=list)    # per PPO update: loss, KL, sigma, ...
 
 
-def _load(path: Path, *, config: PpoConfig, clips: Sequence[Clip], checkpoint: str,
-          keep_clips: Sequence[Clip] = ()) -> dict:
-    return load_state(path, fmt=STATE_FORMAT, kind="PPO", config=config, clips=clips,
-                      checkpoint=checkpoint, keep_clips=keep_clips)
-
-
 def ppo_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: PpoConfig | None = None,
                state_path: str | Path, resume: bool = False, keep_clips: Sequence[Clip] = (),
                on_start: Callable[[int], None] | None = None,
@@ -402,58 +393,39 @@ def ppo_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: PpoConfig
     ``on_result`` every pair as it finishes, ``on_generation`` the history after an update;
     ``keep_clips`` as there (the design policy still sees only the targets' first frames)."""
     config = config or PpoConfig()
-    clips, keep_clips = list(clips), list(keep_clips)
-    scored = search_clips(clips, keep_clips, config.keep_weight)
-    state_path = Path(state_path)
-    checkpoint = str(evaluator.config.checkpoint)
-    cost = sum(c.n_frames - 1 for c in scored)    # control steps per design
-    score = scorer(config, len(clips))
+    run = SearchRun(clips, evaluator=evaluator, config=config, state_path=state_path,
+                    keep_clips=keep_clips, on_result=on_result)
     n = config.batch_size
     per_batch = n + int(config.eval_mean)          # designs evaluated per update
-    t_start = time.perf_counter()
 
-    if resume and state_path.exists():
-        state = _load(state_path, config=config, clips=clips, checkpoint=checkpoint,
-                      keep_clips=keep_clips)
-    else:
-        if state_path.exists():
-            raise SearchStateError(f"{state_path}: a search is saved here; resume it or start "
-                                   "in another folder")
-        if cost * (1 + per_batch) > config.budget:
+    def new() -> dict:
+        if not run.fits(1 + per_batch):
             raise ValueError(f"budget {config.budget} control steps is too small: the base "
                              f"design and one batch of {per_batch} designs cost "
-                             f"{cost * (1 + per_batch)} on these clips")
+                             f"{run.cost * (1 + per_batch)} on these clips")
         x0 = Design.default().normalized(symmetric=config.symmetric)
-        features = clip_features(clips, checkpoint)
+        features = clip_features(run.clips, run.checkpoint)
         agent = DesignAgent.create(features.shape[1], x0, config)
         generator = torch.Generator().manual_seed(config.seed)
-        state = {"format": STATE_FORMAT, "config": asdict(config), "clips": [c.name for c in clips],
-                 "keep_clips": [c.name for c in keep_clips], "checkpoint": checkpoint, "checkpoint_sha256": checkpoint_digest(checkpoint),
-                 "features": features, "x0": x0, "agent": agent.state_dict(),
-                 "generator": generator.get_state(), "pending": None, "mean_pending": False,
-                 "generation": 0,
-                 "history": [], "updates": [], "seconds": 0.0}
-        _save(state_path, state)
+        return {"features": features, "x0": x0, "agent": agent.state_dict(),
+                "generator": generator.get_state(), "pending": None, "mean_pending": False,
+                "updates": []}
+
+    state = run.open(resume=resume, fmt=STATE_FORMAT, kind="PPO", new=new)
     x0, features = state["x0"], state["features"]
     agent = DesignAgent.create(features.shape[1], x0, config)
     agent.load_state_dict(state["agent"])
     generator = torch.Generator()
     generator.set_state(state["generator"])
-    history: list[Evaluation] = state["history"]
 
     if on_start:
-        on_start(history[-1].steps if history else 0)
-
-    def seconds() -> float:
-        return state["seconds"] + time.perf_counter() - t_start
+        on_start(run.spent)
 
     def save() -> None:
-        state.update(agent=agent.state_dict(), generator=generator.get_state())
-        _save(state_path, {**state, "seconds": seconds()})
+        run.save(agent=agent.state_dict(), generator=generator.get_state())
 
-    if not history:                                      # the base design, evaluated first
-        row = evaluator.evaluate([_design(x0, config.symmetric)], scored, on_result=on_result)[0]
-        history.append(score(0, -1, cost, x0, row))
+    if not run.history:                                  # the base design, evaluated first
+        run.evaluate([x0], -1)
         save()
 
     def policy_mean() -> np.ndarray:
@@ -463,46 +435,34 @@ def ppo_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: PpoConfig
 
     while True:
         if state["pending"] is None and not state["mean_pending"]:
-            if history[-1].steps + per_batch * cost > config.budget:
+            if not run.fits(per_batch):
                 break
             log_std = None if config.learn_log_std else log_std_at(
-                config, history[-1].steps / config.budget)
+                config, run.spent / config.budget)
             state["pending"] = sample_designs(agent, features, n, generator=generator,
                                               log_std=log_std)
             save()
         generation = state["generation"]
         if state["pending"] is not None:                 # the control stage, then the update
             batch: DesignBatch = state["pending"]
-            grid = evaluator.evaluate([_design(x, config.symmetric) for x in batch.designs],
-                                      scored, on_result=on_result)
-            for x, row in zip(batch.designs, grid):
-                history.append(score(len(history), generation, history[-1].steps + cost, x, row))
-            # rounded to 1e-9: the rollouts' last bits differ between runs (seen: 1e-15
-            # relative, same design, another process); unrounded, PPO's update would carry
-            # that into the next designs' exact values and the search would not repeat
-            returns = np.round(np.array([e.objective for e in history[-n:]]), 9)
-            stats = ppo_update(agent, features, batch, returns, cost=cost, config=config,
+            scored = run.evaluate(list(batch.designs), generation)
+            # rounded to 1e-9: a rollout's last bits can differ between processes (~1e-15
+            # relative); unrounded, PPO's update would carry that into the next designs'
+            # exact values and the search would not repeat
+            returns = np.round(np.array([e.objective for e in scored]), 9)
+            stats = ppo_update(agent, features, batch, returns, cost=run.cost, config=config,
                                generator=generator)
-            state["updates"].append({"generation": generation, "steps": history[-1].steps,
-                                     **stats})
+            state["updates"].append({"generation": generation, "steps": run.spent, **stats})
             state.update(pending=None, mean_pending=config.eval_mean)
             save()
         if state["mean_pending"]:                        # the updated policy's own design
-            x = policy_mean()
-            row = evaluator.evaluate([_design(x, config.symmetric)], scored, on_result=on_result)[0]
-            history.append(score(len(history), generation, history[-1].steps + cost, x, row))
+            run.evaluate([policy_mean()], generation)
             state["mean_pending"] = False
         state["generation"] = generation + 1
         save()
         if on_generation:
-            on_generation(history)
+            on_generation(run.history)
 
-    check_frozen(checkpoint, state)
-    best = max(history, key=lambda e: (e.objective, -e.index))
-    return PpoSearchResult(best=_design(np.array(best.x), config.symmetric),
-                           best_objective=best.objective, base_objective=history[0].objective,
-                           history=history, steps=history[-1].steps,
-                           generations=state["generation"], stop="budget", seconds=seconds(),
-                           popsize=per_batch, dimension=len(x0),
-                           mean_design=_design(policy_mean(), config.symmetric),
-                           updates=list(state["updates"]))
+    return run.result(PpoSearchResult, stop="budget", popsize=per_batch,
+                      mean_design=design_from_x(policy_mean(), config.symmetric),
+                      updates=list(state["updates"]))
