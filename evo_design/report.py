@@ -1,10 +1,10 @@
-"""What a finished search's before/after numbers say about the found body, and when to distrust it.
+"""A finished search's before/after report: the base and found body on the target clips and on
+the checkpoint's test split, the checks of what those numbers say, the before/after table, and
+the ``result.json`` document.
 
 The searched objective is the imitation return until the first failure, so a body can score
 higher by getting further into a clip it still fails, and a body that is good at one clip may
-have lost ordinary motion. Two checks catch the cases seen in practice (docs/results.md,
-session 10: CMA-ES's best body for the climbing clip ``01_14`` is a 2.75 m, 186 kg giant that
-follows the clip with twice the base body's MPJPE and keeps 11% of the test split):
+have lost ordinary motion. Two checks catch these cases:
 
 - kept: the found body's test-split success as a fraction of the base body's; the paper's
   Table 3 asks for >= 90%.
@@ -12,10 +12,21 @@ follows the clip with twice the base body's MPJPE and keeps 11% of the test spli
 """
 from __future__ import annotations
 
+import csv
+import json
 import math
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any, Sequence
 
 KEEP_BAR = 0.9
 """Least fraction of the base body's test-split success a found body should keep (Table 3)."""
+
+METRICS = ("success_rate", "mpjpe", "mpjpe_g", "accel")
+"""The imitation metrics a report shows: success rate (0..1), MPJPE and MPJPE-g (mm),
+acceleration error (mm/frame^2)."""
+
+_UNITS = {"success_rate": "", "mpjpe": " mm", "mpjpe_g": " mm", "accel": " mm/fr^2"}
 
 
 def _ratio(num: float, den: float) -> float:
@@ -50,3 +61,98 @@ def search_checks(report: dict, *, keep_bar: float = KEEP_BAR) -> dict:
             f"not from tracking")
     return {"mpjpe_drop": drop, "test_kept": kept, "keeps_general_motion": keeps,
             "tracks_closer": closer, "keep_bar": keep_bar, "warnings": warnings}
+
+
+def finite(obj: Any) -> Any:
+    """``obj`` with NaN and infinities as None (strict JSON), through dicts, lists and tuples."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite(v) for v in obj]
+    return obj
+
+
+def before_after(evaluator, base, best, targets: Sequence, tests: Sequence, *,
+                 objective: str) -> dict:
+    """Base and found design scored on the targets and the test split in one evaluation grid:
+    {"base"|"best": {"target"|"test_split": ``summarize_pairs`` of those clips}}."""
+    from evo_design.evaluator import summarize_pairs
+    names = {c.name for c in targets}
+    extra = [c for c in tests if c.name not in names]
+    grid = evaluator.evaluate([base, best], list(targets) + extra)
+    report: dict = {}
+    for label, row in zip(("base", "best"), grid):
+        rows = {r.clip: r for r in row}
+        report[label] = {
+            "target": summarize_pairs([rows[c.name] for c in targets], objective=objective),
+            "test_split": summarize_pairs([rows[c.name] for c in tests], objective=objective),
+        }
+    return report
+
+
+def before_after_table(report: dict) -> str:
+    """The report as a text table: each metric (and the return, and the objective where it
+    differs from the return), base -> found, on the targets and on the test split."""
+
+    def fmt(key: str, v: float | None) -> str:
+        if v is None or not math.isfinite(v):
+            return "-"
+        return f"{v:.3f}" if key == "success_rate" else f"{v:.1f}"
+
+    lines = [f"{'':22s} {'target: base -> found':>26s}   {'test split: base -> found':>26s}"]
+    scored = any(report[b][p].get("objective", report[b][p]["return"]) != report[b][p]["return"]
+                 for b in ("base", "best") for p in ("target", "test_split"))
+    for key in METRICS + ("return",) + (("objective",) if scored else ()):
+        cells = []
+        for part in ("target", "test_split"):
+            a, b = report["base"][part].get(key), report["best"][part].get(key)
+            cells.append(f"{fmt(key, a):>11s} -> {fmt(key, b):<11s}")
+        lines.append(f"{key + _UNITS.get(key, ''):22s} {cells[0]:>26s}   {cells[1]:>26s}")
+    n_t, n_s = report["base"]["target"]["clips"], report["base"]["test_split"]["clips"]
+    lines.append(f"({n_t} target clip{'s' if n_t != 1 else ''}, {n_s} test-split clips)")
+    return "\n".join(lines)
+
+
+def write_updates_csv(path: str | Path, updates: Sequence[dict]) -> None:
+    """PPO's per-update statistics (losses, KL, clip fraction, sigma, mean shift), one row per
+    update; nothing is written for no updates."""
+    if not updates:
+        return
+    keys = list(updates[0])
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        for u in updates:
+            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in u.items()})
+
+
+def result_document(report: dict, *, method: str, config, result, targets: Sequence,
+                    tests: Sequence, keep: Sequence, checkpoint: str, base_body,
+                    found_body) -> dict:
+    """The ``result.json`` document of a finished search: ``report`` (:func:`before_after`),
+    the search's settings and spend, :func:`search_checks`, both bodies' height (m) and mass
+    (kg), the found design, and for the PPO design policy its final mean design."""
+    search_info = {"method": method, "clips": [c.name for c in targets], "budget": config.budget,
+                   "steps": result.steps, "evaluations": len(result.history),
+                   "generations": result.generations, "popsize": result.popsize,
+                   "dimension": result.dimension, "symmetric": config.symmetric,
+                   "sigma0": config.sigma0, "seed": config.seed, "objective": config.objective,
+                   "stop": result.stop, "search_seconds": result.seconds,
+                   "base_objective": result.base_objective, "best_objective": result.best_objective,
+                   "checkpoint": str(checkpoint),
+                   "test_clips": [c.name for c in tests], "keep_clips": [c.name for c in keep],
+                   "keep_weight": config.keep_weight, "config": asdict(config)}
+    bodies = {label: {"height_m": h.height_m, "mass_kg": h.mass_kg}
+              for label, h in (("base", base_body), ("best", found_body))}
+    document = {**report, "search": search_info, "checks": search_checks(report),
+                "bodies": bodies, "best_design": result.best.as_flat()}
+    if hasattr(result, "mean_design"):            # the PPO design policy's result
+        document["policy_mean_design"] = result.mean_design.as_flat()
+    return document
+
+
+def write_json(path: str | Path, document: Any) -> None:
+    """``document`` as strict, indented JSON (NaN and infinities as null)."""
+    Path(path).write_text(json.dumps(finite(document), indent=2) + "\n")

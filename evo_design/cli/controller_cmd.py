@@ -1,0 +1,76 @@
+"""``evo-design controller eval|play``: score the frozen controller on clips, render a rollout."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from bodies import Design, build_humanoid
+from evo_design.cli.errors import OptionError
+from evo_design.targets import resolve_clip
+
+
+def eval_clips(args: argparse.Namespace, controller) -> list:
+    """The clips ``controller eval`` runs: ``--clips`` paths, or a split of the checkpoint's
+    library (its mirrored copies only with ``--mirrored``)."""
+    from controller.motion.library import MotionLibrary, import_paths
+    if args.clips:
+        report = import_paths(args.clips, jobs=args.jobs)
+        for _path, message in report.failed:
+            print(f"failed: {message}", file=sys.stderr)
+        return report.clips
+    info = controller.info
+    split = info.get("split")
+    if not split:
+        raise OptionError("this checkpoint records no train/test split; give --clips")
+    from controller.motion.library import default_motion_paths
+    motions = info.get("motions") or default_motion_paths()
+    library, report = MotionLibrary.load(motions, mirrored=info.get("mirrored", True), jobs=args.jobs)
+    names = [n for n in library.names() if split.get(n) == args.split]
+    if not names:
+        raise OptionError(f"no clips of the {args.split} split found (the checkpoint's library: "
+                          f"{motions})")
+    if not args.mirrored:
+        names = [n for n in names if not library[n].mirrored]
+    return [library[n] for n in names]
+
+
+def cmd_controller_eval(args: argparse.Namespace) -> int:
+    from controller.checkpoint import Controller
+    from controller.rollouts import evaluate, summarize
+
+    controller = Controller.load(args.checkpoint)
+    design = Design.load(args.design) if args.design else None
+    clips = eval_clips(args, controller)
+    results = evaluate(str(args.checkpoint), clips, design=design, rfc=args.rfc, jobs=args.jobs,
+                       relative_positions=True if args.relative_positions else None)
+    summary = summarize(results)
+    print(f"{'clip':44s} {'category':12s} {'frames':>6s} {'ok':>3s} {'mpjpe':>7s} {'mpjpe_g':>8s} "
+          f"{'accel':>6s} {'resets':>6s}")
+    for r in results:
+        print(f"{r.clip[:44]:44s} {r.category[:12]:12s} {r.frames:6d} {'yes' if r.success else 'no':>3s} "
+              f"{r.mpjpe:7.1f} {r.mpjpe_g:8.1f} {r.accel:6.1f} {r.resets:6d}"
+              + (f"  error: {r.error}" if r.error else ""))
+    print(f"success {summary['success_rate']:.3f} over {summary['clips']} clips, MPJPE "
+          f"{summary['mpjpe']:.1f} mm, MPJPE-g {summary['mpjpe_g']:.1f} mm, accel "
+          f"{summary['accel']:.1f} mm/frame^2")
+    if args.json:
+        print(json.dumps(summary))
+    return 0
+
+
+def cmd_controller_play(args: argparse.Namespace) -> int:
+    from controller.checkpoint import Controller
+    from controller.rollouts import rollout
+    from controller.sim.metrics import imitation_metrics
+    from controller.motion.render import save_side_by_side
+
+    controller = Controller.load(args.checkpoint)
+    clip = resolve_clip(args.clip, library_dir=args.library)
+    design = Design.load(args.design) if args.design else Design.default()
+    r = rollout(controller, clip, design=design, rfc=args.rfc)
+    model = build_humanoid(design).model
+    path = save_side_by_side(model, r.qpos, r.ref_qpos, clip.fps, args.out)
+    metrics = imitation_metrics(r.pred, r.ref, fell=bool(r.resets))
+    print(json.dumps({"clip": clip.name, "out": str(path), "resets": r.resets, **metrics}))
+    return 0

@@ -1,0 +1,290 @@
+"""The ``evo-design`` argument parser: every command's options and help, each option group
+written once and attached to every command that takes it (the target clips, the search
+settings ``search`` and ``compare`` share, the compute options of every command that runs the
+frozen controller)."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from controller.checkpoint import SHIPPED
+from controller.sim.rfc import RFC_MODES
+from evo_design.cli.compare_cmd import cmd_compare
+from evo_design.cli.controller_cmd import cmd_controller_eval, cmd_controller_play
+from evo_design.cli.design_cmd import cmd_body, cmd_design
+from evo_design.cli.evaluate_cmd import cmd_categories, cmd_evaluate
+from evo_design.cli.motion_cmd import cmd_motion_import, cmd_motion_list, cmd_motion_preview
+from evo_design.cli.search_cmd import cmd_search
+from evo_design.objectives import OBJECTIVES
+from evo_design.search import METHODS
+from evo_design.search.cma import DEFAULT_BUDGET
+
+DESCRIPTION = (
+    "Physically valid character creation: find a humanoid body (shape, weight, height, bone "
+    "lengths, segment sizes and densities, joint friction, motor strength) that a frozen, "
+    "body-conditioned imitation controller can drive through given motion clips in MuJoCo. "
+    "Build and export bodies from designs, import and preview motion clips, score the "
+    "controller on clips, search for a body (CMA-ES or the paper's PPO design policy), compare "
+    "the two methods, and score CSV files of designs.")
+
+
+class Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Help with every option's default, descriptions kept as written."""
+
+
+def target_options(parser: argparse.ArgumentParser, *, paths: bool) -> None:
+    """The target clips of a search: --clip NAME (repeatable), --category NAME, or (with
+    ``paths``) --clips PATH..., and --mirrored."""
+    target = parser.add_mutually_exclusive_group(required=True)
+    target.add_argument("--clip", action="append", metavar="NAME",
+                        help="a clip name as `motion list` shows it (repeatable), or a file")
+    target.add_argument("--category", metavar="NAME", help="every clip of a category "
+                        "(`evo-design categories` lists them)")
+    if paths:
+        target.add_argument("--clips", nargs="+", metavar="PATH",
+                            help="motion files or folders of them")
+    parser.add_argument("--mirrored", action="store_true",
+                        help="with --category: include the mirrored copies")
+
+
+def method_options(p: argparse.ArgumentParser, *, brief: bool, test_clips: bool) -> None:
+    """The search settings every method shares (``search`` and ``compare``): --sigma0,
+    --popsize, --symmetric, --objective, (with ``test_clips``) --test-clips, --keep-weight,
+    --keep-clips, --no-progress. ``brief``: the shorter help ``compare`` shows."""
+    def say(full: str, short: str) -> str:
+        return short if brief else full
+
+    p.add_argument("--sigma0", type=float, default=0.3,
+                   help=say("CMA-ES initial step size, PPO's initial std (each field spans "
+                            "[-1, 1])", "CMA-ES initial step size and PPO's initial std"))
+    p.add_argument("--popsize", type=int, default=None,
+                   help=say("CMA-ES: candidates per generation (unset: 4 + 3 ln(dimension), "
+                            "cma's default); PPO: designs sampled per update (unset: 16)",
+                            "CMA-ES candidates per generation / PPO designs per update"))
+    p.add_argument("--symmetric", action="store_true",
+                   help=say("search the symmetric half: right-side fields tied to the left",
+                            "search the symmetric half"))
+    p.add_argument("--objective", choices=tuple(OBJECTIVES), default="episode",
+                   help=say("a clip's score: episode, the return until its first failure "
+                            "(the paper's); clip, the return over the whole clip with the body "
+                            "put back where it failed; close, the episode's return plus, for a "
+                            "clip got through, a bonus that grows as its MPJPE falls",
+                            "a clip's score: episode, clip or close (as search --objective)"))
+    if test_clips:
+        p.add_argument("--test-clips", type=int, default=None, metavar="N",
+                       help="evaluate base and found body on only the first N clips of the "
+                            "test split (unset: all; 0: none)")
+    p.add_argument("--keep-weight", type=float, default=0.0, metavar="W",
+                   help="add W x the return on general motion (--keep-clips clips of the "
+                        "training split) to the objective"
+                        + say(", so the found body keeps what the base body can do (0: the "
+                              "targets only, the paper's)", " (0: the targets only)"))
+    p.add_argument("--keep-clips", type=int, default=6, metavar="N",
+                   help="with --keep-weight: N training clips, the shortest of each category "
+                        "in turn, most common first"
+                        + say(" (each design costs their frames too)", ""))
+    p.add_argument("--no-progress", action="store_true",
+                   help=say("no progress bar", "no progress bars"))
+
+
+def compute_options(p: argparse.ArgumentParser) -> None:
+    """Where the frozen controller runs: --checkpoint, --jobs, --backend, --scheduler, and how
+    clips are looked up and scored: --library, --absolute-positions."""
+    p.add_argument("--checkpoint", default=str(SHIPPED), metavar="FILE",
+                   help="the frozen controller")
+    p.add_argument("--jobs", "--workers", dest="jobs", type=int, default=2,
+                   help="worker processes (loky)")
+    p.add_argument("--backend", choices=("loky", "dask"), default="loky",
+                   help="where the rollouts run: local processes, or a Dask cluster")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="with --backend dask: the scheduler, e.g. tcp://10.0.0.5:8786")
+    p.add_argument("--library", default=None, metavar="DIR",
+                   help="where clip names and categories are looked up (default: the "
+                        "checkpoint's training library, else the built-in clips)")
+    p.add_argument("--absolute-positions", action="store_true",
+                   help="position errors in metres on every body (default: in base-body "
+                        "heights, so a small body gets no easier target)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="evo-design", formatter_class=Formatter,
+        description=DESCRIPTION)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    body = sub.add_parser(
+        "body", formatter_class=Formatter, help="build a design's humanoid and export it",
+        description="Build the MuJoCo humanoid of a design and write DIR/humanoid.xml with its "
+                    "STL hull meshes beside it and DIR/design.json. The last stdout line is a "
+                    "JSON object with mass_kg, height_m, nbody, njnt, nu, ngeom.")
+    body.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    body.add_argument("--design", metavar="FILE.json", default=None,
+                      help="design to start from (default: the base design)")
+    body.add_argument("--set", action="append", metavar="KEY=VALUE",
+                      help="change one field, repeatable: weight (total-mass scale), height "
+                           "(global scale), beta.<phenotype>, length.<segment>, size.<segment>, "
+                           "density.<segment> (kg/m^3), friction.<joint> (N*m), gear.<joint>; "
+                           "<group>.all sets a whole group; `evo-design design bounds` lists them")
+    body.set_defaults(func=cmd_body)
+
+    design = sub.add_parser(
+        "design", formatter_class=Formatter, help="print a design as JSON, or the bounds table",
+        description="default: the base design; random: uniform inside the bounds; bounds: every "
+                    "field with its base value and bounds.")
+    design.add_argument("action", choices=("default", "random", "bounds"))
+    design.add_argument("--seed", type=int, default=0, help="seed for `random`")
+    design.add_argument("--symmetric", action="store_true",
+                        help="for `random`: tie every right-side field to its left twin")
+    design.set_defaults(func=cmd_design)
+
+    motion = sub.add_parser("motion", formatter_class=Formatter,
+                            help="import, list and preview motion clips",
+                            description="Motion clips: DeepMimic JSON, BVH, ASF/AMC and AMASS .npz, "
+                                        "retargeted onto the 24-joint skeleton at 30 Hz.")
+    msub = motion.add_subparsers(dest="motion_command", required=True, metavar="ACTION")
+    imp = msub.add_parser("import", formatter_class=Formatter, help="import motion files",
+                          description="Import files, folders (recursively) or index files (.list: "
+                                      "one path a line) and write one .npz per clip to DIR. Broken "
+                                      "files are reported and the rest go on; files that are not "
+                                      "motion are skipped. The last stdout line is a JSON object "
+                                      "with imported, failed, skipped and categories.")
+    imp.add_argument("paths", nargs="+", metavar="PATH")
+    imp.add_argument("--out", required=True, metavar="DIR")
+    imp.add_argument("--fps", type=float, default=None,
+                     help="capture rate to use instead of the file's (default: the file's own, or "
+                          "the CMU table's for files named like CMU trials)")
+    imp.add_argument("--asf", default=None, metavar="FILE",
+                     help="skeleton for AMC files (default: found by subject/actor name)")
+    imp.add_argument("--mirror", action="store_true", help="also write left-right mirrored copies")
+    imp.add_argument("--jobs", type=int, default=2, help="worker processes")
+    imp.add_argument("--cache", default=str(Path.home() / ".cache" / "evo-design" / "clips"),
+                     help="cache of imported clips")
+    imp.add_argument("--no-cache", action="store_true", help="import afresh, write no cache")
+    imp.set_defaults(func=cmd_motion_import)
+
+    lst = msub.add_parser("list", formatter_class=Formatter, help="list clips",
+                          description="List clips with category, frames, seconds and split; DIR "
+                                      "holds motion files or imported clips (default: the "
+                                      "built-in DeepMimic clips).")
+    lst.add_argument("dir", nargs="?", default=None, metavar="DIR")
+    lst.add_argument("--mirror", action="store_true", help="include mirrored copies")
+    lst.set_defaults(func=cmd_motion_list)
+
+    prev = msub.add_parser("preview", formatter_class=Formatter, help="render a clip",
+                           description="Render CLIP played kinematically on the default body: a "
+                                       "PNG strip of frames or an MP4 video. CLIP is a motion or "
+                                       "clip file, or a clip name as `motion list` shows it.")
+    prev.add_argument("clip", metavar="CLIP")
+    prev.add_argument("--out", required=True, metavar="FILE.png|FILE.mp4")
+    prev.add_argument("--library", default=None, metavar="DIR",
+                      help="where to look CLIP up by name (default: the built-in clips)")
+    prev.set_defaults(func=cmd_motion_preview)
+
+    ctrl = sub.add_parser("controller", formatter_class=Formatter,
+                          help="evaluate or watch the imitation controller",
+                          description="The frozen, body-conditioned imitation controller.")
+    csub = ctrl.add_subparsers(dest="controller_command", required=True, metavar="ACTION")
+    ev = csub.add_parser("eval", formatter_class=Formatter, help="score the controller on clips",
+                         description="Roll the controller over whole clips (the body is put back "
+                                     "on the reference where it fails, and the clip counts as "
+                                     "failed) and print success, MPJPE, MPJPE-g and acceleration "
+                                     "error per clip and overall.")
+    group = ev.add_mutually_exclusive_group()
+    group.add_argument("--clips", nargs="+", metavar="PATH",
+                       help="motion files, folders of them, or folders of imported clips")
+    group.add_argument("--split", choices=("train", "test"), default="test",
+                       help="a split of the library the checkpoint was trained on")
+    ev.add_argument("--mirrored", action="store_true", help="with --split: include mirrored copies")
+    ev.add_argument("--design", default=None, metavar="FILE", help="design JSON (default: base body)")
+    ev.add_argument("--relative-positions", action="store_true",
+                    help="position errors and the failure distance in base-body heights, as "
+                         "`search` judges a body (default: the checkpoint's setting, metres); "
+                         "the same on the base body")
+    ev.add_argument("--rfc", default=None, choices=RFC_MODES,
+                    help="residual forces (default: the checkpoint's)")
+    ev.add_argument("--checkpoint", default=str(SHIPPED), metavar="FILE")
+    ev.add_argument("--jobs", type=int, default=2, help="processes")
+    ev.add_argument("--json", action="store_true", help="end with one JSON line of the results")
+    ev.set_defaults(func=cmd_controller_eval)
+    play = csub.add_parser("play", formatter_class=Formatter, help="render a rollout",
+                           description="Render the controller's rollout of CLIP (left) beside "
+                                       "the reference (right): an MP4, or a PNG strip.")
+    play.add_argument("clip", metavar="CLIP")
+    play.add_argument("--out", required=True, metavar="FILE.mp4|FILE.png")
+    play.add_argument("--library", default=None, metavar="DIR")
+    play.add_argument("--design", default=None, metavar="FILE")
+    play.add_argument("--rfc", default=None, choices=RFC_MODES)
+    play.add_argument("--checkpoint", default=str(SHIPPED), metavar="FILE")
+    play.set_defaults(func=cmd_controller_play)
+
+    search = sub.add_parser(
+        "search", formatter_class=Formatter, help="find a body for a clip or a category",
+        description="Search the design space (the normalised design vector, from the base "
+                    "body: CMA-ES, or the paper's PPO design policy with --method ppo) for the "
+                    "body the frozen controller imitates the target clips best with: the "
+                    "imitation return summed over them. Writes "
+                    "DIR/best_design.json, DIR/humanoid.xml (+ meshes), DIR/history.csv (every "
+                    "evaluated design), DIR/result.json (base and found body on the target "
+                    "clips and on the checkpoint's test split), DIR/curve.png and "
+                    "DIR/bodies.png (PPO: also DIR/ppo_updates.csv); DIR/evaluations.jsonl and "
+                    "DIR/cma_state.pkl (ppo_state.pkl) let --resume go on after a kill without "
+                    "repeating an evaluation.")
+    target_options(search, paths=True)
+    search.add_argument("--method", choices=tuple(METHODS), default="cma",
+                        help="CMA-ES, or PPO on a design policy pi(D | s_0, q_0) (the paper's)")
+    search.add_argument("--budget", type=int, default=DEFAULT_BUDGET, metavar="STEPS",
+                        help="simulated control steps (a design on a clip costs its frames - 1)")
+    search.add_argument("--seed", type=int, default=0)
+    search.add_argument("--out", default="out/search", metavar="DIR")
+    search.add_argument("--resume", action="store_true",
+                        help="go on with the search saved in DIR")
+    method_options(search, brief=False, test_clips=True)
+    compute_options(search)
+    search.set_defaults(func=cmd_search)
+
+    cmp = sub.add_parser(
+        "compare", formatter_class=Formatter, help="PPO against CMA-ES at equal budgets",
+        description="Run the PPO design policy and CMA-ES on the same target clips with the "
+                    "same budget, seeds 0..K-1 each, every (method, seed) in DIR/METHOD_seedK "
+                    "(a search folder: --resume goes on after a kill). Prints the table (best "
+                    "return, success rate and MPJPE of the best design, wall-clock; mean ± std "
+                    "over seeds) and writes DIR/compare.json, DIR/compare.md and "
+                    "DIR/compare.png (best return so far vs control steps, mean and min-max "
+                    "band over seeds).")
+    target_options(cmp, paths=False)
+    cmp.add_argument("--budget", type=int, required=True, metavar="STEPS",
+                     help="simulated control steps per run")
+    cmp.add_argument("--seeds", type=int, default=3, metavar="K", help="seeds 0..K-1 per method")
+    cmp.add_argument("--out", default="out/compare", metavar="DIR")
+    cmp.add_argument("--resume", action="store_true", help="go on with the runs saved in DIR")
+    method_options(cmp, brief=True, test_clips=False)
+    compute_options(cmp)
+    cmp.set_defaults(func=cmd_compare, clips=None)
+
+    evaluate = sub.add_parser(
+        "evaluate", formatter_class=Formatter, help="score a CSV of designs on clips",
+        description="Evaluate every design of a CSV (one per row; columns are the KEYs "
+                    "`body --set` takes; missing columns and empty cells take the base value) "
+                    "on the clips with the frozen controller. A bad row gets its error in the "
+                    "output and the rest go on. The last stdout line is a JSON object.")
+    evaluate.add_argument("designs", metavar="designs.csv")
+    evaluate.add_argument("--clips", nargs="+", metavar="NAME|PATH",
+                          help="clip names, motion files or folders (default: the checkpoint's "
+                               "test split)")
+    evaluate.add_argument("--out", default=None, metavar="results.csv",
+                          help="one row per (design, clip); bad rows with their error")
+    compute_options(evaluate)
+    evaluate.set_defaults(func=cmd_evaluate)
+
+    categories = sub.add_parser(
+        "categories", formatter_class=Formatter, help="list categories with their clips",
+        description="The categories of the library `search --category` looks in, with their "
+                    "clips; the last stdout line is a JSON object {category: [clips]}.")
+    categories.add_argument("--library", default=None, metavar="DIR",
+                            help="a motion folder (default: the checkpoint's training library)")
+    categories.add_argument("--checkpoint", default=str(SHIPPED), metavar="FILE")
+    categories.add_argument("--mirrored", action="store_true", help="include mirrored copies")
+    categories.set_defaults(func=cmd_categories)
+    return parser
+
+

@@ -1,0 +1,182 @@
+"""``evo-design search``: find a body for target clips; and the pieces ``compare`` shares with it
+(the evaluator's and a method's settings from the options, the resumable state's place, one
+search run with its progress bar)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+from bodies import Design, build_humanoid
+from evo_design import report as reports
+from evo_design import targets as clip_choice
+from evo_design.cli.errors import OptionError
+from evo_design.search import METHODS
+
+
+def evaluator_config(args: argparse.Namespace):
+    """The evaluator's settings from the compute options (``--checkpoint``, ``--jobs``,
+    ``--backend``/``--scheduler``, ``--absolute-positions``)."""
+    from evo_design.evaluator import EvaluatorConfig
+    if args.backend == "dask" and not args.scheduler:
+        raise OptionError("--backend dask needs --scheduler ADDRESS (a Dask scheduler)")
+    if args.scheduler and args.backend != "dask":
+        raise OptionError("--scheduler is for --backend dask")
+    if args.jobs < 1:
+        raise OptionError(f"--jobs must be >= 1, got {args.jobs}")
+    return EvaluatorConfig(checkpoint=str(args.checkpoint), jobs=args.jobs,
+                           scheduler=args.scheduler if args.backend == "dask" else None,
+                           relative_positions=not args.absolute_positions)
+
+
+def method_config(args: argparse.Namespace, method: str, seed: int):
+    """The settings of ``method`` (a key of ``METHODS``) from the shared options: ``--popsize``
+    is CMA-ES's population and PPO's designs per update, ``--sigma0`` the initial step / std
+    of both."""
+    return METHODS[method].config(budget=args.budget, popsize=args.popsize, sigma0=args.sigma0,
+                                  symmetric=args.symmetric, seed=seed, objective=args.objective,
+                                  keep_weight=args.keep_weight)
+
+
+def state_path(out: Path, method: str, resume: bool, *, quiet: bool = False) -> Path:
+    """Where ``method``'s search state lives in ``out``, checked against ``--resume`` and
+    against a search of another method saved there."""
+    for other in METHODS.values():
+        if other.name != method and (out / other.state_file).exists():
+            raise OptionError(f"{out} holds a {other.name} search ({other.state_file}); choose "
+                              f"another --out for a {method} search")
+    path = out / METHODS[method].state_file
+    if path.exists() and not resume:
+        raise OptionError(f"{out} holds a search already ({path.name}); pass --resume to go on "
+                          "with it, or choose another --out")
+    if resume and not path.exists() and not quiet:
+        print(f"nothing saved in {out} yet: starting a new search", file=sys.stderr)
+    return path
+
+
+def run_search(method: str, targets: list, config, *, evaluator, state_path: Path, resume: bool,
+               history_csv: Path, progress: bool, desc: str, keep: Sequence = ()):
+    """One search of ``method`` with a progress bar over the budget (control steps);
+    ``history_csv`` is written every 10 generations and at the end."""
+    from tqdm import tqdm
+    from evo_design.search.cma import write_history_csv
+
+    bar = tqdm(total=config.budget, unit="step", file=sys.stderr, dynamic_ncols=True,
+               disable=not progress, desc=desc)
+
+    def on_result(r):
+        bar.update(r.steps)
+
+    def on_generation(history):
+        bar.set_postfix(gen=history[-1].generation + 1,
+                        best=f"{max(e.objective for e in history):.2f}")
+        if (history[-1].generation + 1) % 10 == 0:
+            write_history_csv(history_csv, history, symmetric=config.symmetric)
+
+    try:
+        result = METHODS[method].run(targets, evaluator=evaluator, config=config,
+                                     state_path=state_path, resume=resume, keep_clips=keep,
+                                     on_start=bar.update, on_result=on_result,
+                                     on_generation=on_generation)
+    finally:
+        bar.close()
+    write_history_csv(history_csv, result.history, symmetric=config.symmetric)
+    return result
+
+
+def write_updates(folder: Path, result) -> None:
+    """``folder/ppo_updates.csv`` for a method that reports per-update statistics (PPO)."""
+    updates = getattr(result, "updates", None)
+    if updates is not None:
+        reports.write_updates_csv(folder / "ppo_updates.csv", updates)
+
+
+def _objective_name(config) -> str:
+    """What a search's objective is called in its messages: the paper's is the return."""
+    return "return" if config.objective == "episode" and not config.keep_weight else "objective"
+
+
+def _names(clips: Sequence, n: int) -> str:
+    return f"{', '.join(c.name for c in clips[:n])}{' ...' if len(clips) > n else ''}"
+
+
+def choose_targets(args: argparse.Namespace, info: dict) -> list:
+    """The target clips the options ``--clip``/``--clips``/``--category`` name."""
+    return clip_choice.target_clips(info, specs=args.clip or args.clips, category=args.category,
+                                    library_dir=args.library, mirrored=args.mirrored)
+
+
+def cmd_search(args: argparse.Namespace) -> int:
+    from evo_design.evaluator import Evaluator, ResultStore
+
+    if args.test_clips is not None and args.test_clips < 0:
+        raise OptionError(f"--test-clips must be >= 0, got {args.test_clips}")
+    method = args.method
+    title = METHODS[method].title
+    config = method_config(args, method, args.seed)
+    out = Path(args.out)
+    state = state_path(out, method, args.resume)
+    t0 = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    with Evaluator(evaluator_config(args), store=ResultStore(out / "evaluations.jsonl")) as ev:
+        info = ev.controller_info
+        targets = choose_targets(args, info)
+        if not targets:
+            raise OptionError("no target clips")
+        tests = clip_choice.test_split(info, args.test_clips)
+        keep = clip_choice.keep_clips(info, keep_weight=args.keep_weight, count=args.keep_clips,
+                                      targets=targets)
+        print(f"searching ({title}) for a body for {len(targets)} clip(s): {_names(targets, 6)}; "
+              f"budget {config.budget} control steps"
+              + (f"; keeping {', '.join(c.name for c in keep)} (weight {config.keep_weight})"
+                 if keep else ""), file=sys.stderr)
+        result = run_search(method, targets, config, evaluator=ev, state_path=state,
+                            resume=args.resume, history_csv=out / "history.csv",
+                            progress=not args.no_progress, desc=method, keep=keep)
+        print(f"search done: {result.stop}; {result.steps} control steps, {len(result.history)} "
+              f"designs, {result.generations} generations; {_objective_name(config)} "
+              f"{result.base_objective:.3f} "
+              f"(base) -> {result.best_objective:.3f} (found)", file=sys.stderr)
+        base = Design.default()
+        report = reports.before_after(ev, base, result.best, targets, tests,
+                                      objective=config.objective)
+    result.best.save(out / "best_design.json")
+    humanoid = build_humanoid(result.best)
+    humanoid.export(out)
+    base_body = build_humanoid(base)
+    steps, best = result.best_curve()
+    from evo_design.plots import save_bodies, save_curves
+    title = f"{title}, {len(targets)} clip{'s' if len(targets) != 1 else ''}: {_names(targets, 3)}"
+    save_curves(out / "curve.png", [(f"{method} (seed {config.seed})", steps, best)], title=title)
+    pictures = {"curve": str(out / "curve.png")}
+    try:
+        save_bodies(out / "bodies.png", [("base", base_body), ("found", humanoid)],
+                    clip=targets[0])
+        pictures["bodies"] = str(out / "bodies.png")
+    except Exception as err:  # noqa: BLE001 - no OpenGL must not lose a finished search
+        print(f"warning: bodies.png not rendered ({err})", file=sys.stderr)
+    document = reports.result_document(report, method=method, config=config, result=result,
+                                       targets=targets, tests=tests, keep=keep,
+                                       checkpoint=args.checkpoint, base_body=base_body,
+                                       found_body=humanoid)
+    write_updates(out, result)
+    reports.write_json(out / "result.json", document)
+    checks = document["checks"]
+    print(reports.before_after_table(report))
+    print(f"found body: {humanoid.height_m:.2f} m, {humanoid.mass_kg:.1f} kg (base "
+          f"{base_body.height_m:.2f} m, {base_body.mass_kg:.1f} kg)")
+    for warning in checks["warnings"]:
+        print(f"warning: {warning}", file=sys.stderr)
+    seconds = time.perf_counter() - t0
+    metrics = {label: {p: {k: report[label][p][k] for k in reports.METRICS}
+                       for p in ("target", "test_split")} for label in ("base", "best")}
+    print(json.dumps(reports.finite({"out": str(out), "method": method, "steps": result.steps,
+                                     "evaluations": len(result.history),
+                                     "base_objective": result.base_objective,
+                                     "best_objective": result.best_objective,
+                                     "seconds": seconds, **metrics,
+                                     "warnings": checks["warnings"], **pictures})))
+    return 0

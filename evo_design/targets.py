@@ -1,0 +1,168 @@
+"""Which clips a design search and its before/after check use.
+
+A search has three sets of clips, all looked up in one motion library (the one the frozen
+controller was trained on unless told otherwise):
+
+- the targets: clip names, motion files or folders, or every clip of a category;
+- the test split: the checkpoint's held-out clips (unmirrored), on which base and found body
+  are compared afterwards to see whether the found body kept general motion;
+- the keep clips: a few short training-split clips, one per category in turn, whose return the
+  objective may add (``keep_weight``) so that the search itself keeps general motion.
+
+Every function takes plain values (no command-line namespace). Files that fail to import are
+reported through ``warn`` (default: a ``failed: ...`` line on stderr) and the rest go on.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Callable, Sequence
+
+from bodies.errors import InputError
+
+MOTION_SUFFIXES = (".bvh", ".amc", ".npz", ".txt", ".json", ".list")
+"""Suffixes that mark a clip spec as a path rather than a clip name."""
+
+
+class TargetError(InputError):
+    """The clips asked for cannot be chosen (no training split to keep clips from, a count out
+    of range); the message names the setting."""
+
+
+def _stderr(message: str) -> None:
+    print(message, file=sys.stderr)
+
+
+def _report_failed(report, warn: Callable[[str], None]) -> None:
+    for _path, message in report.failed:
+        warn(f"failed: {message}")
+
+
+def resolve_clip(spec: str, *, library_dir: str | None = None):
+    """A clip from a motion or clip file path, or a name in a library (default: built-in);
+    ``NAME_mirror`` is the mirrored copy of clip ``NAME``."""
+    from controller.motion.importing import import_clip
+    from controller.motion.library import MotionLibrary, base_name
+    from controller.motion.clip import mirror
+
+    if Path(spec).is_file():
+        return import_clip(spec)
+    if "/" in spec or Path(spec).suffix:
+        from controller.motion.source import MotionFormatError
+        raise MotionFormatError(spec, "no such file (and not a clip name)")
+    library, _ = MotionLibrary.load(None if library_dir is None else [library_dir])
+    if spec.endswith("_mirror"):
+        return mirror(library[base_name(spec)])
+    return library[spec]
+
+
+def search_library(info: dict, library_dir: str | None, *,
+                   warn: Callable[[str], None] = _stderr):
+    """The library clip names and categories are looked up in: ``library_dir``, else the one
+    the checkpoint was trained on (``info["motions"]``; ``../shared/motions`` when it records
+    none), else the built-in clips; mirrored copies included (``NAME_mirror``)."""
+    from controller.motion.library import MotionLibrary
+    if library_dir is not None:
+        paths = [library_dir]
+    else:
+        from controller.motion.library import default_motion_paths
+        paths = info.get("motions") or default_motion_paths()
+    library, report = MotionLibrary.load(paths, mirrored=True, jobs=2)
+    _report_failed(report, warn)
+    return library
+
+
+def test_split(info: dict, limit: int | None, *, warn: Callable[[str], None] = _stderr) -> list:
+    """The checkpoint's test split (``info["split"]``; unmirrored clips, by name), the first
+    ``limit`` of them (``None``: all; 0: none)."""
+    split = info.get("split") or {}
+    if not split or limit == 0:
+        return []
+    library = search_library(info, None, warn=warn)
+    names = [n for n in library.names() if split.get(n) == "test" and not library[n].mirrored]
+    return [library[n] for n in names[:limit]]
+
+
+test_split.__test__ = False    # a function of the package, not a test for pytest to collect
+
+
+def keep_clips(info: dict, *, keep_weight: float, count: int, targets: Sequence = (),
+               warn: Callable[[str], None] = _stderr) -> list:
+    """With ``keep_weight`` > 0: ``count`` training-split clips (unmirrored, ``targets`` left
+    out) that stand for general motion, as the test split does: round-robin over the training
+    split's categories, the most common first, the shortest clip of each (ties by name), so a
+    design costs few extra control steps. ``[]`` when ``keep_weight`` <= 0."""
+    if keep_weight <= 0:
+        return []
+    if count < 1:
+        raise TargetError(f"--keep-clips must be >= 1 with --keep-weight, got {count}")
+    split = info.get("split") or {}
+    library = search_library(info, None, warn=warn)
+    skip = {t.name for t in targets}
+    by_cat: dict[str, list] = {}
+    for name in library.names():
+        c = library[name]
+        if not c.mirrored and split.get(name) == "train" and name not in skip:
+            by_cat.setdefault(c.category, []).append(c)
+    if not by_cat:
+        raise TargetError("--keep-weight: the checkpoint records no training split to keep "
+                          "clips from")
+    queues = [sorted(v, key=lambda c: (c.n_frames, c.name))
+              for _, v in sorted(by_cat.items(), key=lambda kv: (-len(kv[1]), kv[0]))]
+    picked = []
+    while len(picked) < count and any(queues):
+        for q in queues:
+            if q and len(picked) < count:
+                picked.append(q.pop(0))
+    return picked
+
+
+def clip_specs(specs: Sequence[str], library_getter: Callable[[], object], *,
+               warn: Callable[[str], None] = _stderr) -> list:
+    """Clips from names (looked up in ``library_getter()``, called only when a name needs it)
+    and paths (files or folders, imported); the first clip of each name, in order."""
+    from controller.motion.library import import_paths
+    from controller.motion.source import MotionFormatError
+    clips = []
+    for spec in specs:
+        if Path(spec).exists():
+            report = import_paths([spec], jobs=2)
+            _report_failed(report, warn)
+            if not report.clips:
+                raise MotionFormatError(spec, "no motion clips found there")
+            clips += report.clips
+        elif "/" in spec or Path(spec).suffix in MOTION_SUFFIXES:
+            raise MotionFormatError(spec, "no such file or folder (and not a clip name)")
+        else:
+            clips.append(library_getter()[spec])
+    seen: dict[str, object] = {}
+    for c in clips:
+        seen.setdefault(c.name, c)
+    return list(seen.values())
+
+
+def lazy_library(info: dict, library_dir: str | None, *,
+                 warn: Callable[[str], None] = _stderr) -> Callable[[], object]:
+    """A function returning :func:`search_library`, loaded on its first call and kept."""
+    cache: dict = {}
+
+    def library():
+        if "lib" not in cache:
+            cache["lib"] = search_library(info, library_dir, warn=warn)
+        return cache["lib"]
+
+    return library
+
+
+def target_clips(info: dict, *, specs: Sequence[str] | None, category: str | None,
+                 library_dir: str | None, mirrored: bool,
+                 warn: Callable[[str], None] = _stderr) -> list:
+    """A search's target clips: every clip of ``category`` (its mirrored copies only with
+    ``mirrored``), else the clips ``specs`` name (:func:`clip_specs`)."""
+    library = lazy_library(info, library_dir, warn=warn)
+    if category:
+        clips = library().category(category)
+        if not mirrored:
+            clips = [c for c in clips if not c.mirrored]
+        return clips
+    return clip_specs(specs or (), library, warn=warn)
