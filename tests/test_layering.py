@@ -33,7 +33,8 @@ FORBIDDEN_LIBRARIES = {
 }
 # inside evo_design: the CLI sits on top; the two search methods share evo_design.search.common
 EVO_RULES = (
-    ("evo_design.cli", None),                     # nothing but the CLI itself imports the CLI
+    # nothing outside the CLI package (evo_design.cli and evo_design.cli.*) imports any of it
+    ("evo_design.cli", None),
     ("evo_design.search.cma", "evo_design.search.ppo"),
     ("evo_design.search.ppo", "evo_design.search.cma"),
 )
@@ -209,6 +210,11 @@ def test_the_check_finds_a_forbidden_import(tmp_path):
         "evo_design/search/cma.py": "from evo_design.search.ppo import PpoConfig\n",
         "evo_design/search/ppo.py": "from evo_design.evaluator import E\n",
         "evo_design/report.py": "import evo_design.cli\n",
+        # a CLI module reaching into the package, and the CLI's modules importing each other
+        "evo_design/targets.py": "def f():\n    from evo_design.cli.errors import OptionError\n",
+        "evo_design/cli/errors.py": "x = 1\n",
+        "evo_design/cli/search_cmd.py": "from evo_design.cli.errors import x\n",
+        "evo_design/cli/parser.py": "from evo_design.cli import search_cmd\n",
     })
     problems = check_layering(root)
     text = "\n".join(problems)
@@ -218,7 +224,9 @@ def test_the_check_finds_a_forbidden_import(tmp_path):
     assert "evo_design/evaluator.py:1: evo_design.evaluator may not import controller.train.ppo" in text
     assert "evo_design.search.cma may not import evo_design.search.ppo" in text
     assert "evo_design.report may not import evo_design.cli" in text
-    assert len(problems) == 5, text
+    assert "evo_design/targets.py:2: evo_design.targets may not import evo_design.cli.errors" in text
+    assert "evo_design.cli.search_cmd may not" not in text and "evo_design.cli.parser may not" not in text
+    assert len(problems) == 6, text
 
 
 def test_the_check_finds_modules_that_import_each_other(tmp_path):

@@ -316,9 +316,8 @@ def test_keep_clips_add_their_weighted_return_and_their_steps(tiny_controller, c
 
 
 def test_keep_clips_are_the_shortest_of_each_training_category():
-    import argparse
     from controller.motion.library import MotionLibrary, builtin_motion_files
-    from evo_design.cli import _keep_clips
+    from evo_design.targets import keep_clips
     paths = [str(p) for p in builtin_motion_files()]
     lib, _ = MotionLibrary.load(paths)
     names = [n for n in lib.names() if not lib[n].mirrored]
@@ -327,12 +326,11 @@ def test_keep_clips_are_the_shortest_of_each_training_category():
     train = [lib[n] for n in names if split[n] == "train" and n != "humanoid3d_walk"]
     cats = {c.category for c in train}
     k = min(3, len(cats))
-    args = argparse.Namespace(keep_weight=1.0, keep_clips=k)
-    picked = _keep_clips(info, args, targets=[lib["humanoid3d_walk"]])
+    picked = keep_clips(info, keep_weight=1.0, count=k, targets=[lib["humanoid3d_walk"]])
     assert len(picked) == k and len({c.category for c in picked}) == k
     for c in picked:
         assert split[c.name] == "train" and not c.mirrored and c.name != "humanoid3d_walk"
         assert c.n_frames == min(t.n_frames for t in train if t.category == c.category)
-    assert _keep_clips(info, argparse.Namespace(keep_weight=0.0, keep_clips=k)) == []
+    assert keep_clips(info, keep_weight=0.0, count=k) == []
     with pytest.raises(ValueError, match="--keep-clips must be >= 1"):
-        _keep_clips(info, argparse.Namespace(keep_weight=1.0, keep_clips=0))
+        keep_clips(info, keep_weight=1.0, count=0)
