@@ -61,7 +61,9 @@ def test_motion_import_list_and_preview(tmp_path):
     bad = tmp_path / "humanoid3d_bad.txt"
     bad.write_text('{"Frames": [[1, 2]]}')
     out = tmp_path / "clips"
-    proc = run("motion", "import", str(walk), str(bad), "--out", str(out), "--mirror", "--no-cache")
+    proc = run("motion", "import", str(walk), str(bad), "--out", str(out), "--mirror", "--no-cache",
+               check=False)
+    assert proc.returncode == 1                     # one file failed: the good one is imported
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert (summary["imported"], summary["failed"], summary["skipped"]) == (1, 1, 0)
     assert summary["categories"] == {"walk": 1}
@@ -79,13 +81,104 @@ def test_motion_import_list_and_preview(tmp_path):
 
 
 def test_motion_commands_report_missing_inputs(tmp_path):
-    proc = run("motion", "import", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o"), "--no-cache")
+    proc = run("motion", "import", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o"), "--no-cache",
+               check=False)
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["failed"] == 1 and "no such file or folder" in proc.stderr
+    assert proc.returncode == 1 and f"1 file failed: {tmp_path / 'nowhere'}" in proc.stderr
     proc = run("motion", "preview", str(tmp_path / "gone.bvh"), "--out", str(tmp_path / "x.png"), check=False)
     assert proc.returncode == 2 and "gone.bvh: no such file" in proc.stderr
     proc = run("motion", "preview", "humanoid3d_walk", "--out", str(tmp_path / "x.gif"), check=False)
     assert proc.returncode == 2 and "must be a .png or an .mp4" in proc.stderr
+
+
+def _walk_bvh(path):
+    """The built-in DeepMimic walk written as a BVH file: a good BVH that needs no mocap data."""
+    from controller.motion.formats.bvh import write_bvh
+    from controller.motion.formats.deepmimic import read_deepmimic
+    from controller.motion.library import builtin_motion_files
+    walk = next(p for p in builtin_motion_files() if p.stem == "humanoid3d_walk")
+    return write_bvh(path, read_deepmimic(walk))
+
+
+def test_motion_import_exits_1_when_every_file_fails(tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    (folder / "broken.bvh").write_text("garbage")
+    proc = run("motion", "import", str(folder), "--out", str(tmp_path / "out"), "--no-cache",
+               check=False)
+    assert proc.returncode == 1
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert (summary["imported"], summary["failed"], summary["written"]) == (0, 1, 0)
+    assert f"1 file failed: {folder / 'broken.bvh'}" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_motion_import_of_a_mixed_folder_imports_the_good_file_and_exits_1(tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    _walk_bvh(folder / "walk.bvh")
+    (folder / "broken.bvh").write_text("garbage")
+    out = tmp_path / "out"
+    proc = run("motion", "import", str(folder), "--out", str(out), "--no-cache", check=False)
+    assert proc.returncode == 1
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert (summary["imported"], summary["failed"], summary["written"]) == (1, 1, 1)
+    assert sorted(p.name for p in out.iterdir()) == ["walk.npz"]
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last == f"evo-design motion import: 1 file failed: {folder / 'broken.bvh'}"
+    assert "walk.bvh" not in last
+
+
+def _main(*argv):
+    """``evo-design ARGV`` in this process: (exit status, stderr)."""
+    import contextlib
+    import io
+    from evo_design.cli import main
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = main(list(argv))
+    return code, err.getvalue()
+
+
+def _raising(monkeypatch, error):
+    """``Design.default`` (what ``design default`` calls) raises ``error``."""
+    def default(cls):
+        raise error
+    monkeypatch.setattr(Design, "default", classmethod(default))
+
+
+@pytest.mark.parametrize("error", [RuntimeError("a bug"), ValueError("a bug"), KeyError("a bug")])
+def test_an_error_that_is_not_bad_input_propagates(monkeypatch, error):
+    _raising(monkeypatch, error)
+    with pytest.raises(type(error), match="a bug"):
+        _main("design", "default")
+
+
+def test_bad_input_is_status_2_with_its_message(monkeypatch):
+    from bodies.errors import InputError
+    from controller.motion.library import ClipNotFound
+    from evo_design.cli import OptionError
+
+    class LookupInputError(InputError, KeyError):
+        pass
+
+    for error, message in ((InputError("design.json: no such field"), "design.json: no such field"),
+                           (OptionError("--jobs must be >= 1, got 0"), "--jobs must be >= 1, got 0"),
+                           (ClipNotFound("no clip 'x' in the library"), "no clip 'x' in the library"),
+                           (LookupInputError("no clip 'y'"), "no clip 'y'")):
+        _raising(monkeypatch, error)
+        code, err = _main("design", "default")
+        assert code == 2 and err == f"evo-design design: error: {message}\n"
+
+
+def test_option_errors_are_status_2(tmp_path):
+    code, err = _main("compare", "--clip", "humanoid3d_walk", "--budget", "10", "--seeds", "0",
+                      "--out", str(tmp_path / "c"))
+    assert code == 2 and err == "evo-design compare: error: --seeds must be >= 1, got 0\n"
+    code, err = _main("search", "--clip", "humanoid3d_walk", "--test-clips", "-1",
+                      "--out", str(tmp_path / "s"))
+    assert code == 2 and "--test-clips must be >= 0, got -1" in err
 
 
 def test_controller_eval_and_play(tiny_controller, tmp_path):
