@@ -188,7 +188,8 @@ def bench_training(size: Sizes, report: Report, ctx: dict) -> None:
 
 
 def bench_search(size: Sizes, report: Report, ctx: dict) -> None:
-    from evo_design.search.cma import DEFAULT_BUDGET, CmaConfig, cma_search
+    from evo_design.search.cma import CmaConfig, cma_search
+    from evo_design.search.common import DEFAULT_BUDGET
     from evo_design.evaluator import Evaluator, EvaluatorConfig
     budget = size.search_budget or DEFAULT_BUDGET
     clip = _builtin(ctx["clip"])
@@ -394,7 +395,7 @@ def main(argv: list[str] | None = None) -> int:
         if name in only:
             print(f"[{name}]", flush=True)
             runners[name](size, report, ctx)
-    from evo_design.search.cma import DEFAULT_BUDGET
+    from evo_design.search.common import DEFAULT_BUDGET
     load_end = os.getloadavg()[0]
     meta = {"command": " ".join(["python", "scripts/bench_all.py"] + (argv if argv is not None else sys.argv[1:])),
             "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),

@@ -103,7 +103,8 @@ def test_body_set_rejects_nan_infinite_and_just_past(tmp_path, setting):
 def test_empty_files_give_clear_errors(tmp_path, tiny_controller):
     from controller.checkpoint import Controller, CheckpointError
     from controller.motion.importing import import_clip
-    from evo_design.search.cma import CmaConfig, SearchStateError, _load
+    from evo_design.search.cma import CmaConfig, _load
+    from evo_design.search.common import SearchStateError
     from evo_design.evaluator import ResultStore
     for name in ("humanoid3d_walk.txt", "walk.json", "walk.bvh", "walk.amc", "walk.npz"):
         path = tmp_path / name

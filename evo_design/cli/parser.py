@@ -17,7 +17,7 @@ from evo_design.cli.motion_cmd import cmd_motion_import, cmd_motion_list, cmd_mo
 from evo_design.cli.search_cmd import cmd_search
 from evo_design.objectives import OBJECTIVES
 from evo_design.search import METHODS
-from evo_design.search.cma import DEFAULT_BUDGET
+from evo_design.search.common import DEFAULT_BUDGET
 
 DESCRIPTION = (
     "Physically valid character creation: find a humanoid body (shape, weight, height, bone "

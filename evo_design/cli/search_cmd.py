@@ -62,7 +62,7 @@ def run_search(method: str, targets: list, config, *, evaluator, state_path: Pat
     """One search of ``method`` with a progress bar over the budget (control steps);
     ``history_csv`` is written every 10 generations and at the end."""
     from tqdm import tqdm
-    from evo_design.search.cma import write_history_csv
+    from evo_design.search.common import write_history_csv
 
     bar = tqdm(total=config.budget, unit="step", file=sys.stderr, dynamic_ncols=True,
                disable=not progress, desc=desc)

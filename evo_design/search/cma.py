@@ -24,12 +24,9 @@ from controller.motion.clip import Clip
 from evo_design.evaluator import Evaluator, PairResult
 from evo_design.objectives import check_objective
 from evo_design.search.common import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchRun,
-                                      SearchStateError, check_keep_weight, load_state,
-                                      write_history_csv)
+                                      check_keep_weight, load_state)
 
-__all__ = ["CmaConfig", "STATE_FORMAT", "cma_search",
-           # re-exported from evo_design.search.common for callers that import them from here
-           "DEFAULT_BUDGET", "Evaluation", "SearchResult", "SearchStateError", "write_history_csv"]
+__all__ = ["CmaConfig", "STATE_FORMAT", "cma_search"]
 STATE_FORMAT = "evo-design cma state 1"
 
 
