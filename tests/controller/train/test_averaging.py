@@ -91,7 +91,7 @@ def test_script_writes_a_loadable_average(tmp_path):
     import importlib.util
     from pathlib import Path
     spec = importlib.util.spec_from_file_location(
-        "average_controllers", Path(__file__).resolve().parents[1] / "scripts" / "average_controllers.py")
+        "average_controllers", Path(__file__).resolve().parents[3] / "scripts" / "average_controllers.py")
     script = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(script)
     a, b = _ctrl(0), _ctrl(1, samples=300)

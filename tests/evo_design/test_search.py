@@ -250,7 +250,7 @@ def test_search_command_end_to_end(tiny_controller, tmp_path):
 
     ppo = run("search", "--clip", "humanoid3d_walk", "--method", "ppo", "--budget", "100",
               "--out", str(tmp_path / "p"), "--checkpoint", str(tiny_controller), check=False)
-    assert ppo.returncode == 2 and "too small" in ppo.stderr     # (tests/test_design_ppo.py)
+    assert ppo.returncode == 2 and "too small" in ppo.stderr     # (tests/evo_design/test_search_ppo.py)
     bad = run("search", "--clip", "humanoid3d_nothing", "--out", str(tmp_path / "n"),
               "--checkpoint", str(tiny_controller), check=False)
     assert bad.returncode == 2 and "humanoid3d_nothing" in bad.stderr
