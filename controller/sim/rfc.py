@@ -49,7 +49,7 @@ FOOT_DIM = len(FOOT_GEOMS) * FORCES_PER_GEOM * FOOT_FORCE_DIM
 
 def rfc_blocks(mode: str) -> list[tuple[str, int]]:
     """The RFC part of a mode's action, in order, as named blocks of numbers: a head can carry
-    a block over between modes that share it (``controller.train.ppo.swap_rfc_head``)."""
+    a block over between modes that share it (``controller.policy.swap_rfc_head``)."""
     check_mode(mode)
     return {"none": [], "root": [("root", 6)], "relay": [("root", 6)],
             "foot": [("foot", FOOT_DIM)],
