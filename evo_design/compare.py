@@ -14,7 +14,8 @@ import numpy as np
 
 from evo_design.search.common import SearchResult
 
-METHODS = ("ppo", "cma")
+COMPARED = ("ppo", "cma")
+"""The search methods compared (keys of ``evo_design.search.METHODS``), in table order."""
 COLUMNS = (("best_return", "best return", "{:.2f}"), ("success_rate", "success", "{:.3f}"),
            ("mpjpe", "MPJPE (mm)", "{:.1f}"), ("seconds", "wall-clock (s)", "{:.0f}"))
 """(row key, heading, format) of the numbers the table aggregates over seeds."""
@@ -41,7 +42,7 @@ def mean_std(values: Sequence[float]) -> tuple[float, float]:
 def summarize_runs(rows: Sequence[Mapping]) -> dict:
     """{method: {seeds, base_return, <column>: {mean, std}, steps, evaluations}} over seeds."""
     out = {}
-    for method in METHODS:
+    for method in COMPARED:
         mine = [r for r in rows if r["method"] == method]
         if not mine:
             continue

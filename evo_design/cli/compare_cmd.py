@@ -25,7 +25,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if args.budget < 1:
         raise OptionError(f"--budget must be >= 1 control step, got {args.budget}")
     out = Path(args.out)
-    runs = [(method, seed) for seed in range(args.seeds) for method in compare.METHODS]
+    runs = [(method, seed) for seed in range(args.seeds) for method in compare.COMPARED]
     folders = {run: out / f"{run[0]}_seed{run[1]}" for run in runs}
     states = {run: state_path(folders[run], run[0], args.resume, quiet=True) for run in runs}
     configs = {run: method_config(args, *run) for run in runs}        # bad settings fail here
@@ -37,10 +37,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
                                       count=args.keep_clips, targets=targets)
     if not targets:
         raise OptionError("no target clips")
-    print(f"comparing {', '.join(compare.METHODS)} on {len(targets)} clip(s): "
+    print(f"comparing {', '.join(compare.COMPARED)} on {len(targets)} clip(s): "
           f"{', '.join(c.name for c in targets[:6])}{' ...' if len(targets) > 6 else ''}; "
           f"{args.seeds} seed(s), budget {args.budget} control steps each", file=sys.stderr)
-    rows, curves = [], {m: [] for m in compare.METHODS}
+    rows, curves = [], {m: [] for m in compare.COMPARED}
     for run in runs:
         method, seed = run
         folder = folders[run]
