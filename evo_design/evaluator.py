@@ -38,9 +38,11 @@ from typing import Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from bodies import BodyBuildError, Design, DesignError
+from bodies.errors import InputError
 from controller.checkpoint import SHIPPED, Controller
 from controller.motion.clip import Clip
 from controller.sim.metrics import imitation_metrics, success_rate
+from evo_design.errors import SettingError
 from evo_design.objectives import OBJECTIVES, check_objective
 
 DesignSpec = Design | Mapping[str, float]
@@ -261,6 +263,11 @@ def run_task(checkpoint: str | CheckpointBlob, rfc: str | None, task: Task,
 
 
 # ---- the store ------------------------------------------------------------------------------
+class ResultStoreError(InputError):
+    """A result store file (``evaluations.jsonl``) with a line that is not a pair result; the
+    message names the file and line."""
+
+
 class ResultStore:
     """Pair results in a JSONL file, one line each, appended (and flushed) as they come.
     Opening an existing file reads its finished pairs; a line cut short by a kill is dropped."""
@@ -281,7 +288,7 @@ class ResultStore:
             try:
                 r = PairResult.from_row(json.loads(line))
             except (json.JSONDecodeError, TypeError, AttributeError, UnicodeDecodeError) as err:
-                raise ValueError(f"{self.path}, line {number}: not a pair result ({err})") from None
+                raise ResultStoreError(f"{self.path}, line {number}: not a pair result ({err})") from None
             self.results[(r.design, r.clip)] = r
             good_until += len(line)
         if good_until < len(raw):
@@ -324,7 +331,7 @@ class Evaluator:
         controller = Controller.load(self.config.checkpoint)  # CheckpointError names the file
         rfc = self.config.rfc or controller.rfc
         if action_dim(rfc) != controller.net.act_dim:
-            raise ValueError(f"{self.config.checkpoint}: the controller acts for rfc "
+            raise SettingError(f"{self.config.checkpoint}: the controller acts for rfc "
                              f"{controller.rfc!r}; rfc {rfc!r} needs another action size")
         self.rfc = rfc
         self.controller_info = controller.info

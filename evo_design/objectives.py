@@ -7,6 +7,8 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Callable
 
+from evo_design.errors import SettingError
+
 if TYPE_CHECKING:
     from evo_design.evaluator import PairResult
 
@@ -44,4 +46,4 @@ OBJECTIVES: dict[str, Callable[["PairResult"], float]] = {
 def check_objective(name: str) -> None:
     """``ValueError`` naming the choices unless ``name`` is one of ``OBJECTIVES``."""
     if name not in OBJECTIVES:
-        raise ValueError(f"objective must be one of {tuple(OBJECTIVES)}, got {name!r}")
+        raise SettingError(f"objective must be one of {tuple(OBJECTIVES)}, got {name!r}")

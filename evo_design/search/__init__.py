@@ -13,6 +13,8 @@ import importlib
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from evo_design.errors import SettingError
+
 
 @dataclass(frozen=True)
 class SearchMethod:
@@ -57,4 +59,4 @@ def method(name: str) -> SearchMethod:
     try:
         return METHODS[name]
     except KeyError:
-        raise ValueError(f"search method must be one of {tuple(METHODS)}, got {name!r}") from None
+        raise SettingError(f"search method must be one of {tuple(METHODS)}, got {name!r}") from None

@@ -21,6 +21,7 @@ import numpy as np
 
 from bodies import Design
 from controller.motion.clip import Clip
+from evo_design.errors import SettingError
 from evo_design.evaluator import Evaluator, PairResult
 from evo_design.objectives import check_objective
 from evo_design.search.common import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchRun,
@@ -44,11 +45,11 @@ class CmaConfig:
         check_objective(self.objective)
         check_keep_weight(self.keep_weight)
         if not self.sigma0 > 0:
-            raise ValueError(f"sigma0 must be > 0, got {self.sigma0}")
+            raise SettingError(f"sigma0 must be > 0, got {self.sigma0}")
         if self.popsize is not None and self.popsize < 2:
-            raise ValueError(f"popsize must be >= 2, got {self.popsize}")
+            raise SettingError(f"popsize must be >= 2, got {self.popsize}")
         if self.budget < 1:
-            raise ValueError(f"budget must be >= 1 control step, got {self.budget}")
+            raise SettingError(f"budget must be >= 1 control step, got {self.budget}")
 
     @classmethod
     def from_options(cls, *, budget: int, popsize: int | None, sigma0: float, symmetric: bool,
@@ -140,7 +141,7 @@ def cma_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: CmaConfig
     es = state["es"]
     popsize = int(es.popsize)
     if not run.history and not run.fits(1 + popsize):
-        raise ValueError(f"budget {config.budget} control steps is too small: the base design "
+        raise SettingError(f"budget {config.budget} control steps is too small: the base design "
                          f"and one generation of {popsize} cost {run.cost * (1 + popsize)} on "
                          "these clips")
 

@@ -33,6 +33,7 @@ import numpy as np
 from bodies import FIELDS, Design
 from bodies.errors import InputError
 from controller.motion.clip import Clip
+from evo_design.errors import SettingError
 from evo_design.evaluator import Evaluator, PairResult, summarize_pairs
 
 DEFAULT_BUDGET = 200_000
@@ -90,7 +91,7 @@ def design_from_x(x: np.ndarray | Sequence[float], symmetric: bool) -> Design:
 
 def check_keep_weight(weight: float) -> None:
     if not (math.isfinite(weight) and weight >= 0.0):
-        raise ValueError(f"keep_weight must be a finite number >= 0, got {weight}")
+        raise SettingError(f"keep_weight must be a finite number >= 0, got {weight}")
 
 
 def search_clips(clips: Sequence[Clip], keep_clips: Sequence[Clip], keep_weight: float) -> list[Clip]:
@@ -98,13 +99,13 @@ def search_clips(clips: Sequence[Clip], keep_clips: Sequence[Clip], keep_weight:
     against ``keep_weight``: keep clips without a weight would spend budget for nothing)."""
     clips, keep = list(clips), list(keep_clips)
     if not clips:
-        raise ValueError("a search needs at least one target clip")
+        raise SettingError("a search needs at least one target clip")
     if bool(keep) != (keep_weight > 0):
-        raise ValueError(f"keep clips ({len(keep)}) and keep_weight ({keep_weight}) go together: "
+        raise SettingError(f"keep clips ({len(keep)}) and keep_weight ({keep_weight}) go together: "
                          "give both or neither")
     short = [c.name for c in clips + keep if c.n_frames < 2]
     if short:           # a one-frame clip costs no steps: the budget would never run out
-        raise ValueError(f"search clips need >= 2 frames to be imitated; too short: {short[:5]}")
+        raise SettingError(f"search clips need >= 2 frames to be imitated; too short: {short[:5]}")
     return clips + keep
 
 

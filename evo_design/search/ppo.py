@@ -64,6 +64,7 @@ from torch import nn
 
 from bodies import Design
 from controller.motion.clip import Clip
+from evo_design.errors import SettingError
 from evo_design.evaluator import Evaluator, PairResult
 from evo_design.objectives import check_objective
 from evo_design.search.common import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchRun,
@@ -103,22 +104,22 @@ class PpoConfig:
         check_objective(self.objective)
         check_keep_weight(self.keep_weight)
         if self.budget < 1:
-            raise ValueError(f"budget must be >= 1 control step, got {self.budget}")
+            raise SettingError(f"budget must be >= 1 control step, got {self.budget}")
         if self.batch_size < 2:
-            raise ValueError(f"batch_size must be >= 2 designs, got {self.batch_size}")
+            raise SettingError(f"batch_size must be >= 2 designs, got {self.batch_size}")
         if not (self.sigma0 > 0 and self.sigma_final > 0):
-            raise ValueError(f"sigma0 and sigma_final must be > 0, got {self.sigma0}, "
+            raise SettingError(f"sigma0 and sigma_final must be > 0, got {self.sigma0}, "
                              f"{self.sigma_final}")
         if self.update_epochs < 1 or not 1 <= self.minibatches <= self.batch_size:
-            raise ValueError(f"update_epochs must be >= 1 and minibatches in [1, batch_size], "
+            raise SettingError(f"update_epochs must be >= 1 and minibatches in [1, batch_size], "
                              f"got {self.update_epochs}, {self.minibatches}")
         if not self.clip_coef > 0 or not 0.0 <= self.gae_lambda <= 1.0:
-            raise ValueError(f"clip_coef must be > 0 and gae_lambda in [0, 1], got "
+            raise SettingError(f"clip_coef must be > 0 and gae_lambda in [0, 1], got "
                              f"{self.clip_coef}, {self.gae_lambda}")
         if not (self.policy_lr > 0 and self.value_lr > 0 and self.max_grad_norm > 0):
-            raise ValueError("policy_lr, value_lr and max_grad_norm must be > 0")
+            raise SettingError("policy_lr, value_lr and max_grad_norm must be > 0")
         if self.hidden < 1:
-            raise ValueError(f"hidden must be >= 1, got {self.hidden}")
+            raise SettingError(f"hidden must be >= 1, got {self.hidden}")
 
     @classmethod
     def from_options(cls, *, budget: int, popsize: int | None, sigma0: float, symmetric: bool,
@@ -400,7 +401,7 @@ def ppo_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: PpoConfig
 
     def new() -> dict:
         if not run.fits(1 + per_batch):
-            raise ValueError(f"budget {config.budget} control steps is too small: the base "
+            raise SettingError(f"budget {config.budget} control steps is too small: the base "
                              f"design and one batch of {per_batch} designs cost "
                              f"{run.cost * (1 + per_batch)} on these clips")
         x0 = Design.default().normalized(symmetric=config.symmetric)

@@ -61,8 +61,9 @@ def test_a_pair_that_could_not_run_scores_zero_everywhere():
 def test_an_unknown_objective_is_refused_by_name():
     with pytest.raises(ValueError, match="objective must be one of.*'close'.*got 'mpjpe'"):
         _pair(success=True, episode_return=1.0).objective("mpjpe")
+    from evo_design.errors import SettingError
     from evo_design.search.cma import CmaConfig
-    with pytest.raises(ValueError, match="objective must be one of"):
+    with pytest.raises(SettingError, match="objective must be one of"):
         CmaConfig(objective="mpjpe")
 
 

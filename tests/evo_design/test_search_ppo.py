@@ -69,12 +69,13 @@ def test_ppo_update_moves_the_mean_towards_higher_return():
 
 
 def test_config_is_checked_early():
+    from evo_design.errors import SettingError
     from evo_design.search.ppo import PpoConfig
-    with pytest.raises(ValueError, match="objective"):
+    with pytest.raises(SettingError, match="objective"):   # an input error: the CLI's status 2
         PpoConfig(objective="steps")
-    with pytest.raises(ValueError, match="batch_size"):
+    with pytest.raises(SettingError, match="batch_size"):
         PpoConfig(batch_size=1)
-    with pytest.raises(ValueError, match="sigma0"):
+    with pytest.raises(SettingError, match="sigma0"):
         PpoConfig(sigma0=0.0)
 
 
