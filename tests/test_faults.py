@@ -459,3 +459,51 @@ def test_a_task_that_kills_its_worker_every_time_is_scored_as_failed(tiny_contro
         g.pop("seconds"), w.pop("seconds")
         assert g == w
     assert ev.worker_deaths == 3        # all together, the retry, then the poison alone
+
+
+def test_evaluate_killed_half_way_resumes_with_every_row_once(tiny_controller, tmp_path):
+    """``evo-design evaluate`` appends each pair as it finishes: SIGKILL once the first
+    lockstep task's pairs are out (of three), then ``--resume``: every (row, clip) pair is in the output exactly once, a
+    bad row's error once, and the numbers are those of an uninterrupted run."""
+    import csv
+    rng = np.random.default_rng(7)
+    x0 = Design.default().normalized()
+    designs = [Design.from_normalized(x0 + rng.normal(0.0, 0.2, x0.size), clip=True)
+               for _ in range(24)]
+    path = tmp_path / "designs.csv"
+    from bodies import write_designs_csv
+    write_designs_csv(path, designs)
+    with open(path, "a") as fh:                                   # one bad row at the end
+        fh.write(",".join(["9"] * len(path.read_text().splitlines()[0].split(","))) + "\n")
+    clips = ["humanoid3d_walk", "humanoid3d_run"]
+    base = [sys.executable, "-m", "evo_design.cli", "evaluate", str(path), "--clips", *clips,
+            "--checkpoint", str(tiny_controller), "--jobs", "1", "--no-progress"]
+    whole = tmp_path / "whole.csv"
+    uninterrupted = subprocess.run(base + ["--out", str(whole)], check=True, capture_output=True,
+                                   text=True, cwd=ROOT, timeout=600)
+    out = tmp_path / "out.csv"
+    proc = subprocess.Popen(base + ["--out", str(out)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, cwd=ROOT)
+    try:
+        _wait_for(lambda: _lines(out) >= 2, proc)                # the header and a task's pairs
+        killed = _kill(proc)
+    finally:
+        _kill(proc)
+    assert killed, "the run ended before the kill"
+    before = _lines(out)
+    assert 2 <= before < 1 + 24 * 2 + 1
+    final = subprocess.run(base + ["--out", str(out), "--resume"], capture_output=True,
+                           text=True, cwd=ROOT, timeout=600)
+    assert final.returncode == 0, final.stderr
+
+    def rows(p):
+        with open(p) as fh:
+            return list(csv.DictReader(fh))
+    got, want = rows(out), rows(whole)
+    keys = [(r["line"], r["clip"]) for r in got]
+    assert len(keys) == len(set(keys)) == 24 * 2 + 1                 # every pair once, no repeat
+    by_key = {(r["line"], r["clip"]): r for r in want}
+    assert {k: r for k, r in zip(keys, got)} == by_key              # the uninterrupted numbers
+    summary = json.loads(final.stdout.strip().splitlines()[-1])
+    assert (summary["designs"], summary["bad_rows"], summary["pairs"]) == (25, 1, 48)
+    assert summary["rows"] == json.loads(uninterrupted.stdout.strip().splitlines()[-1])["rows"]

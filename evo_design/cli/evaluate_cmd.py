@@ -1,31 +1,125 @@
 """``evo-design evaluate`` (a CSV of designs scored on clips) and ``evo-design categories``
-(the categories of the library a search looks clips up in)."""
+(the categories of the library a search looks clips up in).
+
+``evaluate`` streams: design rows are read and scored a block at a time (``BLOCK_ROWS``), each
+pair's result is appended to ``--out`` (and flushed) as it finishes, and a row's summary line is
+printed once all its clips are done, so memory stays flat for any number of rows and a killed
+run loses only the pairs in flight. ``--resume`` reads ``--out`` back (a last line cut short by
+the kill is dropped), skips every finished (row, clip) pair and appends the rest.
+"""
 from __future__ import annotations
 
 import argparse
 import csv
 import json
+import math
 import sys
 from pathlib import Path
+from typing import Iterable, Iterator
 
 from bodies import DesignError
 from evo_design import targets as clip_choice
 from evo_design.cli.errors import OptionError
 from evo_design.cli.search_cmd import evaluator_config
-from evo_design.report import METRICS, finite
+from evo_design.report import finite
 
 PAIR_COLUMNS = ("line", "clip", "category", "frames", "success", "mpjpe", "mpjpe_g", "accel",
                 "resets", "first_failure", "ret", "episode_return", "diverged", "error")
-"""The columns of ``evaluate --out``: one row per (design, clip) pair."""
+"""The columns of ``evaluate --out``: one row per (design, clip) pair; a bad design row is one
+row with its error and no clip."""
+
+BLOCK_ROWS = 64
+"""Design rows read and handed to the evaluator at a time (a few tasks per worker)."""
+
+
+def _cell(v) -> str:
+    """A CSV cell: floats in full precision (``repr``), so a resumed run reads back exactly
+    what a fresh one holds; booleans as True/False."""
+    return repr(v) if isinstance(v, float) else str(v)
+
+
+def _finished_pairs(path: Path) -> dict[int, dict[str, dict]]:
+    """{line: {clip: row}} of an existing ``--out`` (the error row of a bad design under clip
+    ""), truncating a last line that a kill cut short."""
+    raw = path.read_bytes()
+    cut = len(raw) if raw.endswith(b"\n") or not raw else raw.rfind(b"\n") + 1
+    if cut < len(raw):
+        with open(path, "r+b") as fh:
+            fh.truncate(cut)
+    text = raw[:cut].decode("utf-8", errors="replace")
+    reader = csv.DictReader(text.splitlines())
+    if reader.fieldnames is None:
+        return {}
+    if tuple(reader.fieldnames) != PAIR_COLUMNS:
+        raise OptionError(f"{path}: not an `evaluate --out` file (columns {reader.fieldnames[:4]}"
+                          f"...); --resume appends only to one")
+    done: dict[int, dict[str, dict]] = {}
+    for number, row in enumerate(reader, start=2):
+        try:
+            line = int(row["line"])
+        except (TypeError, ValueError):
+            raise OptionError(f"{path}, line {number}: 'line' is not a row number") from None
+        done.setdefault(line, {})[row["clip"] or ""] = row
+    return done
+
+
+def _summary(pairs: Iterable[dict]) -> dict:
+    """A design row's numbers over its clips, from its output rows: success rate, mean MPJPE,
+    MPJPE-g and acceleration error over the pairs that ran (mm), the summed episode return,
+    and how many pairs failed to run or diverged."""
+    pairs = list(pairs)
+    ran = [p for p in pairs if math.isfinite(float(p["mpjpe"]))]
+    mean = lambda k: sum(float(p[k]) for p in ran) / len(ran) if ran else float("nan")
+    ret = sum(v if math.isfinite(v) else 0.0 for v in (float(p["episode_return"]) for p in pairs))
+    return {"success_rate": sum(p["success"] == "True" for p in pairs) / max(len(pairs), 1),
+            "mpjpe": mean("mpjpe"), "mpjpe_g": mean("mpjpe_g"), "accel": mean("accel"),
+            "return": ret, "errors": sum(1 for p in pairs if p["error"])}
+
+
+def _print_row(line: int, s: dict) -> None:
+    if "error" in s:
+        print(f"{line:5d}  error: {s['error']}", flush=True)
+    else:
+        print(f"{line:5d} {s['success_rate']:8.3f} {s['mpjpe']:7.1f} {s['mpjpe_g']:8.1f} "
+              f"{s['accel']:6.1f} {s['return']:8.2f}"
+              + (f"  ({s['errors']} failed pairs)" if s["errors"] else ""), flush=True)
+
+
+def _blocks(rows: Iterator, size: int) -> Iterator[list]:
+    block = []
+    for row in rows:
+        block.append(row)
+        if len(block) == size:
+            yield block
+            block = []
+    if block:
+        yield block
+
+
+def _count_rows(path: Path) -> int | None:
+    """Data rows of the CSV for the progress bar (its lines less the header; None if unreadable)."""
+    try:
+        with open(path, "rb") as fh:
+            return max(sum(1 for _ in fh) - 1, 0)
+    except OSError:
+        return None
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from bodies import read_designs_csv
-    from evo_design.evaluator import Evaluator, summarize_pairs
+    from tqdm import tqdm
 
-    rows = list(read_designs_csv(args.designs))          # a bad header raises, naming the file
-    if not rows:
+    from bodies import read_designs_csv
+    from evo_design.evaluator import Evaluator, design_key
+
+    if args.resume and not args.out:
+        raise OptionError("--resume needs --out (the results to go on from)")
+    out = Path(args.out) if args.out else None
+    done = _finished_pairs(out) if args.resume and out.exists() and out.stat().st_size else {}
+    rows = read_designs_csv(args.designs)               # a bad header raises, naming the file
+    first = next(rows, None)
+    if first is None:
         raise DesignError(f"{args.designs}: no design rows")
+    rows = (r for part in ([first], rows) for r in part)
     with Evaluator(evaluator_config(args)) as ev:
         info = ev.controller_info
         if args.clips:
@@ -35,42 +129,87 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if not clips:
             raise OptionError("no clips to evaluate on (the checkpoint records no test split: "
                               "give --clips)")
-        good = [r for r in rows if r.design is not None]
-        grid = ev.evaluate([r.design for r in good], clips)
-    results = dict(zip((r.line for r in good), grid))
-    table, summary_rows = [], []
-    for r in rows:
-        if r.design is None:
-            print(f"line {r.line}: error: {r.error}", file=sys.stderr)
-            table.append({"line": r.line, "error": r.error})
-            summary_rows.append({"line": r.line, "error": r.error})
-            continue
-        pairs = results[r.line]
-        s = summarize_pairs(pairs)
-        summary_rows.append({"line": r.line, **{k: s[k] for k in METRICS + ("return",)},
-                             "errors": s["errors"] + s["diverged"]})
-        for p in pairs:
-            table.append({"line": r.line, **{k: getattr(p, k) for k in PAIR_COLUMNS[1:]}})
-    print(f"{'line':>5s} {'success':>8s} {'mpjpe':>7s} {'mpjpe_g':>8s} {'accel':>6s} {'return':>8s}")
-    for s in summary_rows:
-        if "error" in s:
-            print(f"{s['line']:5d}  error: {s['error']}")
-        else:
-            print(f"{s['line']:5d} {s['success_rate']:8.3f} {s['mpjpe']:7.1f} {s['mpjpe_g']:8.1f} "
-                  f"{s['accel']:6.1f} {s['return']:8.2f}" + (f"  ({s['errors']} failed pairs)"
-                                                             if s["errors"] else ""))
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        with open(args.out, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=PAIR_COLUMNS)
-            w.writeheader()
-            for row in table:
-                w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
-        print(f"wrote {args.out}", file=sys.stderr)
-    print(json.dumps(finite({"designs": len(rows), "bad_rows": len(rows) - len(good),
-                             "clips": [c.name for c in clips], "pairs": len(good) * len(clips),
-                             "out": args.out, "rows": summary_rows})))
+        names = [c.name for c in clips]
+        fh = None
+        if out is not None:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            fresh = not done and not (args.resume and out.exists() and out.stat().st_size)
+            fh = open(out, "w" if fresh else "a", newline="")
+            writer = csv.DictWriter(fh, fieldnames=PAIR_COLUMNS)
+            if fresh:
+                writer.writeheader()
+                fh.flush()
+        summaries: list[dict] = []
+        n_rows = n_bad = 0
+        bar = tqdm(total=_count_rows(Path(args.designs)), unit="design", file=sys.stderr,
+                   dynamic_ncols=True, disable=args.no_progress, desc="evaluate")
+        print(f"{'line':>5s} {'success':>8s} {'mpjpe':>7s} {'mpjpe_g':>8s} {'accel':>6s} {'return':>8s}",
+              flush=True)
+        try:
+            for block in _blocks(rows, BLOCK_ROWS):
+                pending: dict[int, dict[str, dict]] = {}     # line -> {clip: output row}
+                by_key: dict[str, list[int]] = {}            # design key -> its lines here
+                todo: dict[int, tuple] = {}                  # line -> (design, missing clips)
+                for r in block:
+                    n_rows += 1
+                    have = done.get(r.line, {})
+                    if r.design is None:
+                        n_bad += 1
+                        print(f"line {r.line}: error: {r.error}", file=sys.stderr)
+                        if "" not in have and fh is not None:
+                            writer.writerow({"line": r.line, "error": r.error})
+                        summaries.append({"line": r.line, "error": r.error})
+                        _print_row(r.line, summaries[-1])
+                        bar.update(1)
+                        continue
+                    pending[r.line] = {c: have[c] for c in names if c in have}
+                    missing = [c for c in clips if c.name not in have]
+                    if missing:
+                        todo[r.line] = (r.design, missing)
+                    else:
+                        _finish(r.line, pending, summaries, bar)
+                if fh is not None:
+                    fh.flush()
+                groups: dict[tuple[str, ...], list[int]] = {}  # same missing clips together
+                for line, (_, missing) in todo.items():
+                    groups.setdefault(tuple(c.name for c in missing), []).append(line)
+                for group, lines in groups.items():
+                    by_key.clear()
+                    for line in lines:
+                        by_key.setdefault(design_key(todo[line][0]), []).append(line)
+                    group_clips = [c for c in clips if c.name in group]
+
+                    def on_result(p, by_key=by_key):
+                        for line in by_key.get(p.design, ()):
+                            row = {"line": line, **{k: getattr(p, k) for k in PAIR_COLUMNS[1:]}}
+                            row = {k: _cell(v) for k, v in row.items()}
+                            if fh is not None:
+                                writer.writerow(row)
+                                fh.flush()
+                            pending[line][p.clip] = row
+                            if len(pending[line]) == len(names):
+                                _finish(line, pending, summaries, bar)
+
+                    ev.evaluate([todo[line][0] for line in lines], group_clips, on_result=on_result)
+        finally:
+            bar.close()
+            if fh is not None:
+                fh.close()
+    if out is not None:
+        print(f"wrote {out}", file=sys.stderr)
+    summaries.sort(key=lambda s: s["line"])
+    print(json.dumps(finite({"designs": n_rows, "bad_rows": n_bad, "clips": names,
+                             "pairs": (n_rows - n_bad) * len(names), "out": args.out,
+                             "rows": summaries})))
     return 0
+
+
+def _finish(line: int, pending: dict, summaries: list, bar) -> None:
+    """A design row whose clips are all done: its summary, printed and kept."""
+    s = {"line": line, **_summary(pending.pop(line).values())}
+    summaries.append(s)
+    _print_row(line, s)
+    bar.update(1)
 
 
 def cmd_categories(args: argparse.Namespace) -> int:

@@ -266,13 +266,20 @@ def build_parser() -> argparse.ArgumentParser:
         description="Evaluate every design of a CSV (one per row; columns are the KEYs "
                     "`body --set` takes; missing columns and empty cells take the base value) "
                     "on the clips with the frozen controller. A bad row gets its error in the "
-                    "output and the rest go on. The last stdout line is a JSON object.")
+                    "output and the rest go on. Rows are read and scored a block at a time "
+                    "and each pair's row is appended to --out as it finishes (a killed run "
+                    "goes on with --resume); a row's summary line is printed when its clips "
+                    "are done. The last stdout line is a JSON object.")
     evaluate.add_argument("designs", metavar="designs.csv")
     evaluate.add_argument("--clips", nargs="+", metavar="NAME|PATH",
                           help="clip names, motion files or folders (default: the checkpoint's "
                                "test split)")
     evaluate.add_argument("--out", default=None, metavar="results.csv",
                           help="one row per (design, clip); bad rows with their error")
+    evaluate.add_argument("--resume", action="store_true",
+                          help="go on with --out: skip its finished (row, clip) pairs, append "
+                               "the rest")
+    evaluate.add_argument("--no-progress", action="store_true", help="no progress bar")
     compute_options(evaluate)
     evaluate.set_defaults(func=cmd_evaluate)
 
