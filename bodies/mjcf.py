@@ -69,9 +69,9 @@ def humanoid_xml(design: Design, geometry: BodyGeometry, *,
         '    <motor ctrllimited="true" ctrlrange="-1 1"/>',
         "  </default>",
         "  <asset>",
-        '    <texture name="grid" type="2d" builtin="checker" width="512" height="512"'
+        '    <texture name="grid" type="2d" builtin="checker" width="64" height="64"'
         ' rgb1="0.35 0.40 0.45" rgb2="0.25 0.30 0.35"/>',
-        '    <texture name="sky" type="skybox" builtin="gradient" width="256" height="256"'
+        '    <texture name="sky" type="skybox" builtin="gradient" width="32" height="32"'
         ' rgb1="0.55 0.65 0.75" rgb2="0.15 0.15 0.20"/>',
         '    <material name="grid" texture="grid" texrepeat="8 8" reflectance="0.1"/>',
     ]
