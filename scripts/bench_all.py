@@ -1,7 +1,7 @@
 """Every benchmark in one run, each figure beside a reference measured in the same run and
 their ratio: writes docs/benchmarks.md and docs/benchmarks.json. Never part of the tests.
 
-    python scripts/bench_all.py [--quick] [--only build,env,evaluator,training,search,scaling]
+    python scripts/bench_all.py [--quick] [--only build,env,evaluator,physics,training,search,scaling]
                                 [--clip humanoid3d_walk] [--out docs]
 
 * build: design -> MjModel (median, one core) against MuJoCo's own compile of the same XML
@@ -10,6 +10,10 @@ their ratio: writes docs/benchmarks.md and docs/benchmarks.json. Never part of t
   same inputs, the same simulated time (``scripts/bench_env.py``);
 * evaluator: steps/s with 1 worker, 2 loky workers and a 2-worker Dask ``LocalCluster``
   (``scripts/bench_evaluator.py``); 1 worker against the bare environment, the others against 1;
+* physics: the evaluator's steps/s on 2 workers, new designs as in a search, against bare
+  ``mj_step`` of the same models on 2 cores for the same simulated time (issue bar >= 0.5), and
+  one pair's time per stage (build, environment, policy, physics, features, reward)
+  (``scripts/bench_physics.py``);
 * training: samples/s of a few PPO iterations of ``controller.train.ppo.Trainer`` (2 sampling
   processes) against the bare environment's stepping rate on 2 cores;
 * search: a single-clip CMA-ES search with the default budget (``evo-design search``'s),
@@ -45,11 +49,12 @@ sys.path.insert(0, str(ROOT / "scripts"))
 from bench_build import measure_build  # noqa: E402  (sets OMP/MKL threads to 1 first)
 from bench_env import measure_env  # noqa: E402
 from bench_evaluator import _cpu_seconds, _designs, measure_evaluator  # noqa: E402
+from bench_physics import measure_search_vs_physics, profile_pair  # noqa: E402
 from bench_report import Report, machine_info, write_files  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-BENCHMARKS = ("build", "env", "evaluator", "training", "search", "scaling")
+BENCHMARKS = ("build", "env", "evaluator", "physics", "training", "search", "scaling")
 
 
 @dataclass(frozen=True)
@@ -152,6 +157,20 @@ def bench_evaluator(size: Sizes, report: Report, ctx: dict) -> None:
                "evaluator, 1 worker", rates["loky-1"], "steps/s")
     report.add("evaluator", "2-worker Dask LocalCluster", rates["dask-2"], "steps/s",
                "evaluator, 1 worker", rates["loky-1"], "steps/s")
+
+
+def bench_physics(size: Sizes, report: Report, ctx: dict) -> None:
+    clip = _builtin(ctx["clip"])
+    m = measure_search_vs_physics(clip=clip, designs=size.eval_designs, rounds=size.eval_rounds)
+    prof = profile_pair(clip=clip, designs=size.eval_designs)
+    report.details["physics"] = {"search_vs_physics": m, "profile": prof}
+    report.add("physics", f"search evaluation, 2 workers, new designs, {clip.name}",
+               m["search_steps_per_s"], "steps/s", "bare mj_step, same models and simulated "
+               "time, 2 cores", m["bare_steps_per_s"], "steps/s")
+    ms = prof["ms_per_pair"]
+    report.add("physics", f"one pair, one worker ({clip.n_frames} frames): total",
+               prof["total_ms_per_pair"], "ms", "its physics (mj_step)", ms["physics"], "ms",
+               note="; ".join(f"{k} {v:.1f} ms" for k, v in ms.items()) + " (cProfile)")
 
 
 def bench_training(size: Sizes, report: Report, ctx: dict) -> None:
@@ -390,7 +409,7 @@ def main(argv: list[str] | None = None) -> int:
           f"load average {load_start:.2f} on {os.cpu_count()} CPUs", flush=True)
     report = Report()
     runners = {"build": bench_build, "env": bench_env, "evaluator": bench_evaluator,
-               "training": bench_training, "search": bench_search, "scaling": bench_scaling}
+               "physics": bench_physics, "training": bench_training, "search": bench_search, "scaling": bench_scaling}
     for name in BENCHMARKS:
         if name in only:
             print(f"[{name}]", flush=True)
