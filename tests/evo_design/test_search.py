@@ -335,3 +335,32 @@ def test_keep_clips_are_the_shortest_of_each_training_category():
     assert keep_clips(info, keep_weight=0.0, count=k) == []
     with pytest.raises(ValueError, match="--keep-clips must be >= 1"):
         keep_clips(info, keep_weight=1.0, count=0)
+
+
+def test_evaluate_on_a_dask_cluster_writes_the_loky_rows_and_resumes(tiny_controller, tmp_path):
+    """``evaluate --backend dask``: the same rows as on loky workers; cut the output after its
+    first pairs (as a kill leaves it, the last line half-written) and ``--resume`` on the
+    cluster: every (row, clip) pair once, the same numbers."""
+    from distributed import LocalCluster
+    from bodies import write_designs_csv
+    designs = tmp_path / "designs.csv"
+    write_designs_csv(designs, [Design.default(), Design({"beta.muscle": 0.9, "gear.all": 2.0}),
+                                Design({"weight": 1.2, "height": 1.1})])
+    args = ["evaluate", str(designs), "--clips", "humanoid3d_walk", "humanoid3d_run",
+            "--checkpoint", str(tiny_controller), "--no-progress"]
+    run(*args, "--out", str(tmp_path / "loky.csv"), "--jobs", "2")
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    try:
+        dask = ["--backend", "dask", "--scheduler", cluster.scheduler_address]
+        run(*args, "--out", str(tmp_path / "dask.csv"), *dask)
+        lines = (tmp_path / "dask.csv").read_text().splitlines(keepends=True)
+        (tmp_path / "cut.csv").write_text("".join(lines[:3]) + lines[3][:20])   # header, 2 pairs, half a line
+        run(*args, "--out", str(tmp_path / "cut.csv"), "--resume", *dask)
+    finally:
+        cluster.close()
+
+    def rows(name):
+        with open(tmp_path / name) as fh:
+            return sorted((r["line"], r["clip"], tuple(r.values())) for r in csv.DictReader(fh))
+    assert len(rows("loky.csv")) == 6
+    assert rows("dask.csv") == rows("loky.csv") == rows("cut.csv")
