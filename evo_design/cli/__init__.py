@@ -15,7 +15,7 @@ import sys
 from typing import Sequence
 
 from bodies.errors import InputError
-from evo_design.cli.errors import OptionError
+from evo_design.errors import OptionError
 from evo_design.cli.parser import build_parser
 
 __all__ = ["main", "build_parser", "OptionError", "error_message"]

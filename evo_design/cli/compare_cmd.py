@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from evo_design import targets as clip_choice
-from evo_design.cli.errors import OptionError
+from evo_design.errors import OptionError
 from evo_design.cli.search_cmd import (choose_targets, evaluator_config, method_config,
                                        run_search, state_path, write_updates)
 from evo_design.report import finite, write_json

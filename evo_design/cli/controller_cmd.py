@@ -6,7 +6,7 @@ import json
 import sys
 
 from bodies import Design, build_humanoid
-from evo_design.cli.errors import OptionError
+from evo_design.errors import OptionError
 from evo_design.targets import resolve_clip
 
 

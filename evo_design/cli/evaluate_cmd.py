@@ -19,7 +19,7 @@ from typing import Iterable, Iterator
 
 from bodies import DesignError
 from evo_design import targets as clip_choice
-from evo_design.cli.errors import OptionError
+from evo_design.errors import OptionError
 from evo_design.cli.search_cmd import evaluator_config
 from evo_design.report import finite
 

@@ -13,7 +13,7 @@ from typing import Sequence
 from bodies import Design, build_humanoid
 from evo_design import report as reports
 from evo_design import targets as clip_choice
-from evo_design.cli.errors import OptionError
+from evo_design.errors import OptionError
 from evo_design.search import METHODS
 
 
