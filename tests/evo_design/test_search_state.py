@@ -49,23 +49,18 @@ def _rewrite_state(path, monkeypatch, places: dict) -> None:
     path.write_bytes(data)
 
 
-def _cma(ckpt, clips, out, *, budget, resume=False, kill_after=None):
+def _search(method, ckpt, clips, out, *, budget, resume=False, kill_after=None):
+    """A small seeded search of ``method`` (cma: popsize 4; ppo: batches of 4), resumable."""
     from evo_design.search.cma import CmaConfig, cma_search
-    _seen, on_result = fault_hooks.kill_after(kill_after)
-    ev = _evaluator(ckpt, out)
-    result = cma_search(clips, evaluator=ev, config=CmaConfig(budget=budget, popsize=4, seed=3,
-                                                              symmetric=True),
-                        state_path=out / "state.pkl", resume=resume, on_result=on_result)
-    return result, ev
-
-
-def _ppo(ckpt, clips, out, *, budget, resume=False, kill_after=None):
     from evo_design.search.ppo import PpoConfig, ppo_search
+    run, config = {
+        "cma": (cma_search, CmaConfig(budget=budget, popsize=4, seed=3, symmetric=True)),
+        "ppo": (ppo_search, PpoConfig(budget=budget, batch_size=4, seed=5, symmetric=True)),
+    }[method]
     _seen, on_result = fault_hooks.kill_after(kill_after)
     ev = _evaluator(ckpt, out)
-    result = ppo_search(clips, evaluator=ev, config=PpoConfig(budget=budget, batch_size=4, seed=5,
-                                                              symmetric=True),
-                        state_path=out / "state.pkl", resume=resume, on_result=on_result)
+    result = run(clips, evaluator=ev, config=config, state_path=out / "state.pkl", resume=resume,
+                 on_result=on_result)
     return result, ev
 
 
@@ -73,14 +68,14 @@ def test_a_cma_state_pickled_under_an_old_module_resumes(tiny_controller, walk, 
                                                          monkeypatch):
     from evo_design.search.common import Evaluation
     budget = WALK_STEPS * (1 + 4 * 2)                  # the base design and two generations
-    whole, _ = _cma(tiny_controller, walk, tmp_path / "whole", budget=budget)
+    whole, _ = _search("cma", tiny_controller, walk, tmp_path / "whole", budget=budget)
     with pytest.raises(fault_hooks.Kill):               # killed in the second generation
-        _cma(tiny_controller, walk, tmp_path / "cut", budget=budget, kill_after=7)
+        _search("cma", tiny_controller, walk, tmp_path / "cut", budget=budget, kill_after=7)
     for old in ("evo_design.cma_search", "evo_design.search.cma"):
         folder = tmp_path / old
         shutil.copytree(tmp_path / "cut", folder)
         _rewrite_state(folder / "state.pkl", monkeypatch, {Evaluation: old})
-        resumed, ev = _cma(tiny_controller, walk, folder, budget=budget, resume=True)
+        resumed, ev = _search("cma", tiny_controller, walk, folder, budget=budget, resume=True)
         assert ev.evaluations == 9 - 7, old             # nothing finished ran again
         assert all(type(e) is Evaluation for e in resumed.history)
         assert [e.objective for e in resumed.history] == [e.objective for e in whole.history]
@@ -93,9 +88,9 @@ def test_a_ppo_state_pickled_under_an_old_module_resumes(tiny_controller, walk, 
     from evo_design.search.common import Evaluation
     from evo_design.search.ppo import DesignBatch
     budget = WALK_STEPS * (1 + 2 * 5)          # the base design, two batches of 4 + their means
-    whole, _ = _ppo(tiny_controller, walk, tmp_path / "whole", budget=budget)
+    whole, _ = _search("ppo", tiny_controller, walk, tmp_path / "whole", budget=budget)
     with pytest.raises(fault_hooks.Kill):       # killed in the second batch: one is pending
-        _ppo(tiny_controller, walk, tmp_path / "cut", budget=budget, kill_after=8)
+        _search("ppo", tiny_controller, walk, tmp_path / "cut", budget=budget, kill_after=8)
     layouts = ({Evaluation: "evo_design.cma_search", DesignBatch: "evo_design.design_ppo"},
                {Evaluation: "evo_design.search.ppo", DesignBatch: "evo_design.design_ppo"},
                {Evaluation: "evo_design.search.cma", DesignBatch: "evo_design.search.ppo"})
@@ -103,7 +98,7 @@ def test_a_ppo_state_pickled_under_an_old_module_resumes(tiny_controller, walk, 
         folder = tmp_path / f"old{k}"
         shutil.copytree(tmp_path / "cut", folder)
         _rewrite_state(folder / "state.pkl", monkeypatch, places)
-        resumed, ev = _ppo(tiny_controller, walk, folder, budget=budget, resume=True)
+        resumed, ev = _search("ppo", tiny_controller, walk, folder, budget=budget, resume=True)
         assert ev.evaluations == 11 - 8, places
         assert [e.objective for e in resumed.history] == [e.objective for e in whole.history]
         assert [e.x for e in resumed.history] == [e.x for e in whole.history]
