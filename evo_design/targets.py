@@ -78,9 +78,26 @@ def test_split(info: dict, limit: int | None, *, warn: Callable[[str], None] = _
     split = info.get("split") or {}
     if not split or limit == 0:
         return []
-    library = search_library(info, None, warn=warn)
+    library = _test_library(info, split, warn) or search_library(info, None, warn=warn)
     names = [n for n in library.names() if split.get(n) == "test" and not library[n].mirrored]
     return [library[n] for n in names[:limit]]
+
+
+def _test_library(info: dict, split: dict, warn: Callable[[str], None]):
+    """Only the files of the training library that hold test-split clips (a file's clip is
+    named after its stem), so a search does not import the whole library for its check; None
+    when they do not hold every test clip (then the caller loads the whole library)."""
+    from controller.motion.library import MotionLibrary, default_motion_paths, expand_paths
+    wanted = {n for n, s in split.items() if s == "test" and not n.endswith("_mirror")}
+    files = [f for f in expand_paths(info.get("motions") or default_motion_paths())
+             if f.stem in wanted]
+    if not files:
+        return None
+    library, report = MotionLibrary.load(files, jobs=2)
+    if not wanted <= set(library.clips):
+        return None
+    _report_failed(report, warn)
+    return library
 
 
 test_split.__test__ = False    # a function of the package, not a test for pytest to collect
