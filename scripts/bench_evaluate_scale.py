@@ -7,7 +7,8 @@ resident memory of the command and its worker processes sampled as the output gr
 Writes ``OUT/designs.csv`` (seeded random designs near the base body), runs the command on it
 with ``--out OUT/results.csv``, and every 2 s records (seconds, finished rows, RSS in MB of the
 command plus its children, via psutil). It prints the RSS after the first 500 rows beside the
-RSS at the end and their ratio (the issue's bar: within 10%), rows/s, and writes
+RSS at the end (the last sample before the output holds every row: the workers' teardown left
+out) and their ratio (the issue's bar: within 10%), the largest sample, rows/s, and writes
 ``OUT/memory.json``. Never part of the tests.
 """
 from __future__ import annotations
@@ -85,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
         return proc.returncode
     live = [s for s in samples if s[2] == s[2]]
     at_500 = next((s for s in live if s[1] >= 500), live[-1])
-    end = live[-1]
+    running = [s for s in live if s[1] < args.rows] or live  # the end: before its teardown
+    end = running[-1]
     doc = {"command": " ".join(cmd), "rows": args.rows, "clips": args.clips, "seconds": wall,
            "rows_per_s": args.rows / wall, "rss_mb_after_500_rows": at_500[2],
            "rss_mb_at_end": end[2], "end_over_500": end[2] / at_500[2],
