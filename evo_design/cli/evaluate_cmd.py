@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -21,7 +20,7 @@ from bodies import DesignError
 from evo_design import targets as clip_choice
 from evo_design.errors import OptionError
 from evo_design.cli.search_cmd import evaluator_config
-from evo_design.report import finite
+from evo_design.report import METRICS, finite
 
 PAIR_COLUMNS = ("line", "clip", "category", "frames", "success", "mpjpe", "mpjpe_g", "accel",
                 "resets", "first_failure", "ret", "episode_return", "diverged", "error")
@@ -63,17 +62,27 @@ def _finished_pairs(path: Path) -> dict[int, dict[str, dict]]:
     return done
 
 
-def _summary(pairs: Iterable[dict]) -> dict:
-    """A design row's numbers over its clips, from its output rows: success rate, mean MPJPE,
-    MPJPE-g and acceleration error over the pairs that ran (mm), the summed episode return,
-    and how many pairs failed to run or diverged."""
-    pairs = list(pairs)
-    ran = [p for p in pairs if math.isfinite(float(p["mpjpe"]))]
-    mean = lambda k: sum(float(p[k]) for p in ran) / len(ran) if ran else float("nan")
-    ret = sum(v if math.isfinite(v) else 0.0 for v in (float(p["episode_return"]) for p in pairs))
-    return {"success_rate": sum(p["success"] == "True" for p in pairs) / max(len(pairs), 1),
-            "mpjpe": mean("mpjpe"), "mpjpe_g": mean("mpjpe_g"), "accel": mean("accel"),
-            "return": ret, "errors": sum(1 for p in pairs if p["error"])}
+def _pair(row: dict):
+    """A ``PairResult`` from its ``--out`` row (the design key, which the file names by line,
+    left empty), so fresh and resumed pairs are summarised by one function."""
+    from evo_design.evaluator import PairResult
+    num = lambda k, t: t(row[k]) if row.get(k, "") != "" else t("nan")
+    return PairResult(design="", clip=row["clip"], category=row["category"],
+                      frames=int(row["frames"]), steps=int(row["frames"]) - 1,
+                      success=row["success"] == "True", mpjpe=num("mpjpe", float),
+                      mpjpe_g=num("mpjpe_g", float), accel=num("accel", float),
+                      resets=int(row["resets"]), first_failure=int(row["first_failure"]),
+                      ret=num("ret", float), episode_return=num("episode_return", float),
+                      diverged=row["diverged"] == "True", error=row["error"])
+
+
+def _summary(rows: Iterable[dict]) -> dict:
+    """A design row's numbers over its clips (``summarize_pairs``): success rate, mean MPJPE,
+    MPJPE-g and acceleration error (mm), the summed episode return, and how many pairs failed
+    to run or diverged."""
+    from evo_design.evaluator import summarize_pairs
+    s = summarize_pairs([_pair(r) for r in rows])
+    return {**{k: s[k] for k in METRICS + ("return",)}, "errors": s["errors"] + s["diverged"]}
 
 
 def _print_row(line: int, s: dict) -> None:
@@ -148,7 +157,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         try:
             for block in _blocks(rows, BLOCK_ROWS):
                 pending: dict[int, dict[str, dict]] = {}     # line -> {clip: output row}
-                by_key: dict[str, list[int]] = {}            # design key -> its lines here
                 todo: dict[int, tuple] = {}                  # line -> (design, missing clips)
                 for r in block:
                     n_rows += 1
@@ -174,12 +182,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                 for line, (_, missing) in todo.items():
                     groups.setdefault(tuple(c.name for c in missing), []).append(line)
                 for group, lines in groups.items():
-                    by_key.clear()
+                    by_key: dict[str, list[int]] = {}        # design key -> its lines here
                     for line in lines:
                         by_key.setdefault(design_key(todo[line][0]), []).append(line)
                     group_clips = [c for c in clips if c.name in group]
 
-                    def on_result(p, by_key=by_key):
+                    def on_result(p, by_key=by_key):   # (bound now: the loop rebinds it)
                         for line in by_key.get(p.design, ()):
                             row = {"line": line, **{k: getattr(p, k) for k in PAIR_COLUMNS[1:]}}
                             row = {k: _cell(v) for k, v in row.items()}
