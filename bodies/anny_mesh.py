@@ -15,7 +15,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from bodies.skeleton import ANNY_BONES, ARM_CHAINS, JOINT_ANCHORS, JOINTS
 
@@ -115,59 +114,92 @@ def _rest_mesh(phenotype: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
 
     model = anny_model()
     values = torch.tensor([[float(phenotype[k]) for k in model.phenotype_labels]], dtype=model.dtype)
+    from anny.skinning.skinning import apply_linear_blendshape
+
     with torch.no_grad():
         coeffs = model._get_phenotype_blendshape_coefficients(
             values, torch.zeros((1, 0), dtype=model.dtype), torch.zeros((1, 0), dtype=model.dtype)
         )
-        rest = model.get_rest_model(coeffs)
-    return (rest["rest_vertices"][0].cpu().numpy().astype(np.float64),
-            rest["rest_bone_heads"][0].cpu().numpy().astype(np.float64))
+        # What ``get_rest_model`` computes for these two, without the bone orientations
+        # (a Procrustes fit per bone) that nothing here uses.
+        vertices = model.get_rest_vertices(coeffs)
+        heads = apply_linear_blendshape(model.template_bone_heads, model.bone_heads_blendshapes,
+                                        coeffs)
+    return (vertices[0].cpu().numpy().astype(np.float64),
+            heads[0].cpu().numpy().astype(np.float64))
 
 
-def _align(v: np.ndarray, target: np.ndarray) -> Rotation:
-    """The smallest rotation taking direction v onto direction target."""
-    rot, _ = Rotation.align_vectors(target[None], v[None])
-    return rot
+def _align(v: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking direction v onto direction target, as a 3 x 3 matrix
+    (Rodrigues' formula about v x target; v and target are never opposite here: each bone
+    is turned by well under 180 degrees)."""
+    a = v / np.linalg.norm(v)
+    b = target / np.linalg.norm(target)
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(a @ b)
+    if s < 1e-12:
+        if c < 0.0:
+            raise ValueError(f"cannot turn {v} onto the opposite direction {target}")
+        return np.eye(3)
+    k = axis / s
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
 
 
-def _turn(points: list[np.ndarray], joints: np.ndarray, segments: list[int], pivot: np.ndarray,
-          rot: Rotation) -> None:
-    """Rotate the given segments' points and joints rigidly about ``pivot`` (in place)."""
-    for seg in segments:
-        points[seg] = rot.apply(points[seg] - pivot) + pivot
-        joints[seg] = rot.apply(joints[seg] - pivot) + pivot
+class _Poser:
+    """Rigid turns of segments about pivots, composed per segment and applied to the points
+    once at the end (one product per segment instead of one per turn); joints turn at once,
+    since later turns pivot on them."""
+
+    def __init__(self, joints: np.ndarray) -> None:
+        self.joints = joints
+        self.R = np.tile(np.eye(3), (len(JOINTS), 1, 1))
+        self.t = np.zeros((len(JOINTS), 3))
+
+    def turn(self, segments: list[int], pivot: np.ndarray, R: np.ndarray) -> None:
+        """Rotate ``segments`` (their points and joints) by R about ``pivot``."""
+        for seg in segments:
+            self.R[seg] = R @ self.R[seg]
+            self.t[seg] = R @ (self.t[seg] - pivot) + pivot
+            self.joints[seg] = R @ (self.joints[seg] - pivot) + pivot
+
+    def apply(self, points: list[np.ndarray]) -> None:
+        for seg, p in enumerate(points):
+            points[seg] = p @ self.R[seg].T + self.t[seg]
 
 
-def _t_pose_arms(points: list[np.ndarray], joints: np.ndarray) -> None:
-    """Turn each arm, joint by joint, so upper arm, forearm and hand lie along +-X (in place)."""
+def _t_pose_arms(poser: _Poser) -> None:
+    """Turn each arm, joint by joint, so upper arm, forearm and hand lie along +-X."""
     index = {name: i for i, name in enumerate(JOINTS)}
+    joints = poser.joints
     for side, chain in ARM_CHAINS.items():
         target = np.array([1.0 if side == "L" else -1.0, 0.0, 0.0])
         ids = [index[n] for n in chain]
         for k in range(len(ids) - 1):
             pivot = joints[ids[k]].copy()
-            _turn(points, joints, ids[k:], pivot, _align(joints[ids[k + 1]] - pivot, target))
+            poser.turn(ids[k:], pivot, _align(joints[ids[k + 1]] - pivot, target))
 
 
-def _straighten_legs(points: list[np.ndarray], joints: np.ndarray) -> None:
+def _straighten_legs(poser: _Poser) -> None:
     """Make each leg straight in the side view (Anny's knee stands forward of the
     hip-ankle line, a slight bend): thigh and shin are turned onto the hip-to-ankle line with
     its forward lean removed, keeping the legs' natural splay; the foot is turned back so the
     sole stays level. Knee angle 0 is then a straight knee."""
     index = {name: i for i, name in enumerate(JOINTS)}
+    joints = poser.joints
     for side in "LR":
         hip, knee, ankle, toe = (index[f"{side}_{n}"] for n in ("Hip", "Knee", "Ankle", "Toe"))
         line = joints[ankle] - joints[hip]
         line[1] = 0.0
         line /= np.linalg.norm(line)
-        net = Rotation.identity()
+        net = np.eye(3)
         for seg, below in ((hip, [hip, knee, ankle, toe]), (knee, [knee, ankle, toe])):
             pivot = joints[seg].copy()
             child = knee if seg == hip else ankle
-            rot = _align(joints[child] - pivot, line)
-            _turn(points, joints, below, pivot, rot)
-            net = rot * net
-        _turn(points, joints, [ankle, toe], joints[ankle].copy(), net.inv())
+            R = _align(joints[child] - pivot, line)
+            poser.turn(below, pivot, R)
+            net = R @ net
+        poser.turn([ankle, toe], joints[ankle].copy(), net.T)
 
 
 def _flatten_soles(points: list[np.ndarray]) -> float:
@@ -187,9 +219,11 @@ def _segmented(phenotype_items: tuple[tuple[str, float], ...]) -> SegmentedBody:
     labels = list(anny_model().bone_labels)
     joints = np.stack([heads[[labels.index(b) for b in JOINT_ANCHORS[j]]].mean(axis=0) for j in JOINTS])
     seg = _segment_of_vertex()
-    points = [vertices[seg == i].copy() for i in range(len(JOINTS))]
-    _t_pose_arms(points, joints)
-    _straighten_legs(points, joints)
+    points = [vertices[seg == i] for i in range(len(JOINTS))]
+    poser = _Poser(joints)
+    _t_pose_arms(poser)
+    _straighten_legs(poser)
+    poser.apply(points)
     sole = _flatten_soles(points)
     offset = np.array([0.0, 0.0, -sole])
     points = [p + offset for p in points]

@@ -1,4 +1,4 @@
-"""A design's geometry: the rest hulls and joints, scaled segment by segment and grounded.
+"""A design's geometry: the rest segments and joints, scaled segment by segment and grounded.
 
 Per segment i with joint J_i and bone axis u_i (towards its child; for a leaf, continuing its
 parent's bone; for the feet, in the horizontal plane so the soles stay flat):
@@ -6,7 +6,9 @@ parent's bone; for the feet, in the horizontal plane so the soles stay flat):
     several children, Pelvis and Spine3, is scaled as a whole);
   * size s_i scales the segment across u_i, leaving its joints where they are;
   * the height h scales everything; the lowest point is then put on z = 0.
-All maps are linear, so a scaled hull is still the hull of the scaled points.
+All maps are linear, so the hull of the scaled points is the scaled hull: each segment keeps
+all of its points, and MuJoCo, which computes a mesh's convex hull itself (Qhull), is given the
+points (``bodies.humanoid``).
 """
 from __future__ import annotations
 
@@ -15,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bodies.anny_mesh import segmented_body
 from bodies.design import Design
-from bodies.hulls import Hull, hull_body
 from bodies.skeleton import JOINTS, PARENTS, children
 
 _AXIS_CHILD = {"Pelvis": "Spine1", "Spine3": "Neck"}
@@ -25,16 +27,17 @@ _FLAT_FEET = ("L_Ankle", "R_Ankle", "L_Toe", "R_Toe")
 
 @dataclass(frozen=True)
 class BodyGeometry:
-    """Hulls (world frame, T-pose, sole on z = 0) and joint positions of one design, metres."""
+    """Segment point clouds ``points[i]`` ((n_i, 3) Anny vertices of segment JOINTS[i]) and
+    joint positions (24, 3) of one design: world frame, T-pose, sole on z = 0, metres."""
 
-    hulls: tuple[Hull, ...]
+    points: tuple[np.ndarray, ...]
     joints: np.ndarray
     mesh_height: float  # height of Anny's mesh for this phenotype, before design scaling
 
     @property
     def height(self) -> float:
-        """Standing height in the T-pose: top of the highest hull above the sole plane."""
-        return float(max(h.vertices[:, 2].max() for h in self.hulls))
+        """Standing height in the T-pose: top of the highest segment above the sole plane."""
+        return float(max(p[:, 2].max() for p in self.points))
 
 
 @functools.lru_cache(maxsize=1)
@@ -75,8 +78,8 @@ def segment_maps(design: Design, joints: np.ndarray) -> np.ndarray:
 
 
 def design_geometry(design: Design) -> BodyGeometry:
-    """Apply the design's height, bone lengths and sizes to the hulls of its phenotype."""
-    rest = hull_body(design.group("beta"))
+    """Apply the design's height, bone lengths and sizes to the segments of its phenotype."""
+    rest = segmented_body(design.group("beta"))
     length = design.group("length")
     joints = np.empty_like(rest.joints)
     joints[0] = rest.joints[0]
@@ -85,9 +88,8 @@ def design_geometry(design: Design) -> BodyGeometry:
         joints[i] = joints[p] + length[JOINTS[p]] * (rest.joints[i] - rest.joints[p])
     maps = segment_maps(design, rest.joints)
     h = design.height
-    verts = [h * (joints[i] + (hull.vertices - rest.joints[i]) @ maps[i].T)
-             for i, hull in enumerate(rest.hulls)]
+    verts = [h * (joints[i] + (p - rest.joints[i]) @ maps[i].T) for i, p in enumerate(rest.points)]
     lift = -min(v[:, 2].min() for v in verts)
     shift = np.array([0.0, 0.0, lift])
-    hulls = tuple(Hull(vertices=v + shift, faces=hull.faces) for v, hull in zip(verts, rest.hulls))
-    return BodyGeometry(hulls=hulls, joints=h * joints + shift, mesh_height=rest.mesh_height)
+    return BodyGeometry(points=tuple(v + shift for v in verts), joints=h * joints + shift,
+                        mesh_height=rest.mesh_height)

@@ -1,6 +1,7 @@
-"""Design D -> a compiled MuJoCo humanoid, and its export (MJCF + STL meshes + design.json)."""
+"""Design D -> a compiled MuJoCo humanoid, and its export (MJCF + OBJ meshes + design.json)."""
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,22 +19,41 @@ class BodyBuildError(InputError, RuntimeError):
     """A design whose humanoid MuJoCo cannot compile (the message says why)."""
 
 
+NO_EXCLUDE = int(np.iinfo(np.int32).max)
+"""An exclude signature that matches no body pair (MuJoCo's are ``(body1 << 16) + body2``)."""
+
+
 @dataclass
 class Humanoid:
     """A design's compiled humanoid. ``model`` stands in the T-pose with its soles on z = 0;
     ``body_ids[i]`` is the MuJoCo body of SMPL joint ``JOINTS[i]`` (MuJoCo numbers bodies
-    depth-first, not in SMPL's order)."""
+    depth-first, not in SMPL's order).
+
+    ``model`` is compiled once with an exclude slot for every segment pair that may need one
+    (``candidate_pairs``): the first ``len(excludes)`` of ``model.exclude_signature`` are the
+    excluded pairs, sorted as MuJoCo's collision filter reads them, and the rest are
+    ``NO_EXCLUDE``. The exported ``humanoid.xml`` (``xml``, which lists ``excludes`` only, and
+    the segments' points as OBJ meshes) compiles to a model that moves as this one does,
+    bitwise (``tests/bodies/test_body.py``)."""
 
     design: Design
     geometry: BodyGeometry
-    xml: str
-    assets: dict[str, bytes]
     model: mujoco.MjModel
     excludes: list[tuple[str, str]]
     body_ids: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
         self.body_ids = np.array([self.model.body(n).id for n in JOINTS])
+
+    @functools.cached_property
+    def xml(self) -> str:
+        """The MJCF document of the export, its meshes the OBJ files of ``assets``."""
+        return humanoid_xml(self.design, self.geometry, excludes=self.excludes)
+
+    @functools.cached_property
+    def assets(self) -> dict[str, bytes]:
+        """OBJ bytes of the segments' points by file name, as ``xml`` references them."""
+        return mesh_assets(self.geometry)
 
     @property
     def mass_kg(self) -> float:
@@ -56,7 +76,7 @@ class Humanoid:
         }
 
     def export(self, out_dir: str | Path) -> Path:
-        """Write ``humanoid.xml`` with its STL meshes beside it and ``design.json``."""
+        """Write ``humanoid.xml`` with its OBJ meshes beside it and ``design.json``."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         for name, data in self.assets.items():
@@ -67,16 +87,9 @@ class Humanoid:
         return path
 
 
-def _compile(xml: str, assets: dict[str, bytes]) -> mujoco.MjModel:
-    try:
-        return mujoco.MjModel.from_xml_string(xml, assets)
-    except ValueError as err:
-        raise BodyBuildError(f"MuJoCo cannot compile this design's humanoid: {err}") from None
-
-
 def rest_overlaps(model: mujoco.MjModel) -> list[tuple[str, str]]:
     """Body pairs whose geoms interpenetrate in either rest pose, the T-pose (qpos0) or
-    ``ARMS_DOWN_POSE`` (floor contacts aside)."""
+    ``ARMS_DOWN_POSE`` (floor contacts aside), among the pairs ``model`` does not exclude."""
     data = mujoco.MjData(model)
     pairs = set()
     for pose in ({}, ARMS_DOWN_POSE):
@@ -88,6 +101,10 @@ def rest_overlaps(model: mujoco.MjModel) -> list[tuple[str, str]]:
             b1, b2 = sorted((int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2])))
             if b1 != 0 and c.dist < 0.0:
                 pairs.add((model.body(b1).name, model.body(b2).name))
+    return _in_joint_order(pairs)
+
+
+def _in_joint_order(pairs) -> list[tuple[str, str]]:
     order = {name: i for i, name in enumerate(JOINTS)}
     return sorted((tuple(sorted(p, key=order.get)) for p in pairs), key=lambda p: (order[p[0]], order[p[1]]))
 
@@ -109,20 +126,53 @@ def tree_neighbours() -> list[tuple[str, str]]:
     return sorted((JOINTS[a], JOINTS[b]) for a, b in sorted(pairs))
 
 
+@functools.cache
+def candidate_pairs() -> tuple[tuple[str, str], ...]:
+    """Every segment pair that is not parent and child (MuJoCo never collides those): the
+    pairs an exclude slot is compiled for."""
+    return tuple((JOINTS[a], JOINTS[b]) for a in range(len(JOINTS)) for b in range(a + 1, len(JOINTS))
+                 if PARENTS[b] != a and PARENTS[a] != b)
+
+
+def set_excludes(model: mujoco.MjModel, pairs) -> None:
+    """Make ``model`` exclude exactly the body ``pairs`` (names) from collision, in the exclude
+    slots it was compiled with (at least as many as ``pairs``)."""
+    ids = sorted({tuple(sorted((model.body(a).id, model.body(b).id))) for a, b in pairs})
+    if len(ids) > model.nexclude:
+        raise ValueError(f"{len(ids)} excluded pairs but the model has {model.nexclude} slots")
+    sig = model.exclude_signature
+    sig[:] = NO_EXCLUDE
+    sig[:len(ids)] = [(b1 << 16) + b2 for b1, b2 in ids]
+
+
+def _compile(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    try:
+        return spec.compile()
+    except ValueError as err:
+        raise BodyBuildError(f"MuJoCo cannot compile this design's humanoid: {err}") from None
+
+
+def humanoid_spec(design: Design, geometry: BodyGeometry,
+                  excludes: tuple[tuple[str, str], ...] = ()) -> mujoco.MjSpec:
+    """The design's MJCF parsed, with one mesh per segment given as its points in the body's
+    frame (MuJoCo computes the convex hull, its volume and inertia, from them)."""
+    spec = mujoco.MjSpec.from_string(humanoid_xml(design, geometry, excludes=excludes,
+                                                  mesh_files=False))
+    for i, name in enumerate(JOINTS):
+        mesh = spec.add_mesh()
+        mesh.name = name
+        mesh.uservert = (geometry.points[i] - geometry.joints[i]).ravel().tolist()  # float32 in MuJoCo
+    return spec
+
+
 def build_humanoid(design: Design) -> Humanoid:
-    """Compile ``design``'s humanoid: hulls from its phenotype, scaled by its fields, with
+    """Compile ``design``'s humanoid: its phenotype's segments scaled by its fields, with
     self-contact between segments more than two links apart (``tree_neighbours``) except the
-    pairs that overlap at rest (``rest_overlaps``)."""
+    pairs that overlap at rest (``rest_overlaps``). One compile: the overlaps are found with
+    every exclude slot empty, then written into the slots (``set_excludes``)."""
     geometry = design_geometry(design)
-    assets = mesh_assets(geometry)
-    probe = _compile(humanoid_xml(design, geometry), assets)
-    order = {name: i for i, name in enumerate(JOINTS)}
-    excludes = sorted(set(rest_overlaps(probe)) | set(tree_neighbours()),
-                      key=lambda p: (order[p[0]], order[p[1]]))
-    if excludes:
-        xml = humanoid_xml(design, geometry, excludes=excludes)
-        model = _compile(xml, assets)
-    else:
-        xml, model = humanoid_xml(design, geometry), probe
-    return Humanoid(design=design, geometry=geometry, xml=xml, assets=assets, model=model,
-                    excludes=excludes)
+    model = _compile(humanoid_spec(design, geometry, candidate_pairs()))
+    set_excludes(model, ())
+    excludes = _in_joint_order(set(rest_overlaps(model)) | set(tree_neighbours()))
+    set_excludes(model, excludes)
+    return Humanoid(design=design, geometry=geometry, model=model, excludes=excludes)

@@ -1,8 +1,8 @@
-"""MJCF text for a design's humanoid, and its hull meshes as binary STL.
+"""MJCF text for a design's humanoid, and its segment meshes as OBJ point files.
 
 One free-floating Pelvis; every other SMPL joint is three world-aligned hinges with per-axis
 limits, armature, damping, the design's frictionloss, and a motor each with the design's gear.
-Masses come from hull volume x density (MuJoCo computes both from the meshes). Every geom
+Masses come from hull volume x density (MuJoCo computes the hulls and both from the meshes). Every geom
 collides with the floor and with every non-adjacent segment; pairs that overlap at rest are
 listed in ``<contact><exclude>``.
 """
@@ -20,29 +20,24 @@ from bodies.skeleton import (ARMATURE, AXES, BASE_GEAR, DAMPING, FOOT_CONTACT_GE
 TIMESTEP_S = 1.0 / 450.0
 """UHC's physics rate; the controller may run fewer substeps per 30 Hz control step."""
 
-_STL_TRIANGLE = np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
-
-
-def stl_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
-    """A binary STL of the triangle mesh (vertices in metres)."""
-    tris = np.zeros(len(faces), dtype=_STL_TRIANGLE)
-    corners = vertices[faces]
-    normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
-    tris["normal"] = normal
-    tris["v"] = corners
-    header = b"evo-design hull".ljust(80, b" ")
-    return header + np.uint32(len(faces)).tobytes() + tris.tobytes()
+def obj_points(points: np.ndarray) -> bytes:
+    """An OBJ file of ``points`` (n, 3) metres as vertices and no faces: MuJoCo makes a mesh
+    without faces the convex hull of its vertices, as it does for the points the build hands
+    it (``bodies.humanoid.humanoid_spec``), so the file compiles to the same model bitwise.
+    Nine significant digits hold MuJoCo's float32 exactly."""
+    v = np.asarray(points, dtype=np.float32)
+    return "".join(f"v {x:.9g} {y:.9g} {z:.9g}\n" for x, y, z in v.tolist()).encode()
 
 
 def mesh_file(segment: str) -> str:
-    return f"{segment}.stl"
+    return f"{segment}.obj"
 
 
 def mesh_assets(geometry: BodyGeometry) -> dict[str, bytes]:
-    """STL bytes per mesh file name, each hull in its own body's frame (origin at the joint)."""
-    return {mesh_file(name): stl_bytes(hull.vertices - geometry.joints[i], hull.faces)
-            for i, (name, hull) in enumerate(zip(JOINTS, geometry.hulls))}
+    """OBJ bytes per mesh file name: each segment's points in its own body's frame (origin at
+    the joint)."""
+    return {mesh_file(name): obj_points(geometry.points[i] - geometry.joints[i])
+            for i, name in enumerate(JOINTS)}
 
 
 def _vec(v) -> str:
@@ -50,9 +45,12 @@ def _vec(v) -> str:
 
 
 def humanoid_xml(design: Design, geometry: BodyGeometry, *,
-                 excludes: list[tuple[str, str]] = (), meshdir: str | None = None) -> str:
+                 excludes: list[tuple[str, str]] = (), meshdir: str | None = None,
+                 mesh_files: bool = True) -> str:
     """The MJCF document; meshes are referenced by ``mesh_file`` names (compile with
-    ``mesh_assets`` as assets, or write both beside each other)."""
+    ``mesh_assets`` as assets, or write both beside each other). ``mesh_files=False`` leaves
+    the ``<mesh>`` assets out: the caller adds them to the parsed ``mujoco.MjSpec``, one per
+    segment named as the segment, before compiling."""
     density = design.group("density")
     friction = design.group("friction")
     gear = design.group("gear")
@@ -75,7 +73,8 @@ def humanoid_xml(design: Design, geometry: BodyGeometry, *,
         ' rgb1="0.55 0.65 0.75" rgb2="0.15 0.15 0.20"/>',
         '    <material name="grid" texture="grid" texrepeat="8 8" reflectance="0.1"/>',
     ]
-    lines += [f'    <mesh name="{n}" file="{mesh_file(n)}"/>' for n in JOINTS]
+    if mesh_files:
+        lines += [f'    <mesh name="{n}" file="{mesh_file(n)}"/>' for n in JOINTS]
     lines += [
         "  </asset>",
         "  <worldbody>",

@@ -22,7 +22,7 @@ def cmd_body(args: argparse.Namespace) -> int:
     design = load_design(args.design, args.set or [])
     humanoid = build_humanoid(design)
     path = humanoid.export(args.out)
-    print(f"wrote {path} (+ {len(humanoid.assets)} STL meshes) and {args.out}/design.json",
+    print(f"wrote {path} (+ {len(humanoid.assets)} OBJ meshes) and {args.out}/design.json",
           file=sys.stderr)
     print(json.dumps({**humanoid.summary(), "xml": str(path)}))
     return 0

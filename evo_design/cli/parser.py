@@ -115,7 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     body = sub.add_parser(
         "body", formatter_class=Formatter, help="build a design's humanoid and export it",
         description="Build the MuJoCo humanoid of a design and write DIR/humanoid.xml with its "
-                    "STL hull meshes beside it and DIR/design.json. The last stdout line is a "
+                    "24 OBJ segment meshes beside it and DIR/design.json. The last stdout line is a "
                     "JSON object with mass_kg, height_m, nbody, njnt, nu, ngeom.")
     body.add_argument("--out", required=True, metavar="DIR", help="output folder")
     body.add_argument("--design", metavar="FILE.json", default=None,

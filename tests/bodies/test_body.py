@@ -5,6 +5,7 @@ import pytest
 
 from bodies import JOINTS, PARENTS, Design, build_humanoid
 from bodies.anny_mesh import anny_mesh_height
+from bodies.humanoid import NO_EXCLUDE
 from bodies.skeleton import ACTUATED_JOINTS, HINGE_ORDER, JOINT_LIMITS_DEG, hinge_names
 from physics_checks import hold_with_pd
 
@@ -62,9 +63,9 @@ def test_t_pose_arms_horizontal_and_legs_down(base):
 
 def test_soles_are_flat_and_on_the_floor(base):
     g = base.geometry
-    assert min(h.vertices[:, 2].min() for h in g.hulls) == 0.0
+    assert min(p[:, 2].min() for p in g.points) == 0.0
     for side in "LR":
-        sole = np.concatenate([g.hulls[JOINTS.index(f"{side}_{s}")].vertices for s in ("Ankle", "Toe")])
+        sole = np.concatenate([g.points[JOINTS.index(f"{side}_{s}")] for s in ("Ankle", "Toe")])
         on_floor = sole[sole[:, 2] < 1e-9]
         assert np.ptp(on_floor[:, 1]) > 0.15, "heel to toe rests on the floor plane"
         assert np.ptp(on_floor[:, 0]) > 0.05
@@ -114,7 +115,10 @@ def test_excludes_are_tree_neighbours_and_the_pairs_overlapping_at_rest(base):
     probe = mujoco.MjModel.from_xml_string(humanoid_xml(base.design, base.geometry), base.assets)
     assert set(base.excludes) == set(tree_neighbours()) | set(rest_overlaps(probe))
     assert len(tree_neighbours()) == 26
-    assert m.nexclude == len(base.excludes)
+    active = m.exclude_signature[m.exclude_signature != NO_EXCLUDE]
+    assert len(active) == len(base.excludes)
+    assert ({frozenset((m.body(int(s) >> 16).name, m.body(int(s) & 0xFFFF).name)) for s in active}
+            == {frozenset(p) for p in base.excludes})
     assert np.all(m.geom_contype == 1) and np.all(m.geom_conaffinity == 1)
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
@@ -168,14 +172,14 @@ def test_length_stretches_the_shin(base):
     thigh = np.linalg.norm(h.model.body("L_Knee").pos) / np.linalg.norm(base.model.body("L_Knee").pos)
     assert thigh == pytest.approx(1.0, rel=1e-9)
     knee = JOINTS.index("L_Knee")
-    z_extent = lambda g: np.ptp(g.hulls[knee].vertices[:, 2])
+    z_extent = lambda g: np.ptp(g.points[knee][:, 2])
     assert z_extent(h.geometry) / z_extent(base.geometry) == pytest.approx(1.2, rel=0.03)
 
 
 def test_size_thickens_across_the_bone_only(base):
     h = build_humanoid(Design({"size.L_Elbow": 2.0}))
     i = JOINTS.index("L_Elbow")
-    old, new = base.geometry.hulls[i].vertices, h.geometry.hulls[i].vertices
+    old, new = base.geometry.points[i], h.geometry.points[i]
     assert np.ptp(new[:, 0]) == pytest.approx(np.ptp(old[:, 0]), rel=1e-6)  # along the forearm
     assert np.ptp(new[:, 2]) == pytest.approx(2 * np.ptp(old[:, 2]), rel=1e-6)
     assert h.model.body("L_Elbow").mass[0] / base.model.body("L_Elbow").mass[0] == pytest.approx(4.0, rel=1e-6)
@@ -189,10 +193,40 @@ def test_base_bodies_stand_under_pd():
         assert r.pelvis_end_m > r.pelvis_start_m - 0.02, design
 
 
+def _falling(m: mujoco.MjModel, seconds: float) -> np.ndarray:
+    """qpos over ``seconds`` of the body dropped from 5 cm with a knee bent and the arms let
+    fall onto the thighs, no control: floor contact and self-contact."""
+    d = mujoco.MjData(m)
+    d.qpos[2] += 0.05
+    d.qpos[m.jnt_qposadr[m.joint("L_Knee_x").id]] = 0.8
+    out = []
+    for _ in range(int(round(seconds / m.opt.timestep))):
+        mujoco.mj_step(m, d)
+        out.append(d.qpos.copy())
+    return np.array(out)
+
+
+@pytest.mark.parametrize("seed", [None, 3])
+def test_built_model_is_the_exported_one(tmp_path, seed):
+    """The build gives MuJoCo each segment's points and writes its excluded pairs into
+    precompiled slots; the export writes the points as OBJ meshes and lists the pairs. The
+    two models are the same, bitwise: hulls, masses, inertias and a second of motion."""
+    design = Design.default() if seed is None else Design.random(np.random.default_rng(seed))
+    built = build_humanoid(design)
+    m = mujoco.MjModel.from_xml_path(str(built.export(tmp_path / "body")))
+    b = built.model
+    for name in ("body_mass", "body_inertia", "body_ipos", "body_pos", "mesh_vert", "mesh_graph",
+                 "geom_rbound", "dof_frictionloss", "actuator_gear"):
+        assert np.array_equal(getattr(b, name), getattr(m, name)), name
+    assert sorted(b.exclude_signature[: m.nexclude]) == sorted(m.exclude_signature)
+    assert np.all(b.exclude_signature[m.nexclude:] == NO_EXCLUDE)
+    assert np.array_equal(_falling(b, 1.0), _falling(m, 1.0))
+
+
 def test_export_loads_from_path(tmp_path, base):
     path = base.export(tmp_path / "body")
     m = mujoco.MjModel.from_xml_path(str(path))
     assert m.nbody == 25 and m.nu == 69
     assert m.body_mass.sum() == pytest.approx(base.mass_kg, rel=1e-6)
-    assert sorted(p.name for p in (tmp_path / "body").glob("*.stl")) == sorted(f"{n}.stl" for n in JOINTS)
+    assert sorted(p.name for p in (tmp_path / "body").glob("*.obj")) == sorted(f"{n}.obj" for n in JOINTS)
     assert Design.load(tmp_path / "body" / "design.json") == base.design
