@@ -21,21 +21,26 @@ SHIPPED = Path(__file__).resolve().parents[1] / "data" / "controller" / "control
 """The checkpoint the project ships (see ``docs/results.md`` for how it was trained)."""
 
 
-def actor_rows(actor: torch.nn.Sequential, z: torch.Tensor) -> torch.Tensor:
-    """``actor(z)`` for (N, obs_dim) rows, each computed as a product of one row
-    (``torch.baddbmm`` over N 1 x n matrices). torch's CPU kernels round a row of a many-row
-    product by its place in the product and the product's size (relative differences of
-    order 1e-7), which would make a rollout's numbers depend on the batch it was played in.
-    The price is time: slower than one product of all rows (``scripts/bench_act.py``
-    measures by how much)."""
-    h = z[:, None, :]
-    for layer in actor:
-        if isinstance(layer, torch.nn.Linear):
-            n = len(h)
-            h = torch.baddbmm(layer.bias.expand(n, 1, -1), h, layer.weight.t().expand(n, -1, -1))
-        else:                          # elementwise activations
-            h = layer(h)
-    return h[:, 0]
+ACT_BLOCK = 8
+"""Rows per product in ``actor_blocks``. One 8-row product costs about as much as two one-row
+products, and 16 rows in two of them less than half of 16 one-row products
+(``scripts/bench_act.py``); the evaluator's tasks play 2-16 pairs in lockstep."""
+
+
+def actor_blocks(actor: torch.nn.Sequential, z: torch.Tensor, *, block: int = ACT_BLOCK) -> torch.Tensor:
+    """``actor(z)`` for (N, obs_dim) rows, computed as products of exactly ``block`` rows
+    (the last block padded with zeros). torch's CPU kernels round a row of a product by the
+    product's shape (relative differences of order 1e-7), which would make a rollout's numbers
+    depend on the batch it was played in; at one fixed shape a row's result depends neither on
+    its place in the block nor on the other rows (tested: ``tests/controller/test_rollouts.py``).
+    """
+    if block < 1:
+        raise ValueError(f"block must be >= 1, got {block}")
+    n = len(z)
+    pad = (-n) % block
+    if pad:
+        z = torch.cat([z, z.new_zeros(pad, z.shape[1])])
+    return torch.cat([actor(z[i:i + block]) for i in range(0, len(z), block)])[:n]
 
 
 class CheckpointError(InputError):
@@ -82,13 +87,13 @@ class Controller:
         return self.env.rfc
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Mean actions for (N, obs_dim) or (obs_dim,) observations. Each row is its own
-        one-row product (``actor_rows``), so an observation's action does not depend on what
-        it was batched with and a rollout's numbers do not depend on its batch."""
+        """Mean actions for (N, obs_dim) or (obs_dim,) observations, in fixed-shape products
+        (``actor_blocks``), so an observation's action does not depend on what it was batched
+        with and a rollout's numbers do not depend on its batch."""
         x = np.asarray(obs, dtype=np.float64)
         z = torch.as_tensor(self.norm.normalize(np.atleast_2d(x)), dtype=torch.float32)
         with torch.no_grad():
-            out = actor_rows(self.net.actor, z).numpy().astype(np.float64)
+            out = actor_blocks(self.net.actor, z).numpy().astype(np.float64)
         return out[0] if x.ndim == 1 else out
 
     @staticmethod

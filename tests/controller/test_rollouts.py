@@ -63,8 +63,10 @@ def test_a_pair_scores_the_same_alone_and_in_a_batch(clips):
     alone = np.stack([ctrl.act(row) for row in x])
     for n in (1, 2, 7, 8, 9, 20):
         np.testing.assert_array_equal(ctrl.act(x[:n]), alone[:n])
+    perm = np.random.default_rng(1).permutation(20)       # any place, any companions
+    np.testing.assert_array_equal(ctrl.act(x[perm]), alone[perm])
     import torch
-    with torch.no_grad():               # the one-row products are the network's function
+    with torch.no_grad():               # the block products are the network's function
         plain = ctrl.net.actor(torch.as_tensor(ctrl.norm.normalize(x), dtype=torch.float32))
     np.testing.assert_allclose(alone, plain.numpy(), rtol=0, atol=1e-5)
     designs = [Design.default().with_values({"height": h, "weight": w})
