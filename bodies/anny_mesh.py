@@ -108,6 +108,24 @@ def _segment_of_vertex() -> np.ndarray:
     return summed.argmax(axis=1)
 
 
+@functools.lru_cache(maxsize=1)
+def _segment_slices() -> tuple[np.ndarray, tuple[slice, ...]]:
+    """(order, slices): ``vertices[order][slices[i]]`` are segment i's vertices, in the
+    template's order (one gather per body instead of a mask per segment)."""
+    seg = _segment_of_vertex()
+    order = np.argsort(seg, kind="stable")
+    ends = np.cumsum(np.bincount(seg, minlength=len(JOINTS)))
+    return order, tuple(slice(int(e - n), int(e)) for e, n in
+                        zip(ends, np.bincount(seg, minlength=len(JOINTS))))
+
+
+@functools.lru_cache(maxsize=1)
+def _anchor_bones() -> tuple[list[int], ...]:
+    """Per joint, the indices of the Anny bones whose heads' mean is the joint."""
+    labels = list(anny_model().bone_labels)
+    return tuple([labels.index(b) for b in JOINT_ANCHORS[j]] for j in JOINTS)
+
+
 def _rest_mesh(phenotype: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
     """Anny's rest (A-pose) vertices (V, 3) and bone heads (104, 3) for ``phenotype``."""
     import torch
@@ -216,10 +234,10 @@ def _flatten_soles(points: list[np.ndarray]) -> float:
 def _segmented(phenotype_items: tuple[tuple[str, float], ...]) -> SegmentedBody:
     phenotype = dict(phenotype_items)
     vertices, heads = _rest_mesh(phenotype)
-    labels = list(anny_model().bone_labels)
-    joints = np.stack([heads[[labels.index(b) for b in JOINT_ANCHORS[j]]].mean(axis=0) for j in JOINTS])
-    seg = _segment_of_vertex()
-    points = [vertices[seg == i] for i in range(len(JOINTS))]
+    joints = np.stack([heads[bones].mean(axis=0) for bones in _anchor_bones()])
+    order, slices = _segment_slices()
+    grouped = vertices[order]
+    points = [grouped[s] for s in slices]
     poser = _Poser(joints)
     _t_pose_arms(poser)
     _straighten_legs(poser)
