@@ -79,3 +79,24 @@ def test_a_pair_scores_the_same_alone_and_in_a_batch(clips):
         g.pop("seconds"), w.pop("seconds")
         assert g == w, pair[0]
     assert len({r.ret for r in together}) == len(together)
+
+
+BEFORE_FAST_BUILD = {  # the tree at f1836ba: SciPy hulls as STL, two compiles, one-row products
+    "humanoid3d_walk": {"ret": 31.535512408961708, "mpjpe": 20.492038038792487},
+    "humanoid3d_run": {"ret": 8.858702520360872, "mpjpe": 45.6091227799621},
+}
+
+
+def test_the_base_body_scores_as_before_the_fast_build(clips):
+    """The fast build (MuJoCo's hulls of the segments' points, one compile, excludes written
+    into slots) and the 8-row policy products round differently from the code before them
+    (masses and inertias to ~1e-16, actions to ~1e-7): the base body's scores on the walk
+    and the run move by less than 1e-6 of their value (measured: 6e-9 and 7e-9 on the return)."""
+    from evo_design.evaluator import evaluate_pair
+    ctrl = Controller.load()
+    for clip in clips[:2]:
+        r = evaluate_pair(ctrl, Design.default(), clip)
+        want = BEFORE_FAST_BUILD[clip.name]
+        assert r.success
+        assert r.ret == pytest.approx(want["ret"], rel=1e-6)
+        assert r.mpjpe == pytest.approx(want["mpjpe"], rel=1e-6)
