@@ -55,6 +55,17 @@ class Humanoid:
         """OBJ bytes of the segments' points by file name, as ``xml`` references them."""
         return mesh_assets(self.geometry)
 
+    @functools.cached_property
+    def hull_points(self) -> tuple[np.ndarray, ...]:
+        """Per segment, the points that are vertices of its convex hull (world frame, T-pose):
+        the vertices MuJoCo's hull graph names (``mesh_graph``), in the segments' order."""
+        m, out = self.model, []
+        for i, points in enumerate(self.geometry.points):
+            adr = m.mesh_graphadr[m.geom_dataid[m.body_geomadr[self.body_ids[i]]]]
+            n = m.mesh_graph[adr]
+            out.append(points[np.sort(m.mesh_graph[adr + 2 + n: adr + 2 + 2 * n])])
+        return tuple(out)
+
     @property
     def mass_kg(self) -> float:
         return float(self.model.body_mass.sum())

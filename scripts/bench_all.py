@@ -4,7 +4,7 @@ their ratio: writes docs/benchmarks.md and docs/benchmarks.json. Never part of t
     python scripts/bench_all.py [--quick] [--only build,env,evaluator,physics,training,search,scaling]
                                 [--clip humanoid3d_walk] [--out docs]
 
-* build: design -> MjModel (median, one core) against MuJoCo's own compile of the same XML
+* build: design -> MjModel (median, one core) against MuJoCo's own compile of the same model
   (``scripts/bench_build.py``);
 * env: control steps/s of the imitation environment against bare ``mj_step`` replaying the
   same inputs, the same simulated time (``scripts/bench_env.py``);
@@ -101,10 +101,10 @@ def _builtin(name: str):
 def bench_build(size: Sizes, report: Report, ctx: dict) -> None:
     m = measure_build(n=size.build_n)
     report.details["build"] = m
-    ref = "MuJoCo compile of the same XML"
+    ref = "MuJoCo compile of the same model"
     report.add("build", f"design -> MjModel, new phenotype (median of {m['n']}, one core)",
                m["full_ms"], "ms", ref, m["compile_ms"], "ms")
-    report.add("build", "design -> MjModel, base phenotype (hulls cached)", m["cached_ms"], "ms",
+    report.add("build", "design -> MjModel, base phenotype (segments cached)", m["cached_ms"], "ms",
                ref, m["compile_ms"], "ms")
 
 

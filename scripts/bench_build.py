@@ -1,8 +1,10 @@
 """Benchmark: design -> MjModel build time on one core (median after warm-up).
 
 Prints, measured side by side in one run: a full build of random designs (new Anny phenotype
-each time), of random designs that keep the base phenotype (hulls cached), and the bare MuJoCo
-compile of the same XML as the reference, with their ratios and the 100 ms budget.
+each time), of random designs that keep the base phenotype (its segments cached), and MuJoCo's
+own compile of the same model (``bodies.humanoid.humanoid_spec(...).compile()``: the hulls,
+masses and the rest, which every build pays) as the reference, with their ratios and the
+100 ms budget.
 
     python scripts/bench_build.py [--n 60] [--seed 0]
 """
@@ -21,6 +23,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bodies import Design, build_humanoid  # noqa: E402
+from bodies.humanoid import candidate_pairs, humanoid_spec  # noqa: E402
 
 BUDGET_MS = 100.0
 
@@ -33,9 +36,10 @@ def _timed(fn, *args):
 
 
 def measure_build(*, n: int = 60, seed: int = 0, one_core: bool = True) -> dict:
-    """Medians (ms) of ``n`` builds of random designs (new phenotype; base phenotype, hulls
-    cached) and of the bare MuJoCo compile of the same XML, on one core (``one_core`` pins
-    this process to its first CPU for the measurement and restores its affinity after)."""
+    """Medians (ms) of ``n`` builds of random designs (new phenotype; base phenotype, its
+    segments cached) and of MuJoCo's compile of the same model's spec, on one core
+    (``one_core`` pins this process to its first CPU for the measurement and restores its
+    affinity after)."""
     pinned = one_core and hasattr(os, "sched_setaffinity")
     if pinned:
         before = os.sched_getaffinity(0)
@@ -52,7 +56,8 @@ def measure_build(*, n: int = 60, seed: int = 0, one_core: bool = True) -> dict:
             keep = Design({**d.as_flat(), **{f"beta.{k}": v for k, v in base_beta.items()}})
             h, ms = _timed(build_humanoid, keep)
             same_beta.append(ms)
-            compile_only.append(_timed(mujoco.MjModel.from_xml_string, h.xml, h.assets)[1])
+            spec = humanoid_spec(keep, h.geometry, candidate_pairs())
+            compile_only.append(_timed(spec.compile)[1])
     finally:
         if pinned:
             os.sched_setaffinity(0, before)
@@ -69,8 +74,8 @@ def main() -> None:
     m = measure_build(n=args.n, seed=args.seed)
     ref = m["compile_ms"]
     rows = [("random design, new phenotype", m["full_ms"]),
-            ("random design, base phenotype (hulls cached)", m["cached_ms"]),
-            ("reference: MuJoCo compile of the same XML", ref)]
+            ("random design, base phenotype (segments cached)", m["cached_ms"]),
+            ("reference: MuJoCo compile of the same model", ref)]
     print(f"design -> MjModel on one core, median of {args.n} (mujoco {mujoco.__version__})")
     print(f"{'case':48s} {'ms':>8s} {'x compile':>10s} {'/ budget':>9s}")
     for name, ms in rows:

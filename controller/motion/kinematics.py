@@ -53,15 +53,14 @@ def joint_positions(clip: Clip, humanoid: Humanoid, *, globals_: np.ndarray | No
 
 
 def lowest_points(clip: Clip, humanoid: Humanoid, *, segments: tuple[str, ...] | None = None) -> np.ndarray:
-    """(T,) height of the lowest point of the body per frame, over ``segments`` (default:
-    all), m: the lowest of each segment's points (the lowest of its hull's vertices)."""
+    """(T,) height of the lowest hull vertex per frame, over ``segments`` (default: all), m."""
     G = global_matrices(clip.rot)
     pos = joint_positions(clip, humanoid, globals_=G)
     names = JOINTS if segments is None else segments
     low = np.full(clip.n_frames, np.inf)
     for name in names:
         i = JOINTS.index(name)
-        local = humanoid.geometry.points[i] - humanoid.geometry.joints[i]
+        local = humanoid.hull_points[i] - humanoid.geometry.joints[i]
         z = pos[:, i, 2:3] + np.einsum("tk,vk->tv", G[:, i, 2, :], local)
         low = np.minimum(low, z.min(axis=1))
     return low

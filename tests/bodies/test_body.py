@@ -230,3 +230,15 @@ def test_export_loads_from_path(tmp_path, base):
     assert m.body_mass.sum() == pytest.approx(base.mass_kg, rel=1e-6)
     assert sorted(p.name for p in (tmp_path / "body").glob("*.obj")) == sorted(f"{n}.obj" for n in JOINTS)
     assert Design.load(tmp_path / "body" / "design.json") == base.design
+
+
+def test_hull_points_are_the_segments_hull_vertices():
+    """``Humanoid.hull_points`` (read off MuJoCo's hull graph) are exactly the points Qhull
+    (SciPy) makes the vertices of each segment's hull, and the lowest of them is the lowest
+    point of the segment."""
+    from scipy.spatial import ConvexHull
+    h = build_humanoid(Design.random(np.random.default_rng(5)))
+    for i, points in enumerate(h.geometry.points):
+        want = points[np.sort(ConvexHull(points).vertices)]
+        assert np.array_equal(h.hull_points[i], want), JOINTS[i]
+        assert h.hull_points[i][:, 2].min() == points[:, 2].min()
