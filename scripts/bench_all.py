@@ -421,7 +421,9 @@ def main(argv: list[str] | None = None) -> int:
             "quick": args.quick, "benchmarks": only,
             "sizes": {**asdict(size), "search_budget": size.search_budget or DEFAULT_BUDGET},
             "load_start": load_start, "load_end": load_end,
-            "loaded": max(load_start, load_end) > 0.5,
+            # the end's 1-minute load average is the run's own workers: only the start says
+            # whether other work shared the cores
+            "loaded": load_start > 0.5,
             "minutes": (time.perf_counter() - t0) / 60, "machine": machine_info()}
     md, js = write_files(Path(args.out), report, meta)
     print(f"wrote {md} and {js}")
