@@ -113,10 +113,9 @@ def _segment_slices() -> tuple[np.ndarray, tuple[slice, ...]]:
     """(order, slices): ``vertices[order][slices[i]]`` are segment i's vertices, in the
     template's order (one gather per body instead of a mask per segment)."""
     seg = _segment_of_vertex()
-    order = np.argsort(seg, kind="stable")
     ends = np.cumsum(np.bincount(seg, minlength=len(JOINTS)))
-    return order, tuple(slice(int(e - n), int(e)) for e, n in
-                        zip(ends, np.bincount(seg, minlength=len(JOINTS))))
+    starts = np.concatenate([[0], ends[:-1]])
+    return np.argsort(seg, kind="stable"), tuple(slice(int(a), int(b)) for a, b in zip(starts, ends))
 
 
 @functools.lru_cache(maxsize=1)
@@ -129,11 +128,10 @@ def _anchor_bones() -> tuple[list[int], ...]:
 def _rest_mesh(phenotype: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
     """Anny's rest (A-pose) vertices (V, 3) and bone heads (104, 3) for ``phenotype``."""
     import torch
+    from anny.skinning.skinning import apply_linear_blendshape
 
     model = anny_model()
     values = torch.tensor([[float(phenotype[k]) for k in model.phenotype_labels]], dtype=model.dtype)
-    from anny.skinning.skinning import apply_linear_blendshape
-
     with torch.no_grad():
         coeffs = model._get_phenotype_blendshape_coefficients(
             values, torch.zeros((1, 0), dtype=model.dtype), torch.zeros((1, 0), dtype=model.dtype)

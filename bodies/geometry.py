@@ -34,6 +34,10 @@ class BodyGeometry:
     joints: np.ndarray
     mesh_height: float  # height of Anny's mesh for this phenotype, before design scaling
 
+    def local_points(self, i: int) -> np.ndarray:
+        """Segment i's points in its own body's frame (origin at its joint): its mesh."""
+        return self.points[i] - self.joints[i]
+
     @property
     def height(self) -> float:
         """Standing height in the T-pose: top of the highest segment above the sole plane."""

@@ -172,7 +172,7 @@ def humanoid_spec(design: Design, geometry: BodyGeometry,
     for i, name in enumerate(JOINTS):
         mesh = spec.add_mesh()
         mesh.name = name
-        mesh.uservert = (geometry.points[i] - geometry.joints[i]).ravel().tolist()  # float32 in MuJoCo
+        mesh.uservert = geometry.local_points(i).ravel().tolist()  # float32 in MuJoCo
     return spec
 
 

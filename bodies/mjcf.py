@@ -2,9 +2,9 @@
 
 One free-floating Pelvis; every other SMPL joint is three world-aligned hinges with per-axis
 limits, armature, damping, the design's frictionloss, and a motor each with the design's gear.
-Masses come from hull volume x density (MuJoCo computes the hulls and both from the meshes). Every geom
-collides with the floor and with every non-adjacent segment; pairs that overlap at rest are
-listed in ``<contact><exclude>``.
+Masses come from hull volume x density (MuJoCo computes the hulls, and both, from the
+meshes). Every geom collides with the floor and with every non-adjacent segment; pairs that
+overlap at rest are listed in ``<contact><exclude>``.
 """
 from __future__ import annotations
 
@@ -36,8 +36,7 @@ def mesh_file(segment: str) -> str:
 def mesh_assets(geometry: BodyGeometry) -> dict[str, bytes]:
     """OBJ bytes per mesh file name: each segment's points in its own body's frame (origin at
     the joint)."""
-    return {mesh_file(name): obj_points(geometry.points[i] - geometry.joints[i])
-            for i, name in enumerate(JOINTS)}
+    return {mesh_file(name): obj_points(geometry.local_points(i)) for i, name in enumerate(JOINTS)}
 
 
 def _vec(v) -> str:
