@@ -16,8 +16,9 @@ from dataclasses import dataclass
 from scipy.spatial import ConvexHull
 
 from bodies.design import Design
-from bodies.geometry import design_geometry
-from bodies.skeleton import ACTUATED_JOINTS, BASE_GEAR, JOINTS, hinge_names
+from bodies.geometry import BodyGeometry, design_geometry
+from bodies.skeleton import ACTUATED_JOINTS, JOINTS, hinge_names
+from bodies.strength import torque_limits
 
 
 @dataclass(frozen=True)
@@ -38,11 +39,11 @@ def measure(design: Design) -> BodyMeasures:
     density = design.group("density")
     mass = sum(ConvexHull(p).volume * density[name] for p, name in zip(geometry.points, JOINTS))
     return BodyMeasures(height_m=geometry.height, mass_kg=float(mass * design.weight),
-                        torque_nm=torque_sum(design))
+                        torque_nm=torque_sum(design, geometry))
 
 
-def torque_sum(design: Design) -> float:
+def torque_sum(design: Design, geometry: BodyGeometry | None = None) -> float:
     """The sum of the motors' torque limits of ``design``, N*m: every hinge of a joint has a
-    motor of gear ``BASE_GEAR[joint] x design gear[joint]`` (``bodies.mjcf``)."""
-    gear = design.group("gear")
-    return float(sum(len(hinge_names(j)) * BASE_GEAR[j] * gear[j] for j in ACTUATED_JOINTS))
+    motor of the joint's limit (``bodies.strength.torque_limits``, as ``bodies.mjcf`` writes)."""
+    limits = torque_limits(design, geometry)
+    return float(sum(len(hinge_names(j)) * limits[j] for j in ACTUATED_JOINTS))

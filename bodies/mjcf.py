@@ -1,7 +1,8 @@
 """MJCF text for a design's humanoid, and its segment meshes as OBJ point files.
 
 One free-floating Pelvis; every other SMPL joint is three world-aligned hinges with per-axis
-limits, armature, damping, the design's frictionloss, and a motor each with the design's gear.
+limits, armature, damping, the design's frictionloss, and a motor each whose gear is the joint's torque limit
+(``bodies.strength``: the design's gear times what the build's size allows).
 Masses come from hull volume x density (MuJoCo computes the hulls, and both, from the
 meshes). Every geom collides with the floor and with every non-adjacent segment; pairs that
 overlap at rest are listed in ``<contact><exclude>``.
@@ -14,7 +15,8 @@ import numpy as np
 
 from bodies.design import Design
 from bodies.geometry import BodyGeometry
-from bodies.skeleton import (ARMATURE, AXES, BASE_GEAR, DAMPING, FOOT_CONTACT_GEOMS, HINGE_ORDER,
+from bodies.strength import torque_limits
+from bodies.skeleton import (ARMATURE, AXES, DAMPING, FOOT_CONTACT_GEOMS, HINGE_ORDER,
                              JOINTS, PARENTS, hinge_names, limits_rad)
 
 TIMESTEP_S = 1.0 / 450.0
@@ -52,7 +54,7 @@ def humanoid_xml(design: Design, geometry: BodyGeometry, *,
     segment named as the segment, before compiling."""
     density = design.group("density")
     friction = design.group("friction")
-    gear = design.group("gear")
+    torque = torque_limits(design, geometry)
     mass_scale = design.weight
     lines = [
         '<mujoco model="evo_design_humanoid">',
@@ -116,7 +118,7 @@ def humanoid_xml(design: Design, geometry: BodyGeometry, *,
     for name in JOINTS[1:]:
         for hinge in hinge_names(name):
             lines.append(f'    <motor name="{hinge}" joint="{hinge}"'
-                         f' gear="{BASE_GEAR[name] * gear[name]:.6g}"/>')
+                         f' gear="{torque[name]:.10g}"/>')
     lines.append("  </actuator>")
     lines.append("  <sensor>")
     lines += [f'    <contact name="floor_{g}" geom1="floor" geom2="{g}" data="found" num="1"/>'

@@ -81,9 +81,12 @@ def _nearest(v: float, lo: float, hi: float) -> float:
 
 
 def project(design: Design, constraints: Iterable[Constraint], *,
-            fixed: Iterable[str] = ()) -> tuple[Design, str]:
+            fixed: Iterable[str] = (),
+            weight_range: tuple[float, float] | None = None) -> tuple[Design, str]:
     """(the design moved onto the constraints, "") or (``design`` unchanged, why it cannot
-    be); ``fixed``: fields the projection may not change (the search's ``--fix`` keys)."""
+    be); ``fixed``: fields the projection may not change (the search's ``--fix`` keys);
+    ``weight_range``: where ``weight`` may go (default: its design bounds; a preset's
+    tissue densities narrow it, ``presets.Preset.weight_range``)."""
     constraints = {c.prop: c for c in constraints}
     if not constraints:
         return design, ""
@@ -116,6 +119,13 @@ def project(design: Design, constraints: Iterable[Constraint], *,
         wanted = ", ".join(constraints[p].text() for p in ("mass_kg", "bmi") if p in constraints)
         return design, (f"infeasible: no weight scale in the bounds meets {wanted} at height "
                         f"{h1 * h2:.3f} m (mass at weight 1: {m1 * h2 ** 3:.1f} kg)")
+    if weight_range is not None:
+        lo, hi = max(lo, weight_range[0]), min(hi, weight_range[1])
+    if lo > hi:
+        wanted = ", ".join(constraints[p].text() for p in ("mass_kg", "bmi") if p in constraints)
+        return design, (f"infeasible: no weight scale that keeps the tissue densities in range "
+                        f"meets {wanted} at height {h1 * h2:.3f} m (mass at weight 1: "
+                        f"{m1 * h2 ** 3:.1f} kg)")
     w2 = _nearest(w, lo, hi)
     if (h2, w2) == (h, w):
         return design, ""

@@ -146,9 +146,10 @@ def save_bands(out: str | Path,
 
 def save_bodies(out: str | Path, bodies: Sequence[tuple[str, Humanoid]], *, clip: Clip | None = None,
                 height: int = 400, width: int = 320) -> Path:
-    """One column per body (labelled): standing in the T-pose, and, with ``clip``, posed at the
-    clip's middle frame (kinematically, its root path fitted to that body). Every body is filmed
-    by one camera at one distance, so sizes compare."""
+    """One column per body (labelled): standing in the T-pose seen from the front and from its
+    right side, and, with ``clip``, posed at the clip's middle frame (kinematically, its root
+    path fitted to that body). Every body is filmed by the same cameras at the same distances,
+    so sizes compare."""
     import imageio.v3 as iio
     from PIL import Image, ImageDraw, ImageFont
     from controller.motion.kinematics import clip_qpos
@@ -163,8 +164,13 @@ def save_bodies(out: str | Path, bodies: Sequence[tuple[str, Humanoid]], *, clip
         m = humanoid.model
         rest = m.qpos0[None].copy()
         rest[0, :2] = 0.0
-        rows = [render_qpos(m, rest, np.array([0]), height=height, width=width, azimuth=90.0,
-                            distance=4.8, look_at=np.array([0.0, 0.0, 1.05]))[0]]
+        rows = []
+        for view, azimuth in (("front", 90.0), ("side", 0.0)):   # the body faces -Y
+            image = Image.fromarray(render_qpos(m, rest, np.array([0]), height=height, width=width,
+                                                azimuth=azimuth, distance=4.8,
+                                                look_at=np.array([0.0, 0.0, 1.05]))[0])
+            ImageDraw.Draw(image).text((10, height - 28), view, fill=(255, 255, 255), font=font)
+            rows.append(np.asarray(image))
         if clip is not None:
             q = clip_qpos(clip, humanoid)
             root = m.joint("root").qposadr[0]

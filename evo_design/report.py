@@ -70,7 +70,7 @@ MOVED_BAR = 0.05
 base design's."""
 
 
-def plausibility(design, base=None) -> dict:
+def plausibility(design, base=None, *, preset: str = "human") -> dict:
     """The figures a person checks first on a body (a ``bodies.Design``; computed without a
     build, ``bodies.measures``): ``height_m`` and ``mass_kg``, ``bmi`` (kg/m^2),
     ``asymmetry`` (the largest relative left/right difference over paired fields,
@@ -79,9 +79,12 @@ def plausibility(design, base=None) -> dict:
     than ``MOVED_BAR`` from the base design, normalised), ``strength_per_kg`` (the sum of
     torque limits per kg relative to the ``base`` design's, default the base design: 1 for
     the base body) and ``density_min``/``density_max`` (the segments' tissue densities, kg/m^3,
-    the weight scale included)."""
+    the weight scale included), and ``outside_preset``: why the body is not one of
+    ``preset`` (``evo_design.presets``: its fields, tissue densities, stature and BMI; "" for
+    a body inside it)."""
     from bodies import Design
     from bodies.measures import measure
+    from evo_design.presets import preset_named
     flat = design.as_flat()
     worst, where = 0.0, ""
     for key, left in flat.items():
@@ -96,10 +99,16 @@ def plausibility(design, base=None) -> dict:
     m = measure(design)
     b = measure(Design.default() if base is None else base)
     density = np.array(list(design.group("density").values())) * design.weight
+    p = preset_named(preset)
+    outside = p.outside(design)
+    values = {"height_m": m.height_m, "mass_kg": m.mass_kg, "bmi": m.bmi}
+    outside += [f"{prop} {values[prop]:.4g} outside {lo:g}:{hi:g}" for prop, lo, hi in p.constraints
+                if not lo * (1 - 1e-6) <= values[prop] <= hi * (1 + 1e-6)]
     return {"height_m": m.height_m, "mass_kg": m.mass_kg, "bmi": m.bmi, "asymmetry": worst,
             "asymmetry_field": where, "fields_moved": int(moved.sum()), "fields": int(moved.size),
             "strength_per_kg": (m.torque_nm / m.mass_kg) / (b.torque_nm / b.mass_kg),
-            "density_min": float(density.min()), "density_max": float(density.max())}
+            "density_min": float(density.min()), "density_max": float(density.max()),
+            "preset": preset, "outside_preset": "; ".join(outside)}
 
 
 BODY_ROWS = (("height_m", "height (m)", "{:.2f}"), ("mass_kg", "mass (kg)", "{:.1f}"),
@@ -169,6 +178,12 @@ def before_after_table(report: dict, bodies: dict | None = None) -> str:
             cell = f"{form.format(a):>11s} -> {form.format(b):<11s}"
             where = bodies["best"].get("asymmetry_field") if key == "asymmetry" else ""
             lines.append(f"{label:22s} {cell:>26s}" + (f"  ({where})" if where else ""))
+        name = bodies["best"].get("preset")
+        if name and name != "free":
+            inside = ["yes" if not bodies[b]["outside_preset"] else "no" for b in ("base", "best")]
+            cell = f"{inside[0]:>11s} -> {inside[1]:<11s}"
+            why = bodies["best"]["outside_preset"]
+            lines.append(f"{'in the ' + name + ' preset':22s} {cell:>26s}" + (f"  ({why})" if why else ""))
     return "\n".join(lines)
 
 
@@ -195,6 +210,7 @@ def result_document(report: dict, *, method: str, config, result, targets: Seque
                    "steps": result.steps, "evaluations": len(result.history),
                    "generations": result.generations, "popsize": result.popsize,
                    "dimension": result.dimension, "symmetric": config.symmetric,
+                   "preset": getattr(config, "preset", "free"),
                    "fixed": dict(getattr(config, "fixed", ())),
                    "constraints": {p: [lo, hi] for p, lo, hi in getattr(config, "constraints", ())},
                    "sigma0": config.sigma0, "seed": config.seed, "objective": config.objective,
@@ -203,7 +219,8 @@ def result_document(report: dict, *, method: str, config, result, targets: Seque
                    "checkpoint": str(checkpoint),
                    "test_clips": [c.name for c in tests], "keep_clips": [c.name for c in keep],
                    "keep_weight": config.keep_weight, "config": asdict(config)}
-    bodies = {label: plausibility(h.design, base_body.design)
+    name = getattr(config, "preset", "free")
+    bodies = {label: plausibility(h.design, base_body.design, preset="human" if name == "free" else name)
               for label, h in (("base", base_body), ("best", found_body))}
     document = {**report, "search": search_info, "checks": search_checks(report),
                 "bodies": bodies, "best_design": result.best.as_flat()}

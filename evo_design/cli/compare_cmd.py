@@ -71,6 +71,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 "objective": args.objective, "symmetric": not args.asymmetric,
                 "fixed": dict(configs[runs[0]].fixed),
                 "constraints": [list(c) for c in configs[runs[0]].constraints],
+                "preset": args.preset,
                 "keep_clips": [c.name for c in keep], "keep_weight": args.keep_weight,
                 "checkpoint": str(args.checkpoint), "base_return": base, "summary": summary,
                 "runs": rows, "seconds": time.perf_counter() - t0}

@@ -23,14 +23,18 @@ from evo_design.cli.search_cmd import evaluator_config
 from evo_design.report import METRICS, finite
 
 BODY_COLUMNS = ("height_m", "mass_kg", "bmi", "asymmetry", "fields_moved", "strength_per_kg",
-                "density_min", "density_max")
+                "density_min", "density_max", "outside_preset")
 """The design's plausibility figures (``evo_design.report.plausibility``), on each of its rows."""
 
 PAIR_COLUMNS = ("line", "clip", "category", "frames", "success", "mpjpe", "mpjpe_g", "accel",
                 "resets", "first_failure", "ret", "episode_return", "diverged", "error") + BODY_COLUMNS
 """The columns of ``evaluate --out``: one row per (design, clip) pair; a bad design row is one
-row with its error and no clip. A file written before the body columns existed resumes with
-its own columns."""
+row with its error and no clip. A file written before the body columns (or ``outside_preset``)
+existed resumes with its own columns."""
+
+_OLDER_LAYOUTS = (PAIR_COLUMNS[:-len(BODY_COLUMNS)], PAIR_COLUMNS[:-1])
+"""Earlier ``--out`` layouts a resume appends to: before the body columns, before
+``outside_preset``."""
 
 _PAIR_FIELDS = PAIR_COLUMNS[1:PAIR_COLUMNS.index("error") + 1]
 """The columns a pair result fills (``PairResult``'s fields of the same names)."""
@@ -58,7 +62,7 @@ def _finished_pairs(path: Path) -> tuple[dict[int, dict[str, dict]], tuple[str, 
     if reader.fieldnames is None:
         return {}, PAIR_COLUMNS
     columns = tuple(reader.fieldnames)
-    if columns not in (PAIR_COLUMNS, PAIR_COLUMNS[:-len(BODY_COLUMNS)]):
+    if columns != PAIR_COLUMNS and columns not in _OLDER_LAYOUTS:
         raise OptionError(f"{path}: not an `evaluate --out` file (columns {reader.fieldnames[:4]}"
                           f"...); --resume appends only to one")
     done: dict[int, dict[str, dict]] = {}
@@ -197,7 +201,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                         by_key.setdefault(design_key(todo[line][0]), []).append(line)
                     group_clips = [c for c in clips if c.name in group]
 
-                    body = {key: _body_cells(todo[ls[0]][0]) for key, ls in by_key.items()}
+                    body = {key: _body_cells(todo[ls[0]][0], args.preset)
+                            for key, ls in by_key.items()}
 
                     def on_result(p, by_key=by_key, body=body):   # (bound now: the loop rebinds)
                         for line in by_key.get(p.design, ()):
@@ -225,12 +230,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _body_cells(design) -> dict:
-    """The design's ``BODY_COLUMNS`` (computed without a build: ``bodies.measures``); empty
-    for a design whose hulls cannot be made (its pairs say why)."""
+def _body_cells(design, preset: str) -> dict:
+    """The design's ``BODY_COLUMNS`` (computed without a build: ``bodies.measures``;
+    ``outside_preset`` against ``--preset``); empty for a design whose hulls cannot be made
+    (its pairs say why)."""
     from evo_design.report import plausibility
     try:
-        figures = plausibility(design)
+        figures = plausibility(design, preset=preset)
     except (ValueError, RuntimeError):     # SciPy's QhullError is a RuntimeError
         return {}
     return {k: figures[k] for k in BODY_COLUMNS}

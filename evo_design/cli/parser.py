@@ -17,6 +17,7 @@ from evo_design.cli.export_cmd import cmd_export, cmd_report
 from evo_design.cli.motion_cmd import cmd_motion_import, cmd_motion_list, cmd_motion_preview
 from evo_design.cli.search_cmd import cmd_search
 from evo_design.objectives import OBJECTIVES
+from evo_design.presets import DEFAULT_PRESET, PRESET_NAMES
 from evo_design.search import METHODS
 from evo_design.search.common import DEFAULT_BUDGET
 
@@ -50,7 +51,8 @@ def target_options(parser: argparse.ArgumentParser, *, paths: bool) -> None:
 
 def method_options(p: argparse.ArgumentParser, *, brief: bool, test_clips: bool) -> None:
     """The search settings every method shares (``search`` and ``compare``): --sigma0,
-    --popsize, --asymmetric (--symmetric, the default), --fix, --constrain, --objective, (with ``test_clips``) --test-clips, --keep-weight,
+    --popsize, --asymmetric (--symmetric, the default), --fix, --constrain, --preset,
+    --objective, (with ``test_clips``) --test-clips, --keep-weight,
     --keep-clips, --no-progress. ``brief``: the shorter help ``compare`` shows."""
     def say(full: str, short: str) -> str:
         return short if brief else full
@@ -79,6 +81,12 @@ def method_options(p: argparse.ArgumentParser, *, brief: bool, test_clips: bool)
                             "through its height and weight scales; one that cannot be is "
                             "scored infeasible, not simulated, and never returned",
                             "bound height_m, mass_kg or bmi to [LO, HI] (repeatable)"))
+    p.add_argument("--preset", choices=PRESET_NAMES, default=DEFAULT_PRESET,
+                   help=say("the ranges a body may take: human (the default), adult stature "
+                            "1.40-1.95 m, BMI 17-35, tissue densities 920-1160 kg/m^3, "
+                            "segments and strength in human ranges (README: Finding a body); "
+                            "free, the whole design box. --constrain overrides its height_m "
+                            "and bmi ranges", "human (adult ranges, the default) or free"))
     p.add_argument("--objective", choices=tuple(OBJECTIVES), default="episode",
                    help=say("a clip's score: episode, the return until its first failure "
                             "(the paper's); clip, the return over the whole clip with the body "
@@ -321,6 +329,10 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--resume", action="store_true",
                           help="go on with --out: skip its finished (row, clip) pairs, append "
                                "the rest")
+    evaluate.add_argument("--preset", choices=PRESET_NAMES, default=DEFAULT_PRESET,
+                          help="the preset each row's outside_preset column is checked "
+                               "against: why the body is not a human one (human, the "
+                               "default) or free (never outside)")
     evaluate.add_argument("--no-progress", action="store_true", help="no progress bar")
     compute_options(evaluate)
     evaluate.set_defaults(func=cmd_evaluate)

@@ -44,7 +44,8 @@ def method_config(args: argparse.Namespace, method: str, seed: int):
     return METHODS[method].config(budget=args.budget, popsize=args.popsize, sigma0=args.sigma0,
                                   symmetric=not args.asymmetric, seed=seed,
                                   objective=args.objective, keep_weight=args.keep_weight,
-                                  fixed=fixed, constraints=parse_constraints(args.constrain))
+                                  fixed=fixed, constraints=parse_constraints(args.constrain),
+                                  preset=args.preset)
 
 
 def state_path(out: Path, method: str, resume: bool, *, quiet: bool = False) -> Path:

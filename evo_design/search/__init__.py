@@ -38,15 +38,18 @@ class SearchMethod:
     def config(self, *, budget: int, popsize: int | None, sigma0: float, symmetric: bool,
                seed: int, objective: str, keep_weight: float,
                fixed: tuple[tuple[str, float], ...] = (),
-               constraints: tuple[tuple[str, float, float], ...] = ()) -> Any:
+               constraints: tuple[tuple[str, float, float], ...] = (),
+               preset: str = "free") -> Any:
         """The method's settings from the shared options: ``popsize`` is CMA-ES's population
         and the PPO design policy's designs per update (``None``: the method's default);
         ``sigma0`` the initial step size (CMA-ES) or standard deviation (PPO), in normalised
         design units; ``fixed`` the (key, value) fields left out of the search;
-        ``constraints`` the (property, low, high) bounds on the body (``evo_design.constraints``)."""
+        ``constraints`` the (property, low, high) bounds on the body (``evo_design.constraints``);
+        ``preset`` the ranges a body may take (``evo_design.presets``)."""
         return self._attr(self.config_class).from_options(
             budget=budget, popsize=popsize, sigma0=sigma0, symmetric=symmetric, seed=seed,
-            objective=objective, keep_weight=keep_weight, fixed=fixed, constraints=constraints)
+            objective=objective, keep_weight=keep_weight, fixed=fixed, constraints=constraints,
+            preset=preset)
 
 
 METHODS: dict[str, SearchMethod] = {

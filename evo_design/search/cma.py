@@ -23,6 +23,7 @@ from controller.motion.clip import Clip
 from evo_design.errors import SettingError
 from evo_design.evaluator import Evaluator, PairResult
 from evo_design.objectives import check_objective
+from evo_design.presets import preset_named
 from evo_design.search.common import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchRun,
                                       SearchSpace, check_constraints, check_fixed, check_keep_weight,
                                       load_state)
@@ -42,12 +43,13 @@ class CmaConfig:
     keep_weight: float = 0.0       # weight of the keep clips' return beside the targets'
     fixed: tuple[tuple[str, float], ...] = ()  # (key, value) fields left out of the search
     constraints: tuple[tuple[str, float, float], ...] = ()  # (property, low, high) on the body
+    preset: str = "free"            # the ranges a body may take: presets.PRESET_NAMES
 
     def __post_init__(self) -> None:
         check_objective(self.objective)
         check_keep_weight(self.keep_weight)
         self.fixed = check_fixed(self.fixed)
-        self.constraints = check_constraints(self.constraints)
+        self.constraints = check_constraints(preset_named(self.preset).merged(self.constraints))
         if not self.sigma0 > 0:
             raise SettingError(f"sigma0 must be > 0, got {self.sigma0}")
         if self.popsize is not None and self.popsize < 2:
@@ -59,11 +61,12 @@ class CmaConfig:
     def from_options(cls, *, budget: int, popsize: int | None, sigma0: float, symmetric: bool,
                      seed: int, objective: str, keep_weight: float,
                      fixed: tuple[tuple[str, float], ...] = (),
-                     constraints: tuple[tuple[str, float, float], ...] = ()) -> "CmaConfig":
+                     constraints: tuple[tuple[str, float, float], ...] = (),
+                     preset: str = "free") -> "CmaConfig":
         """The settings from the options every search method shares (``search.METHODS``)."""
         return cls(budget=budget, sigma0=sigma0, popsize=popsize, symmetric=symmetric,
                    seed=seed, objective=objective, keep_weight=keep_weight, fixed=fixed,
-                   constraints=constraints)
+                   constraints=constraints, preset=preset)
 
 
 def _revive(es) -> None:

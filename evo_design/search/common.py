@@ -94,29 +94,51 @@ class SearchSpace:
     ``symmetric``: every R_ field tied to its L_ twin) without the coordinates of the
     ``fixed`` fields ((key, value) pairs, keys as ``--set`` takes them), which keep their
     values in every design. A fixed L_ field of the symmetric half fixes its R_ twin too.
-    With ``constraints`` ((property, low, high) triples, ``evo_design.constraints``) each
-    design is projected onto them; one that cannot be is infeasible (``resolve``)."""
+    Under ``preset`` (``evo_design.presets``) a coordinate's [-1, 1] spans the preset's range
+    of its field, and the ``weight`` keeps the preset's tissue densities. With
+    ``constraints`` ((property, low, high) triples, ``evo_design.constraints``) each design is
+    projected onto them; one that cannot be is infeasible (``resolve``)."""
 
     symmetric: bool = False
     fixed: tuple[tuple[str, float], ...] = ()
     constraints: tuple[tuple[str, float, float], ...] = ()
+    preset: str = "free"
 
     @classmethod
     def of(cls, config: Any) -> "SearchSpace":
-        """A method config's space (configs saved before ``fixed`` and ``constraints`` existed
-        fix and constrain nothing)."""
+        """A method config's space (configs saved before ``fixed``, ``constraints`` and
+        ``preset`` existed fix and constrain nothing, in the free box)."""
         return cls(symmetric=config.symmetric, fixed=tuple(getattr(config, "fixed", ())),
-                   constraints=tuple(getattr(config, "constraints", ())))
+                   constraints=tuple(getattr(config, "constraints", ())),
+                   preset=getattr(config, "preset", "free"))
 
     @property
     def _start(self) -> Design:
         return Design.default().with_values(dict(self.fixed))
 
     @property
+    def _all_keys(self) -> tuple[str, ...]:
+        return SYMMETRIC_KEYS if self.symmetric else tuple(f.key for f in FIELDS)
+
+    @property
     def _free(self) -> np.ndarray:
-        keys = SYMMETRIC_KEYS if self.symmetric else tuple(f.key for f in FIELDS)
         fixed = {k for key, _ in self.fixed for k in expand_key(key)}
-        return np.array([i for i, k in enumerate(keys) if k not in fixed], dtype=int)
+        return np.array([i for i, k in enumerate(self._all_keys) if k not in fixed], dtype=int)
+
+    @property
+    def _affine(self) -> tuple[np.ndarray, np.ndarray]:
+        """(a, c): the design's normalised coordinate is a x + c for the space's x in [-1, 1]
+        (1 and 0 in the free box)."""
+        from evo_design.presets import preset_named
+        p = preset_named(self.preset)
+        bounds = {f.key: (f.low, f.high) for f in FIELDS}
+        a, c = [], []
+        for key in self._all_keys:
+            lo, hi = p.field_range(key)
+            blo, bhi = bounds[key]
+            a.append((hi - lo) / (bhi - blo))
+            c.append((lo + hi - blo - bhi) / (bhi - blo))
+        return np.array(a), np.array(c)
 
     @property
     def dimension(self) -> int:
@@ -125,26 +147,40 @@ class SearchSpace:
     @property
     def keys(self) -> tuple[str, ...]:
         """The design field of each coordinate (the L_ twin's for a tied pair)."""
-        keys = SYMMETRIC_KEYS if self.symmetric else tuple(f.key for f in FIELDS)
-        return tuple(keys[i] for i in self._free)
+        return tuple(self._all_keys[i] for i in self._free)
 
     def x0(self) -> np.ndarray:
         """The start: the base design (with the fixed fields' values), its free coordinates."""
-        return self._start.normalized(symmetric=self.symmetric)[self._free]
+        a, c = self._affine
+        full = self._start.normalized(symmetric=self.symmetric)
+        return ((full - c) / a)[self._free]
 
     def resolve(self, x: np.ndarray | Sequence[float]) -> tuple[Design, str]:
         """(the design at ``x``, values past [-1, 1] clamped to the bounds and projected onto
         the constraints, "") or (the unprojected design, why no projection meets them)."""
         full = self._start.normalized(symmetric=self.symmetric)
-        full[self._free] = np.asarray(x, dtype=float)
+        x = np.asarray(x, dtype=float)
+        if self.preset == "free":
+            full[self._free] = x
+        else:
+            a, c = self._affine
+            full[self._free] = a[self._free] * np.clip(x, -1.0, 1.0) + c[self._free]
         design = Design.from_normalized(full, symmetric=self.symmetric, clip=True)
         if self.fixed:
             design = design.with_values(dict(self.fixed))
+        fixed = {k for key, _ in self.fixed for k in expand_key(key)}
+        weight_range = None
+        if self.preset != "free" and "weight" not in fixed:
+            from evo_design.presets import preset_named
+            weight_range = preset_named(self.preset).weight_range(design)
+            w = min(max(design.weight, weight_range[0]), weight_range[1])
+            if w != design.weight:
+                design = design.with_values({"weight": w})
         if not self.constraints:
             return design, ""
         from evo_design.constraints import Constraint, project
-        fixed = {k for key, _ in self.fixed for k in expand_key(key)}
-        return project(design, [Constraint(*c) for c in self.constraints], fixed=fixed)
+        return project(design, [Constraint(*c) for c in self.constraints], fixed=fixed,
+                       weight_range=weight_range)
 
     def design(self, x: np.ndarray | Sequence[float]) -> Design:
         """The design at ``x`` (see ``resolve``)."""

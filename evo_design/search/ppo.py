@@ -67,6 +67,7 @@ from controller.motion.clip import Clip
 from evo_design.errors import SettingError
 from evo_design.evaluator import Evaluator, PairResult
 from evo_design.objectives import check_objective
+from evo_design.presets import preset_named
 from evo_design.search.common import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchRun,
                                       SearchSpace, check_constraints, check_fixed, check_keep_weight)
 
@@ -89,6 +90,7 @@ class PpoConfig:
     keep_weight: float = 0.0         # weight of the keep clips' return beside the targets'
     fixed: tuple[tuple[str, float], ...] = ()  # (key, value) fields left out of the search
     constraints: tuple[tuple[str, float, float], ...] = ()  # (property, low, high) on the body
+    preset: str = "free"            # the ranges a body may take: presets.PRESET_NAMES
     update_epochs: int = 10          # PPO epochs over each batch
     minibatches: int = 1             # minibatches per epoch (a batch is a handful of designs)
     clip_coef: float = 0.2           # PPO's ratio clip
@@ -106,7 +108,7 @@ class PpoConfig:
         check_objective(self.objective)
         check_keep_weight(self.keep_weight)
         self.fixed = check_fixed(self.fixed)
-        self.constraints = check_constraints(self.constraints)
+        self.constraints = check_constraints(preset_named(self.preset).merged(self.constraints))
         if self.budget < 1:
             raise SettingError(f"budget must be >= 1 control step, got {self.budget}")
         if self.batch_size < 2:
@@ -129,12 +131,13 @@ class PpoConfig:
     def from_options(cls, *, budget: int, popsize: int | None, sigma0: float, symmetric: bool,
                      seed: int, objective: str, keep_weight: float,
                      fixed: tuple[tuple[str, float], ...] = (),
-                     constraints: tuple[tuple[str, float, float], ...] = ()) -> "PpoConfig":
+                     constraints: tuple[tuple[str, float, float], ...] = (),
+                     preset: str = "free") -> "PpoConfig":
         """The settings from the options every search method shares (``search.METHODS``):
         ``popsize`` is the designs per update (``None``: the default batch size)."""
         return cls(budget=budget, batch_size=popsize or cls.batch_size, sigma0=sigma0,
                    symmetric=symmetric, seed=seed, objective=objective, keep_weight=keep_weight,
-                   fixed=fixed, constraints=constraints)
+                   fixed=fixed, constraints=constraints, preset=preset)
 
 
 # ---- networks -------------------------------------------------------------------------------

@@ -1,11 +1,29 @@
 """The evo-design command line, called the way a user calls it."""
 import json
+import re
 
 import mujoco
+import numpy as np
 import pytest
 
 from bodies import Design
 from cli_runner import run
+
+
+def _xml_gears(path) -> np.ndarray:
+    return np.array([float(g) for g in re.findall(r'<motor name="[^"]+" joint="[^"]+" gear="([^"]+)"',
+                                                  path.read_text())])
+
+
+def test_body_cmd_scaled_to_0_8_has_every_limit_at_0_512(tmp_path):
+    run("body", "--out", str(tmp_path / "base"))
+    run("body", "--out", str(tmp_path / "small"), "--set", "height=0.8")
+    run("body", "--out", str(tmp_path / "heavy"), "--set", "weight=1.2")
+    base = _xml_gears(tmp_path / "base" / "humanoid.xml")
+    assert len(base) == 69
+    np.testing.assert_allclose(_xml_gears(tmp_path / "small" / "humanoid.xml") / base, 0.512,
+                               rtol=1e-9)
+    np.testing.assert_array_equal(_xml_gears(tmp_path / "heavy" / "humanoid.xml"), base)
 
 
 def test_body_writes_model_meshes_design_and_summary(tmp_path):

@@ -51,11 +51,13 @@ def test_the_plausibility_figures_of_known_bodies():
     assert p["bmi"] == pytest.approx(p["mass_kg"] / p["height_m"] ** 2)
     assert (p["asymmetry"], p["fields_moved"], p["strength_per_kg"]) == (0.0, 0, 1.0)
     assert p["density_min"] == p["density_max"] == pytest.approx(1000.0)
-    # a body scaled to 0.8 keeps every torque limit while its mass is 0.512x: per kg, 1/0.512
+    # a body scaled to 0.8 has its mass and, by the strength law, every torque limit at 0.512x
     small = plausibility(Design.default().with_values({"height": 0.8}), base)
     assert small["height_m"] == pytest.approx(0.8 * p["height_m"], rel=1e-9)
     assert small["mass_kg"] == pytest.approx(0.512 * p["mass_kg"], rel=1e-6)
-    assert small["strength_per_kg"] == pytest.approx(1 / 0.512, rel=1e-6)
+    assert small["strength_per_kg"] == pytest.approx(1.0, rel=1e-6)
+    strong = plausibility(Design.default().with_values({"gear.all": 1.5}), base)
+    assert strong["strength_per_kg"] == pytest.approx(1.5, rel=1e-9)
     assert small["fields_moved"] == 1
     odd = plausibility(Design.default().with_values({"gear.L_Hip": 2.0, "weight": 1.2}), base)
     assert odd["asymmetry"] == pytest.approx(0.5) and odd["asymmetry_field"] == "gear.{L,R}_Hip"
