@@ -47,8 +47,10 @@ class Preset:
         return max(lo, f.low), min(hi, f.high)
 
     def merged(self, constraints) -> tuple[tuple[str, float, float], ...]:
-        """``constraints`` with this preset's for every property they leave out."""
-        given = {c[0]: tuple(c) for c in constraints}
+        """``constraints`` ((property, low, high) triples or ``constraints.Constraint``s) with
+        this preset's for every property they leave out."""
+        triples = [(c.prop, c.low, c.high) if hasattr(c, "prop") else tuple(c) for c in constraints]
+        given = {c[0]: c for c in triples}
         return tuple(given.get(p, (p, lo, hi)) for p, lo, hi in self.constraints) + tuple(
             c for p, c in given.items() if p not in {q for q, _, _ in self.constraints})
 

@@ -198,9 +198,9 @@ def test_category_with_no_clips_is_a_clear_error(tiny_controller, tmp_path):
 
 # ---- the reference search -------------------------------------------------------------------
 def _config():
-    """The command line's settings: the symmetric half (its default)."""
+    """The command line's settings: the symmetric half and the human preset (its defaults)."""
     from evo_design.search.cma import CmaConfig
-    return CmaConfig(budget=BUDGET, popsize=POPSIZE, seed=SEED, symmetric=True)
+    return CmaConfig(budget=BUDGET, popsize=POPSIZE, seed=SEED, symmetric=True, preset="human")
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,7 @@ from controller.motion.kinematics import ground
 from controller.motion.retarget import default_body, retarget
 from controller.motion.source import MotionFormatError, NotMotionFile, SourceMotion, read_npz
 
-IMPORTER_VERSION = 19
+IMPORTER_VERSION = 20
 """Bumped whenever an importer changes, so cached clips are re-imported."""
 
 MAX_CLIP_SECONDS = 3600.0

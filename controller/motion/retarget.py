@@ -1,5 +1,12 @@
 """Retargeting: a ``SourceMotion`` on its own skeleton -> a ``Clip`` on our 24-joint skeleton.
 
+Assumed of the source: its rest pose (``SourceMotion.rest_positions``) is a standing human, legs
+down from the hips, torso up, arms horizontal or lowered (a T-pose, an A-pose, a standing
+frame), since A_root and every B_i below are read from it and our rest is the T-pose. Its
+rotations are taken from that rest whatever the joints' own frames: a BVH whose zero-rotation
+pose is not standing (rest frames turned onto the bones) comes here re-based on a T-pose or
+standing frame of its own (``controller.motion.rest_pose.stand``).
+
 Rest-pose alignment, joint by joint, on world-frame rotations:
   * W turns the source's world into ours (+Z up);
   * A_root turns our rest body frame (up +Z, left +X) into the source's rest body frame, found

@@ -4,7 +4,9 @@ The contract, shared by the DeepMimic, BVH, ASF/AMC and AMASS importers:
   * everything is in the source's own world axes (``up_axis`` says which is up), in metres;
   * ``rest_positions`` are the joints' world positions in the source's rest pose, the pose in
     which every joint rotation is the identity (BVH offsets, an ASF's bone directions, the
-    DeepMimic character's attach points);
+    DeepMimic character's attach points). The retargeter needs it to be a standing human; a
+    rig whose zero-rotation pose is not one is re-based on a standing frame of its own
+    (``rebase_rest``, chosen by ``controller.motion.rest_pose.stand``);
   * ``global_rotations[t, j]`` is the world-frame rotation that carries joint j's rest-pose
     frame to frame t, so that for any joint c below j:
         x_c(t) = x_j(t) + R_j(t) (rest_c - rest_j)          (``source_fk`` computes this)
@@ -17,7 +19,7 @@ The contract, shared by the DeepMimic, BVH, ASF/AMC and AMASS importers:
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -190,3 +192,36 @@ def chain_globals(local: np.ndarray, parents: list[int]) -> np.ndarray:
     for j in range(1, J):
         out[:, j] = (Rotation.from_quat(out[:, parents[j]]) * Rotation.from_quat(local[:, j])).as_quat()
     return out
+
+
+def rebase_rest(motion: SourceMotion, frame: int) -> SourceMotion:
+    """The same motion with frame ``frame``'s pose as its rest pose: the rest positions become
+    that frame's joint positions (shifted so that the root keeps its rest position) and every
+    global rotation is taken relative to that frame's, R'_j(t) = R_j(t) R_j(frame)^-1. The
+    contract's FK gives the same positions at every frame (rest'_c - rest'_p =
+    R_p(frame) (rest_c - rest_p)), and R'_j(frame) is the identity. This is how a rig whose
+    zero-rotation pose is not a standing one (rest frames turned onto the bones, as Maya,
+    MotionBuilder and iClone bake them) gets a standing rest: rotations from that rest no
+    longer depend on how the frames were baked."""
+    if not 0 <= frame < motion.n_frames:
+        raise IndexError(f"frame {frame} outside 0..{motion.n_frames - 1}")
+    pos = source_fk(motion)[frame]
+    ref = Rotation.from_quat(motion.global_rotations[frame])           # (J,)
+    glob = Rotation.from_quat(motion.global_rotations.reshape(-1, 4))
+    rebased = glob * Rotation.from_quat(np.tile(ref.inv().as_quat(), (motion.n_frames, 1)))
+    return replace(motion, rest_positions=pos - pos[0] + motion.rest_positions[0],
+                   global_rotations=rebased.as_quat().reshape(motion.global_rotations.shape),
+                   warnings=list(motion.warnings))
+
+
+def turn_world(motion: SourceMotion, turn: Rotation, up_axis: str) -> SourceMotion:
+    """The same motion in world axes turned by ``turn`` (x' = turn x): rest and root positions
+    turned, global rotations conjugated (R' = turn R turn^-1), with ``up_axis`` the axis that
+    is up in the turned world. A file whose up is -Y, -Z or +-X is brought to +Y or +Z so."""
+    T, J = motion.n_frames, len(motion.joint_names)
+    glob = Rotation.from_quat(motion.global_rotations.reshape(-1, 4))
+    turned = turn * glob * turn.inv()
+    return replace(motion, rest_positions=turn.apply(motion.rest_positions),
+                   root_positions=turn.apply(motion.root_positions),
+                   global_rotations=turned.as_quat().reshape(T, J, 4), up_axis=up_axis,
+                   warnings=list(motion.warnings))

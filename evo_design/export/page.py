@@ -121,6 +121,12 @@ def body_table(base: dict, found: dict) -> str:
             label = f"{label} (of {found['fields']})"
         rows.append(f"<tr><td>{html.escape(label)}</td><td>{form.format(base[key])}</td>"
                     f"<td>{form.format(found[key])}{note}</td></tr>")
+    if "outside_preset" in found:
+        cells = [("yes" if not b["outside_preset"] else
+                  f"no <span class='note'>({html.escape(b['outside_preset'])})</span>")
+                 for b in (base, found)]
+        rows.append(f"<tr><td>in the {html.escape(found['preset'])} preset</td><td>{cells[0]}</td>"
+                    f"<td>{cells[1]}</td></tr>")
     return ("<table><caption>the bodies</caption><tr><th></th><th>base</th><th>found</th></tr>"
             + "".join(rows) + "</table>")
 

@@ -245,7 +245,7 @@ def test_search_keeps_every_design_inside_the_constraints(tiny_controller, tmp_p
     out = tmp_path / "constrained"
     common = ["search", "--clip", "humanoid3d_walk", "--budget", str(WALK_STEPS * 5), "--popsize",
               "4", "--checkpoint", str(tiny_controller), "--jobs", "1", "--test-clips", "0",
-              "--no-progress"]
+              "--no-progress", "--preset", "free"]
     run(*common, "--out", str(out), "--constrain", "height_m=1.6:1.7", "--constrain",
         "bmi=20:22", "--parsimony-steps", str(WALK_STEPS * 3))
     result = json.loads((out / "result.json").read_text())
@@ -277,6 +277,37 @@ def test_search_keeps_every_design_inside_the_constraints(tiny_controller, tmp_p
     assert bad.returncode == 2 and "no design the search scored meets the constraints" in bad.stderr
     lines = [json.loads(l) for l in (tmp_path / "none" / "evaluations.jsonl").read_text().splitlines()]
     assert lines and all(l["error"].startswith("infeasible: no weight scale") for l in lines)
+
+
+def test_search_under_the_human_preset_scores_only_human_bodies(tiny_controller, tmp_path):
+    from evo_design.constraints import Constraint, satisfied
+    from evo_design.presets import PRESETS
+    out = tmp_path / "human"
+    run("search", "--clip", "humanoid3d_walk", "--budget", str(WALK_STEPS * 13), "--popsize", "6",
+        "--sigma0", "0.6", "--checkpoint", str(tiny_controller), "--jobs", "1", "--test-clips",
+        "0", "--no-progress", "--parsimony-steps", "0", "--out", str(out))
+    result = json.loads((out / "result.json").read_text())
+    assert result["search"]["preset"] == "human"
+    assert result["search"]["constraints"] == {"height_m": [1.4, 1.95], "bmi": [17.0, 35.0]}
+    assert result["bodies"]["best"]["outside_preset"] == ""
+    human = PRESETS["human"]
+    with open(out / "history.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 13                         # the base body and two generations of 6
+    scored = 0
+    for r in rows:                 # the CSV holds 6 digits: ranges are checked to 1e-5
+        d = Design({k: float(v) for k, v in r.items() if k in Design.default().as_flat()})
+        if r["error"]:
+            assert r["error"].startswith("infeasible: ")
+            continue
+        scored += 1
+        assert satisfied(d, [Constraint(*c) for c in human.constraints], tol=1e-5)
+        for seg, rho in d.group("density").items():
+            assert 920 * (1 - 1e-5) <= rho * d.weight <= 1160 * (1 + 1e-5), seg
+        for key in d.as_flat():
+            lo, hi = human.field_range(key)
+            assert lo - 1e-5 * max(1.0, abs(lo)) <= d[key] <= hi + 1e-5 * max(1.0, abs(hi)), key
+    assert scored >= 6
 
 
 def test_search_command_end_to_end(tiny_controller, tmp_path):
@@ -359,6 +390,9 @@ def test_evaluate_command_reports_a_malformed_row_and_goes_on(tiny_controller, t
             assert float(rows[line][key]) == pytest.approx(want[key], rel=1e-12), key
         assert int(rows[line]["fields_moved"]) == want["fields_moved"]
     assert int(rows[6]["fields_moved"]) == 3 + 23 and rows[3]["height_m"] == ""
+    # and why a body is not a human one (the default --preset): weight 1.3 makes tissue 1300 kg/m^3
+    assert rows[2]["outside_preset"] == "" and rows[6]["outside_preset"] == want["outside_preset"]
+    assert "tissue density of Pelvis 1300 kg/m^3 outside 920:1160" in rows[6]["outside_preset"]
 
 
 def test_evaluate_resumes_a_file_written_before_the_body_columns(tiny_controller, tmp_path):
@@ -382,6 +416,15 @@ def test_evaluate_resumes_a_file_written_before_the_body_columns(tiny_controller
         resumed = list(reader)
     assert tuple(reader.fieldnames) == old
     assert resumed == [{k: r[k] for k in old} for r in fresh]
+    before_preset = PAIR_COLUMNS[:-1]               # session 17's layout: no outside_preset
+    assert before_preset[-1] == "density_max"
+    with open(tmp_path / "s17.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=before_preset, extrasaction="ignore")
+        w.writeheader()
+        w.writerow(fresh[0])
+    run(*args, "--out", str(tmp_path / "s17.csv"), "--resume")
+    with open(tmp_path / "s17.csv") as fh:
+        assert list(csv.DictReader(fh)) == [{k: r[k] for k in before_preset} for r in fresh]
 
 
 def test_categories_command(tiny_controller):

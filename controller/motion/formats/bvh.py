@@ -2,13 +2,21 @@
 
 ``parse_bvh`` (``controller.motion.formats.bvh_file``) reads the file's grammar; here the parsed
 skeleton is given meaning:
-  * ``find_joint_map`` finds the SMPL joints in the file's joint names and tree (sides, twist
-    bones, knees, elbows, head by name; the rest from the tree), so CMU's, Mixamo's and 3ds
-    Max's namings need no table;
+  * ``find_joint_map`` finds the SMPL joints in the file's joint names and tree (sides, helper
+    bones, knees, elbows, head by name; the rest from the tree). The rig family
+    (``controller.motion.formats.rigs``: Mixamo, HumanIK/MotionBuilder/Rokoko, Character
+    Creator/iClone, Unreal, Blender Rigify, Daz, 3ds Max, CMU) only adds a prefix to drop or
+    a name to read otherwise; twist, roll and share bones, fingers and toes are never mapped
+    and fold into their segments. A rig lacking a leg or the hips fails naming the SMPL
+    segments it could not find;
   * the world rotation of joint j is the product of the locals down the chain
-    (``chain_globals``), every rest frame being aligned with the world;
-  * the length unit is inferred from the skeleton's size (a stature estimate from the leg's bone
-    lengths, see ``LEG_TO_STATURE``), the up axis from the rest pose's feet-to-head direction;
+    (``chain_globals``) and the zero-rotation pose is the file's rest;
+  * when that zero pose is not a standing human (rest frames turned onto the bones, as Maya,
+    MotionBuilder and iClone bake them) the rest is taken from the data, a T-pose frame or
+    else the most standing one, and the up axis (Y or Z, either sign, or X) from that rest
+    (``controller.motion.rest_pose.stand``);
+  * the length unit (m, cm, mm, inches, CMU's) is inferred from the skeleton's size (a
+    stature estimate from the leg's bone lengths, see ``LEG_TO_STATURE``), whatever the pose;
   * a lone T-pose frame 0 that some CMU conversions carry is dropped (``reference_frame_jump``).
 
 This module is the BVH reader's public API: ``BvhData``, ``parse_bvh`` and ``write_bvh`` are
@@ -17,15 +25,19 @@ importable from here too.
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from bodies.skeleton import JOINTS
 from controller.motion.formats.bvh_file import BvhData, JointTree, parse_bvh, write_bvh
+from controller.motion.formats.rigs import HELPER_WORDS, RigFamily, identify_rig
+from controller.motion.rest_pose import stand
 from controller.motion.source import MotionFormatError, SourceMotion, chain_globals, source_fk
 
-__all__ = ["CMU_UNIT", "HEIGHT_RANGE_M", "LEG_TO_STATURE", "UNIT_CANDIDATES", "BvhData",
+__all__ = ["CMU_UNIT", "HEIGHT_RANGE_M", "LEG_TO_STATURE", "REQUIRED_JOINTS", "UNIT_CANDIDATES", "BvhData",
            "bvh_to_source", "find_joint_map", "leg_length", "parse_bvh", "read_bvh",
            "reference_frame_jump", "rest_height", "write_bvh"]
 
@@ -49,6 +61,11 @@ extent falls well short of the performer's height), while bone lengths ignore an
 splay."""
 
 
+REQUIRED_JOINTS = ("Pelvis", "L_Hip", "R_Hip", "L_Knee", "L_Ankle")
+"""SMPL joints a skeleton must have to be retargeted (the pelvis path, the leg that scales it,
+and the hips that give the body's left)."""
+
+
 # ------------------------------------------------------------------------------------ joint map
 
 _NAME_PREFIXES = {"mixamorig", "bip", "bip01", "bip001", "character1"}
@@ -59,10 +76,14 @@ _SIDED_WORDS = {"hand", "foot", "hip", "thigh", "shin", "knee", "ankle", "toe", 
                 "tibia", "humerus", "radius", "fingers", "thumb", "hipjoint", "shldr", "buttock"}
 
 
-def _side_and_base(name: str) -> tuple[str | None, str]:
-    """("L" | "R" | None, the lower-case rest of the name): a namespace (``mixamorig:``) and rig
-    prefixes are dropped, camelCase and separators split words, and a word "l"/"left"/"r"/
-    "right" is the side (``LHipJoint``, ``lThigh``, ``LeftUpLeg``, ``thigh_l``, ``Bip01 L Foot``)."""
+def _side_and_base(name: str, rig: RigFamily | None = None) -> tuple[str | None, str]:
+    """("L" | "R" | None, the lower-case rest of the name): the rig family's prefix and alias
+    applied (``CC_Base_L_Thigh`` -> ``L_Thigh``, Rigify's ``spine.006`` -> ``head``), a
+    namespace (``mixamorig:``) and rig prefixes dropped, camelCase and separators split words,
+    and a word "l"/"left"/"r"/"right" is the side (``LHipJoint``, ``lThigh``, ``LeftUpLeg``,
+    ``thigh_l``, ``thigh.L``, ``Bip01 L Foot``)."""
+    if rig is not None:
+        name = rig.read_as(name)
     name = re.split(r"[:|]", name)[-1]
     words = []
     for part in re.split(r"[\s_.\-]+", name):
@@ -78,7 +99,8 @@ def _side_and_base(name: str) -> tuple[str | None, str]:
 
 
 def _is_twist(b: str) -> bool:
-    return "twist" in b or "roll" in b
+    """A helper bone (``HELPER_WORDS``: twist, roll, share, corrective): never mapped."""
+    return any(w in b for w in HELPER_WORDS)
 
 
 def _is_knee(b: str) -> bool:
@@ -124,9 +146,11 @@ def _wrist_at_finger_base(jidx: dict[str, int], data: "BvhData") -> dict[str, in
 def find_joint_map(names: list[str], parents: list[int]) -> dict[str, int]:
     """SMPL joint name -> index of the source joint at the same anatomical place.
 
-    Names find only the knees, elbows and head (and sides); the rest follows from the tree, so
-    one rule covers CMU's MotionBuilder and 3ds Max namings, the Second-Life/Poser skeleton and
-    Mixamo: hip/shoulder = the nearest same-side ancestor of knee/elbow that is not a twist bone,
+    Names find only the knees, elbows and head (and sides), read through the rig family's
+    prefix and aliases (``controller.motion.formats.rigs``); helper bones (twist, roll, share)
+    are never picked; the rest follows from the tree, so one rule covers CMU's MotionBuilder
+    and 3ds Max namings, the Second-Life/Poser skeleton, Mixamo, HumanIK, Rokoko, Character
+    Creator, Unreal, Rigify and Daz: hip/shoulder = the nearest same-side ancestor of knee/elbow that is not a twist bone,
     collar = the same-side ancestor above the shoulder, ankle/wrist/toe = the shallowest
     descendant named foot|ankle / hand|wrist / toe|ball (else the only child), SMPL's hand = the
     wrist's middle, else index, else finger joint; chest = the branch point of collars and head,
@@ -134,7 +158,8 @@ def find_joint_map(names: list[str], parents: list[int]) -> dict[str, int]:
     chest), Spine1..3 = the joints from pelvis to chest
     (first, middle, last), neck = the first joint from chest towards the head."""
     tree = JointTree(parents)
-    info = [_side_and_base(n) for n in names]
+    rig = identify_rig(names)
+    info = [_side_and_base(n, rig) for n in names]
     base = [b for _, b in info]
     out: dict[str, int] = {}
     for side in ("L", "R"):
@@ -155,7 +180,8 @@ def find_joint_map(names: list[str], parents: list[int]) -> dict[str, int]:
             return kids[0] if len(kids) == 1 else None
 
         def named_below(j: int, *keys: str) -> int | None:  # shallowest named descendant, else the only child
-            found = _first(tree.descendants(j), lambda k: any(key in base[k] for key in keys))
+            found = _first(tree.descendants(j), lambda k: not _is_twist(base[k])
+                           and any(key in base[k] for key in keys))
             return only_child(j) if found is None else found
 
         knee = _first(order, lambda j: _is_knee(base[j]))
@@ -213,18 +239,6 @@ def find_joint_map(names: list[str], parents: list[int]) -> dict[str, int]:
 
 # -------------------------------------------------------------------------------- SourceMotion
 
-def _up_axis(path: str, rest: np.ndarray, jmap: dict[str, int]) -> str:
-    """"y" or "z": the largest component of the rest pose's feet-to-head direction."""
-    top = next(jmap[k] for k in ("Head", "Neck", "Spine3", "Spine2", "Spine1", "Pelvis") if k in jmap)
-    feet = [jmap[k] for k in ("L_Ankle", "R_Ankle") if k in jmap]
-    up = rest[top] - rest[feet].mean(axis=0)
-    k = int(np.argmax(np.abs(up)))
-    if k == 0 or up[k] <= 0:
-        raise MotionFormatError(path, f"rest pose's feet-to-head direction {np.round(up, 3).tolist()} "
-                                      "is not +Y or +Z: unsupported up axis")
-    return "xyz"[k]
-
-
 def _choose_scale(height_units: float) -> tuple[float, str, bool]:
     """(metres per unit, its name, whether the height is in ``HEIGHT_RANGE_M``): the candidate
     unit putting the stature nearest the range (log distance; neighbouring candidates differ by
@@ -265,12 +279,16 @@ def bvh_to_source(data: BvhData, *, scale: float | None = None,
     if data.n_frames == 0:
         raise MotionFormatError(path, "no frames ('Frames: 0')")
     jidx = _wrist_at_finger_base(find_joint_map(data.joint_names, data.parents), data)
-    missing = [k for k in ("Pelvis", "L_Hip", "R_Hip", "L_Knee", "L_Ankle") if k not in jidx]
+    missing = [k for k in REQUIRED_JOINTS if k not in jidx]
     if missing:
-        raise MotionFormatError(path, f"unknown skeleton: no joint found for SMPL's {', '.join(missing)} "
-                                      f"(joints: {', '.join(data.joint_names)})")
+        rig = identify_rig(data.joint_names)
+        others = [k for k in JOINTS if k not in jidx and k not in missing]
+        raise MotionFormatError(
+            path, f"unknown skeleton{f' ({rig.name} names)' if rig else ''}: no joint found for "
+                  f"SMPL's {', '.join(missing)}"
+                  + (f" (nor for {', '.join(others)})" if others else "")
+                  + f"; joints: {', '.join(data.joint_names)}")
     rest_all = data.rest_positions()
-    up = _up_axis(path, rest_all, jidx)
     if scale is None:
         stature = leg_length(data, jidx) / LEG_TO_STATURE
         if stature <= 0:
@@ -306,17 +324,31 @@ def bvh_to_source(data: BvhData, *, scale: float | None = None,
              if np.abs(trans[:, j] - data.offsets[j]).max() * scale > 1e-3]
     if moved:
         warns.append(f"translation channels of {', '.join(moved)} ignored (bone lengths fixed at the OFFSETs)")
-    _check_sides(data, jidx, up, warns)
 
+    # End Sites ride along as leaf joints until the rest is settled (the side check uses the
+    # feet's), then are cut off.
+    ends = [(new[j], off) for j, off in data.end_sites if j in new]
     names = [data.joint_names[j] for j in keep]
+    n_joints = len(names)
+    end_names = [f"{names[j]} End Site {k}" for k, (j, _) in enumerate(ends)]
+    rest = rest_all[keep] * scale
+    ends_rest = np.array([rest[j] + off * scale for j, off in ends]).reshape(-1, 3)
+    glob = np.ascontiguousarray(glob[:, keep])
+    ends_glob = glob[:, [j for j, _ in ends]].reshape(glob.shape[0], -1, 4)
     motion = SourceMotion(
-        name=Path(path).stem, path=path, fmt="bvh", fps=data.fps, joint_names=names,
-        parents=parents, rest_positions=rest_all[keep] * scale,
-        global_rotations=np.ascontiguousarray(glob[:, keep]), root_positions=root_pos * scale,
-        up_axis=up, joint_map={smpl: data.joint_names[j] for smpl, j in jidx.items() if j in new},
+        name=Path(path).stem, path=path, fmt="bvh", fps=data.fps, joint_names=names + end_names,
+        parents=parents + [j for j, _ in ends], rest_positions=np.vstack([rest, ends_rest]),
+        global_rotations=np.concatenate([glob, ends_glob], axis=1), root_positions=root_pos * scale,
+        up_axis="y", joint_map={smpl: data.joint_names[j] for smpl, j in jidx.items() if j in new},
         warnings=warns,
     ).validate()
+    motion = stand(motion)
+    _check_sides(motion, jidx, {names[j]: n_joints + k for k, (j, _) in enumerate(ends)}, data)
+    motion = replace(motion, joint_names=names, parents=parents,
+                     rest_positions=motion.rest_positions[:n_joints].copy(),
+                     global_rotations=np.ascontiguousarray(motion.global_rotations[:, :n_joints]))
     jump = reference_frame_jump(source_fk(motion))
+    warns = motion.warnings
     if jump is not None:
         if keep_reference_frame:
             warns.append(f"frame 0 looks like a reference pose: joints jump {jump:.2f} m to frame 1")
@@ -342,28 +374,32 @@ def reference_frame_jump(positions: np.ndarray) -> float | None:
     return float(step[0]) if isolated and step[0] > max(4.0 * typical, 0.05) else None
 
 
-def _check_sides(data: BvhData, jidx: dict[str, int], up: str, warns: list[str]) -> None:
-    """Warn when the names' left hip lies on the performer's right: left = up x forward, with
-    forward from the ankles to the toes (or the feet's End Sites)."""
-    rest = data.rest_positions()
-    ends = {j: rest[j] + off for j, off in data.end_sites}
+def _check_sides(motion: SourceMotion, jidx: dict[str, int], end_of: dict[str, int],
+                 data: BvhData) -> None:
+    """Warn when the names' left hip lies on the performer's right in the (standing) rest:
+    left = up x forward, with forward from the ankles to the toes (or to the feet's End Sites,
+    column ``end_of[ankle name]`` of ``motion``)."""
+    rest = motion.rest_positions
+    col = {n: k for k, n in enumerate(motion.joint_names)}
     tips = []
     for s in ("L", "R"):
-        a = jidx.get(f"{s}_Ankle")
-        tip = jidx.get(f"{s}_Toe")
-        if a is not None:
-            p = rest[tip] if tip is not None else ends.get(a)
-            if p is not None:
-                tips.append(p - rest[a])
+        a, tip = jidx.get(f"{s}_Ankle"), jidx.get(f"{s}_Toe")
+        if a is None:
+            continue
+        a_name = data.joint_names[a]
+        t = col.get(data.joint_names[tip]) if tip is not None else end_of.get(a_name)
+        if t is not None:
+            tips.append(rest[t] - rest[col[a_name]])
     if not tips or "R_Hip" not in jidx:
         return
-    upv = np.eye(3)["xyz".index(up)]
+    upv = np.eye(3)["xyz".index(motion.up_axis)]
     fwd = np.mean(tips, axis=0)
     fwd -= upv * (fwd @ upv)
     left = np.cross(upv, fwd)
-    if (rest[jidx["L_Hip"]] - rest[jidx["R_Hip"]]) @ left < 0:
-        warns.append("the joint named left lies on the performer's right (toes point the other "
-                     "way, or a mirrored skeleton)")
+    hips = rest[col[data.joint_names[jidx["L_Hip"]]]] - rest[col[data.joint_names[jidx["R_Hip"]]]]
+    if hips @ left < 0:
+        motion.warnings.append("the joint named left lies on the performer's right (toes point the "
+                               "other way, or a mirrored skeleton)")
 
 
 def read_bvh(path: str | Path, *, scale: float | None = None,

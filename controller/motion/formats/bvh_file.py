@@ -9,7 +9,9 @@ use them:
   * a joint's Euler channels compose in the order listed, about the joint's parent-aligned axes:
     ``Zrotation Xrotation Yrotation`` -> L = Rz(a1) Rx(a2) Ry(a3) (scipy's intrinsic ``"ZXY"``);
     the order is read per joint from the header, never assumed;
-  * every rest frame is aligned with the world, so the rest positions are cumulative OFFSETs;
+  * the rest positions are the zero-rotation pose, cumulative OFFSETs (a standing pose when the
+    rest frames are aligned with the world; when they are turned onto the bones it is not, and
+    ``controller.motion.rest_pose`` takes the rest from the data);
   * position channels (on the root, or on any joint) give the joint's translation from its parent.
     Files disagree on whether they replace the OFFSET (Blender, MotionBuilder) or add to it
     (Meredith & Maddock's description); ``_adds_offset`` decides per joint from frame 0;

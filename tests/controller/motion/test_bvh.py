@@ -338,10 +338,16 @@ def test_up_axis_detected_from_the_rest_pose(tmp_path):
     frames = np.zeros((2, 30))
     m = read_bvh(_write(tmp_path, _bvh_text(_tiny_skeleton(up="z"), frames)))
     assert m.up_axis == "z"
-    # a skeleton standing on its head along -Y is not supported: an error naming the file
+    # a skeleton standing on its head along -Y is a Y-down world: turned to +Y up, with a warning
     upside = [(n, p, (o[0], -o[1], o[2]), c, e and (e[0], -e[1], e[2])) for n, p, o, c, e in _tiny_skeleton()]
-    with pytest.raises(MotionFormatError, match=r"upside\.bvh.*up axis"):
-        read_bvh(_write(tmp_path, _bvh_text(upside, frames), "upside.bvh"))
+    m = read_bvh(_write(tmp_path, _bvh_text(upside, frames), "upside.bvh"))
+    assert m.up_axis == "y" and any("up is -Y" in w for w in m.warnings)
+    head, feet = m.rest_positions[_index(m)["Head"]], m.rest_positions[_index(m)["LeftFoot"]]
+    assert head[1] - feet[1] == pytest.approx(1.51)
+    # a rest whose feet-to-head line is off every axis cannot say which way is up
+    tilted = [(n, p, (o[0] + o[1], o[1], o[2] + o[1]), c, e) for n, p, o, c, e in _tiny_skeleton()]
+    with pytest.raises(MotionFormatError, match=r"tilted\.bvh.*up axis"):
+        read_bvh(_write(tmp_path, _bvh_text(tilted, frames), "tilted.bvh"))
 
 
 def test_euler_channels_compose_in_listed_order_about_parent_axes(tmp_path):

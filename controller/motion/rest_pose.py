@@ -1,0 +1,185 @@
+"""A source's rest pose made a standing one, and its up axis found from the data.
+
+The retargeter aligns our T-pose with the source's rest pose (``controller.motion.retarget``),
+so that rest must be a standing human: legs down from the hips, torso up, arms horizontal or
+lowered. A BVH's rest is its zero-rotation pose, which is one when every rest frame is aligned
+with the world (Blender, Mixamo, CMU). Maya, MotionBuilder and iClone exports turn each joint's
+rest frame onto its bone instead: the OFFSETs point along the parent's bone axis and the
+zero-rotation pose is a tangle (every bone along one axis). ``stand`` detects that from the
+zero pose's joint positions and takes the rest from the data: a T-pose frame when the clip
+holds one (legs straight and down, arms straight and horizontal, as the bind frame that such
+exports start with), else the most standing frame (legs straightest and most vertical, torso
+upright). ``rebase_rest`` re-expresses every rotation from that rest, so the retargeter sees the
+same motion whichever way the frames were baked.
+
+The up axis is the world axis nearest the rest's feet-to-head direction, of either sign; a rig
+whose up is -Y, -Z or an X axis is turned (``turn_world``) to +Y or +Z, the contract's two.
+The facing needs no decision here: the retargeter takes it from the rest's hips (left) and
+spine (up), whichever way the rig faces.
+
+Angles are in degrees, computed from SMPL-mapped joints only (``SourceMotion.joint_map``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from controller.motion.source import (MotionFormatError, SourceMotion, rebase_rest, source_fk,
+                                      turn_world)
+
+__all__ = ["STANDING_DEG", "TPOSE_DEG", "UP_AXIS_DEG", "PoseAngles", "pose_angles",
+           "signed_up_axis", "stand"]
+
+STANDING_DEG = 30.0
+"""A standing pose: legs within this of straight down (hip to ankle), knees bent less than
+this, torso (pelvis to neck) within this of up, no arm raised more than 1.5x this above the
+horizontal. Loose enough for an A-pose, a relaxed stand and a walking frame; a tangle of
+turned rest frames misses by far more (its legs point along the spine)."""
+
+TPOSE_DEG = 12.0
+"""A T-pose frame: legs and torso within this of vertical, knees and elbows straight within
+this, each arm within this of horizontal and pointing to its own side."""
+
+UP_AXIS_DEG = 40.0
+"""The rest's feet-to-head direction must lie within this of a world axis (a standing rest's
+lies within a few degrees)."""
+
+_TOPS = ("Head", "Neck", "Spine3", "Spine2", "Spine1")
+
+_TURNS = {"+y": ("y", Rotation.identity()), "+z": ("z", Rotation.identity()),
+          "-y": ("y", Rotation.from_euler("x", 180, degrees=True)),
+          "-z": ("z", Rotation.from_euler("x", 180, degrees=True)),
+          "+x": ("z", Rotation.from_euler("y", -90, degrees=True)),
+          "-x": ("z", Rotation.from_euler("y", 90, degrees=True))}
+"""Signed up axis -> (the contract's up axis, the world turn that brings it there)."""
+
+
+@dataclass(frozen=True)
+class PoseAngles:
+    """Per-frame shape of a pose, degrees; ``up`` (T, 3) the unit feet-to-head direction. Arm
+    figures are NaN without mapped shoulders and wrists (a legs-and-spine rig)."""
+
+    up: np.ndarray
+    legs: np.ndarray       # largest angle of a hip->ankle line from straight down
+    knees: np.ndarray      # largest knee bend (0 = straight)
+    torso: np.ndarray      # pelvis->top line from up
+    raised: np.ndarray     # highest shoulder->wrist elevation above the horizontal (-90 = hanging)
+    arms: np.ndarray       # largest angle of a shoulder->wrist line from its own side's horizontal
+    elbows: np.ndarray     # largest elbow bend
+
+    def standing(self) -> np.ndarray:
+        """(T,) bool: the frames that stand (``STANDING_DEG``)."""
+        with np.errstate(invalid="ignore"):
+            arms_ok = ~(self.raised > 1.5 * STANDING_DEG)
+        return ((self.legs < STANDING_DEG) & (self.knees < STANDING_DEG)
+                & (self.torso < STANDING_DEG) & arms_ok)
+
+    def t_pose(self) -> np.ndarray:
+        """(T,) bool: the frames in a T-pose (``TPOSE_DEG``); none without arms."""
+        with np.errstate(invalid="ignore"):
+            return ((self.legs < TPOSE_DEG) & (self.knees < TPOSE_DEG) & (self.torso < TPOSE_DEG)
+                    & (self.arms < TPOSE_DEG) & (self.elbows < TPOSE_DEG))
+
+    def standing_cost(self) -> np.ndarray:
+        """(T,) degrees: how far each frame is from standing straight (legs, knees, torso)."""
+        return self.legs + self.knees + self.torso
+
+    def t_pose_cost(self) -> np.ndarray:
+        return self.standing_cost() + self.arms + self.elbows
+
+    def describe(self, t: int) -> str:
+        arms = "" if np.isnan(self.raised[t]) else f", arms raised {self.raised[t]:.0f}"
+        return (f"legs {self.legs[t]:.0f} from down, knees bent {self.knees[t]:.0f}, torso "
+                f"{self.torso[t]:.0f} from up{arms} deg")
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n > 1e-12, n, 1.0)
+
+
+def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Degrees between (..., 3) vectors (0 where either is zero)."""
+    c = np.einsum("...k,...k->...", _unit(a), _unit(b))
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def pose_angles(positions: np.ndarray, joints: dict[str, int]) -> PoseAngles:
+    """The shape of each pose in ``positions`` (T, J, 3), any units and axes; ``joints`` maps
+    SMPL joint names to columns (Pelvis, both hips, knees and ankles needed: ``validate``
+    guarantees the left ones; a missing right leg counts as the left one)."""
+    P = positions
+    top = next((joints[k] for k in _TOPS if k in joints), joints["Pelvis"])
+    legs = [(joints[f"{s}_Hip"], joints[f"{s}_Knee"], joints[f"{s}_Ankle"]) for s in "LR"
+            if all(f"{s}_{k}" in joints for k in ("Hip", "Knee", "Ankle"))]
+    feet = np.mean([P[:, a] for _, _, a in legs], axis=0)
+    up = _unit(P[:, top] - feet)
+    down = -up
+    leg = np.max([_angle(P[:, a] - P[:, h], down) for h, _, a in legs], axis=0)
+    knee = np.max([_angle(P[:, k] - P[:, h], P[:, a] - P[:, k]) for h, k, a in legs], axis=0)
+    torso = _angle(P[:, top] - P[:, joints["Pelvis"]], up) if top != joints["Pelvis"] else np.zeros(len(P))
+    T = len(P)
+    raised, arms, elbows = (np.full(T, np.nan) for _ in range(3))
+    sides = [s for s in "LR" if all(f"{s}_{k}" in joints for k in ("Shoulder", "Elbow", "Wrist"))]
+    if sides and "R_Hip" in joints:
+        left = P[:, joints["L_Hip"]] - P[:, joints["R_Hip"]]
+        left = _unit(left - up * np.einsum("tk,tk->t", left, up)[:, None])
+        r, a, e = [], [], []
+        for s in sides:
+            sh, el, wr = (P[:, joints[f"{s}_{k}"]] for k in ("Shoulder", "Elbow", "Wrist"))
+            arm = wr - sh
+            r.append(90.0 - _angle(arm, up))
+            a.append(_angle(arm, left if s == "L" else -left))
+            e.append(_angle(el - sh, wr - el))
+        raised, arms, elbows = np.max(r, axis=0), np.max(a, axis=0), np.max(e, axis=0)
+    return PoseAngles(up=up, legs=leg, knees=knee, torso=torso, raised=raised, arms=arms,
+                      elbows=elbows)
+
+
+def signed_up_axis(up: np.ndarray) -> tuple[str, float]:
+    """("+y", "-z", ...: the world axis nearest the direction ``up``, its angle from it, deg)."""
+    u = _unit(np.asarray(up, dtype=float))
+    k = int(np.argmax(np.abs(u)))
+    sign = "+" if u[k] > 0 else "-"
+    return sign + "xyz"[k], float(np.degrees(np.arccos(min(1.0, abs(u[k])))))
+
+
+def stand(motion: SourceMotion) -> SourceMotion:
+    """``motion`` with a standing rest pose and its up axis found (see the module docstring):
+    the zero pose when it stands, else the data's T-pose frame, else its most standing frame;
+    then turned to +Y or +Z up. What was done is in the warnings; a rest whose feet-to-head
+    direction is off every world axis by more than ``UP_AXIS_DEG`` raises ``MotionFormatError``."""
+    index = {n: k for k, n in enumerate(motion.joint_names)}
+    joints = {smpl: index[src] for smpl, src in motion.joint_map.items()}
+    zero = pose_angles(motion.rest_positions[None], joints)
+    warns = list(motion.warnings)
+    if zero.standing()[0]:
+        up = zero.up[0]
+    else:
+        shape = pose_angles(source_fk(motion), joints)
+        t_poses = np.flatnonzero(shape.t_pose())
+        if t_poses.size:
+            frame = int(t_poses[np.argmin(shape.t_pose_cost()[t_poses])])
+            kind = "a T-pose"
+        else:
+            frame = int(np.argmin(shape.standing_cost()))
+            kind = "the most standing frame" + ("" if shape.standing()[frame] else
+                                                f", which does not stand ({shape.describe(frame)})")
+        warns.append(f"rest pose taken from frame {frame} ({kind}): the zero-rotation pose is not "
+                     f"a standing one ({zero.describe(0)}; rest frames turned onto the bones)")
+        motion = rebase_rest(motion, frame)
+        up = shape.up[frame]
+    axis, off = signed_up_axis(up)
+    if off > UP_AXIS_DEG:
+        raise MotionFormatError(motion.path, f"the rest pose's feet-to-head direction "
+                                f"{np.round(up, 3).tolist()} is {off:.0f} deg from every world axis: "
+                                "cannot tell the up axis")
+    contract_axis, turn = _TURNS[axis]
+    if axis[0] == "-" or axis[1] == "x":
+        warns.append(f"up is {axis.upper()}: the world is turned to +{contract_axis.upper()} up")
+        motion = turn_world(motion, turn, contract_axis)
+    motion.up_axis = contract_axis
+    motion.warnings = warns
+    return motion
