@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -46,6 +47,24 @@ def method_config(args: argparse.Namespace, method: str, seed: int):
                                   objective=args.objective, keep_weight=args.keep_weight,
                                   fixed=fixed, constraints=parse_constraints(args.constrain),
                                   preset=args.preset)
+
+
+def write_report_apart(out: Path, *, library: str | None) -> str:
+    """``evo-design report OUT`` in a process of its own (the search's controller, recorded in
+    its result): the path of the page. Rendered inside the search's process, MuJoCo's EGL
+    render of the page's video hung in 2 of 3 CI runs, beside the evaluator's live loky worker
+    pool; a fresh process never did. The child's stderr passes through; a failure exits with
+    its message (the finished search is kept)."""
+    from joblib.externals.loky import get_reusable_executor
+    get_reusable_executor().shutdown(wait=True)          # the search's workers are done
+    cmd = [sys.executable, "-m", "evo_design.cli", "report", str(out)]
+    if library:
+        cmd += ["--library", str(library)]
+    proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True)
+    if proc.returncode != 0:
+        raise OptionError(f"{out}: the search is finished, but its report page was not "
+                          f"written (`evo-design report {out}` exited {proc.returncode})")
+    return json.loads(proc.stdout.strip().splitlines()[-1])["report"]
 
 
 def state_path(out: Path, method: str, resume: bool, *, quiet: bool = False) -> Path:
@@ -207,8 +226,7 @@ def cmd_search(args: argparse.Namespace) -> int:
     for warning in checks["warnings"]:
         print(f"warning: {warning}", file=sys.stderr)
     if args.report:
-        from evo_design.export.page import write_report
-        pictures["report"] = str(write_report(out, library=args.library, checkpoint=args.checkpoint))
+        pictures["report"] = write_report_apart(out, library=args.library)
         print(f"report: {pictures['report']}")
     seconds = time.perf_counter() - t0
     metrics = {label: {p: {k: report[label][p][k] for k in reports.METRICS}

@@ -33,12 +33,12 @@ def search_dir(tmp_path_factory):
     """A finished CMA-ES search (the base body and one generation of 3) on the built-in dance with the
     shipped controller."""
     out = tmp_path_factory.mktemp("search") / "dance"
-    run("search", "--clip", CLIP, "--budget", "192", "--popsize", "3", "--test-clips", "0",
-        "--out", str(out), "--workers", "1", "--no-progress")
-    # the page by the `report` command, in a process of its own: rendered inside `search
-    # --report` (beside the search's live worker pool) MuJoCo's EGL render hung in CI runs
-    proc = run("report", str(out))
+    proc = run("search", "--clip", CLIP, "--budget", "192", "--popsize", "3", "--test-clips", "0",
+               "--out", str(out), "--workers", "1", "--no-progress", "--report")
+    # the page is written by `evo-design report` in a process of its own (rendered inside the
+    # search's, beside its live worker pool, MuJoCo's EGL render hung in CI runs)
     assert json.loads(proc.stdout.strip().splitlines()[-1])["report"] == str(out / "report.html")
+    assert f"report: {out / 'report.html'}" in proc.stdout
     return out
 
 
