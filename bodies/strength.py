@@ -69,16 +69,16 @@ def cross_sections(geometry: BodyGeometry) -> np.ndarray:
     standard deviations of its points along the two principal directions normal to the bone
     (the area of the ellipse of the same second moments). A linear map of the segment scales
     it by the determinant of the map restricted to that plane."""
-    axes = _bone_axes(geometry.joints)
+    u = _bone_axes(geometry.joints)                                   # (24, 3)
+    helper = np.where(np.abs(u[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    a = np.cross(u, helper)
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = np.cross(u, a)
     out = np.empty(len(JOINTS))
     for i, points in enumerate(geometry.points):
-        u = axes[i]
-        a = np.cross(u, (1.0, 0.0, 0.0) if abs(u[0]) < 0.9 else (0.0, 1.0, 0.0))
-        a /= np.linalg.norm(a)
-        b = np.cross(u, a)
-        q = points - points.mean(axis=0)
-        plane = np.stack([q @ a, q @ b])
-        out[i] = np.pi * np.sqrt(max(np.linalg.det(np.cov(plane)), 0.0))
+        plane = (points - points.mean(axis=0)) @ np.stack([a[i], b[i]], axis=1)   # (n, 2)
+        c = plane.T @ plane / (len(points) - 1)
+        out[i] = np.pi * np.sqrt(max(c[0, 0] * c[1, 1] - c[0, 1] * c[1, 0], 0.0))
     return out
 
 
