@@ -211,6 +211,7 @@ def result_document(report: dict, *, method: str, config, result, targets: Seque
                    "generations": result.generations, "popsize": result.popsize,
                    "dimension": result.dimension, "symmetric": config.symmetric,
                    "preset": getattr(config, "preset", "free"),
+                   "init": dict(getattr(config, "init", ())) or None,
                    "fixed": dict(getattr(config, "fixed", ())),
                    "constraints": {p: [lo, hi] for p, lo, hi in getattr(config, "constraints", ())},
                    "sigma0": config.sigma0, "seed": config.seed, "objective": config.objective,

@@ -1,4 +1,5 @@
-"""``evo-design motion import|list|preview``: bring motion files in, list and render clips."""
+"""``evo-design motion import|list|preview|check``: bring motion files in, list, render and
+check clips."""
 from __future__ import annotations
 
 import argparse
@@ -6,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from evo_design.targets import resolve_clip
+from evo_design.targets import clip_specs, resolve_clip
 
 
 def _print_failed(report) -> None:
@@ -66,4 +67,80 @@ def cmd_motion_preview(args: argparse.Namespace) -> int:
     path = save_preview(clip, default_body(), args.out)
     print(json.dumps({"clip": clip.name, "category": clip.category, "frames": clip.n_frames,
                       "out": str(path)}))
+    return 0
+
+
+def check_clips(specs: list[str], *, library_dir: str | None = None) -> tuple[list, list[dict]]:
+    """The clips ``specs`` name (files, folders, or names in ``library_dir``, default the
+    built-in clips; ``NAME_mirror`` too), each spec resolved as ``evo_design.targets.clip_specs``
+    does and imported through the clip cache; a spec that fails is recorded and the rest go on.
+    Returns (clips, failed), failed as ``{"spec", "error"}`` (the error names the file)."""
+    from bodies.errors import InputError
+    from controller.motion.library import MotionLibrary
+
+    library: dict = {}
+
+    def get_library():
+        if "lib" not in library:
+            library["lib"], report = MotionLibrary.load(
+                None if library_dir is None else [library_dir], mirrored=True)
+            for _path, message in report.failed:
+                print(f"failed: {message}", file=sys.stderr)
+        return library["lib"]
+
+    clips: dict[str, object] = {}
+    failed: list[dict] = []
+    for spec in specs:
+        errors: list[str] = []
+
+        def warn(message: str, _errors=errors) -> None:
+            print(message, file=sys.stderr)
+            _errors.append(message.removeprefix("failed: "))
+
+        try:
+            found = clip_specs([spec], get_library, warn=warn)
+        except InputError as err:           # a bad path, an unknown name: this spec only
+            found = []
+            if not errors:               # (a folder whose files all failed: those are listed)
+                print(f"failed: {err}", file=sys.stderr)
+                errors.append(str(err))
+        failed += [{"spec": spec, "error": e} for e in errors]
+        for clip in found:
+            clips.setdefault(clip.name, clip)
+    return list(clips.values()), failed
+
+
+def cmd_motion_check(args: argparse.Namespace) -> int:
+    """Measure every clip on the base body; exit 1 (after the JSON line) when any file failed."""
+    import time
+    from controller.motion.retarget import default_body
+    from controller.sim.reference_check import aggregate, check_reference
+
+    start = time.perf_counter()
+    clips, failed = check_clips(args.paths, library_dir=args.library)
+    body = default_body()
+    checks = []
+    for k, clip in enumerate(clips):
+        checks.append(check_reference(clip, body))
+        if sys.stderr.isatty():
+            print(f"\r{k + 1}/{len(clips)} {clip.name[:50]:50s}", end="", file=sys.stderr, flush=True)
+    if sys.stderr.isatty() and clips:
+        print(file=sys.stderr)
+    if args.json:
+        print(json.dumps([c.row() for c in checks]))
+    else:
+        print(f"{'clip':40s} {'frames':>6s} {'max mm':>7s} {'p95 mm':>7s} {'worst pair':22s} "
+              f"{'limit deg':>9s} {'stance mm':>9s}  scene")
+        for c in checks:
+            stance = "-" if c.stance_foot_median_mm is None else f"{c.stance_foot_median_mm:.1f}"
+            print(f"{c.name:40s} {c.frames:6d} {c.max_penetration_mm:7.1f} {c.p95_penetration_mm:7.1f} "
+                  f"{c.worst_pair or '-':22s} {c.joint_limit_excess_deg:9.2f} {stance:>9s}  "
+                  f"{'yes' if c.scene else ''}")
+    summary = aggregate(checks, failed)
+    summary["seconds"] = round(time.perf_counter() - start, 1)
+    print(json.dumps(summary))
+    if failed:
+        print(f"evo-design motion check: {len(failed)} failed: "
+              f"{', '.join(sorted({f['spec'] for f in failed}))}", file=sys.stderr)
+        return 1
     return 0

@@ -14,7 +14,8 @@ from evo_design.cli.controller_cmd import cmd_controller_eval, cmd_controller_pl
 from evo_design.cli.design_cmd import cmd_body, cmd_design
 from evo_design.cli.evaluate_cmd import cmd_categories, cmd_evaluate
 from evo_design.cli.export_cmd import cmd_export, cmd_report
-from evo_design.cli.motion_cmd import cmd_motion_import, cmd_motion_list, cmd_motion_preview
+from evo_design.cli.motion_cmd import (cmd_motion_check, cmd_motion_import, cmd_motion_list,
+                                      cmd_motion_preview)
 from evo_design.cli.search_cmd import cmd_search
 from evo_design.objectives import OBJECTIVES
 from evo_design.presets import DEFAULT_PRESET, PRESET_NAMES
@@ -51,7 +52,7 @@ def target_options(parser: argparse.ArgumentParser, *, paths: bool) -> None:
 
 def method_options(p: argparse.ArgumentParser, *, brief: bool, test_clips: bool) -> None:
     """The search settings every method shares (``search`` and ``compare``): --sigma0,
-    --popsize, --asymmetric (--symmetric, the default), --fix, --constrain, --preset,
+    --popsize, --asymmetric (--symmetric, the default), --fix, --constrain, --init, --preset,
     --objective, (with ``test_clips``) --test-clips, --keep-weight,
     --keep-clips, --no-progress. ``brief``: the shorter help ``compare`` shows."""
     def say(full: str, short: str) -> str:
@@ -81,6 +82,12 @@ def method_options(p: argparse.ArgumentParser, *, brief: bool, test_clips: bool)
                             "through its height and weight scales; one that cannot be is "
                             "scored infeasible, not simulated, and never returned",
                             "bound height_m, mass_kg or bmi to [LO, HI] (repeatable)"))
+    p.add_argument("--init", default=None, metavar="FILE|DIR",
+                   help=say("start from this design instead of the base body: a design JSON "
+                            "(`body`'s design.json, a search's best_design.json) or a search "
+                            "folder (its best_design.json); a symmetric search mirrors its "
+                            "left side; the parsimony pass returns fields to it",
+                            "start from a design JSON or a search folder's best design"))
     p.add_argument("--preset", choices=PRESET_NAMES, default=DEFAULT_PRESET,
                    help=say("the ranges a body may take: human (the default), adult stature "
                             "1.40-1.95 m, BMI 17-35, tissue densities 920-1160 kg/m^3, "
@@ -181,7 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
     design.set_defaults(func=cmd_design)
 
     motion = sub.add_parser("motion", formatter_class=Formatter,
-                            help="import, list and preview motion clips",
+                            help="import, list, preview and check motion clips",
                             description="Motion clips: DeepMimic JSON, BVH, ASF/AMC and AMASS .npz, "
                                         "retargeted onto the 24-joint skeleton at 30 Hz.")
     msub = motion.add_subparsers(dest="motion_command", required=True, metavar="ACTION")
@@ -226,6 +233,33 @@ def build_parser() -> argparse.ArgumentParser:
     prev.add_argument("--library", default=None, metavar="DIR",
                       help="where to look CLIP up by name (default: the built-in clips)")
     prev.set_defaults(func=cmd_motion_preview)
+
+    chk = msub.add_parser(
+        "check", formatter_class=Formatter, help="measure how physically valid clips are",
+        description="Pose the base body kinematically at every frame of each clip (imported "
+                    "through the clip cache) and measure, per clip: frames; max_penetration_mm and "
+                    "p95_penetration_mm, the deepest interpenetration of two segments that the "
+                    "simulation lets collide (MuJoCo's collision on the posed model, floor "
+                    "aside), its maximum and 95th percentile over frames, and the worst pair "
+                    "(e.g. L_Wrist-Spine1); joint_limit_excess_deg, how far a hinge angle goes "
+                    "past the model's range, and which hinge; stance_foot_median_mm and _max_mm, "
+                    "the standing foot's height above the floor; scene, true when the body's "
+                    "lowest point stays above 0.25 m for over 1 s (standing on something that "
+                    "is not the floor: no jump is that long). No cleaning pass exists yet: every "
+                    "clip is measured as imported, with cleaned false and moved_mm 0 (the JSON's "
+                    "`before` holds the same figures). Files that fail are reported and the "
+                    "rest go on (exit 1). The last stdout line is a JSON object: clips, failed "
+                    "(spec and error), median_ and p95_max_penetration_mm over clips, the 5 "
+                    "worst clips with their pairs, the scene clips, the largest joint-limit "
+                    "excess, seconds.")
+    chk.add_argument("paths", nargs="+", metavar="PATH",
+                     help="motion files, folders of them, or clip names as `motion list` shows them")
+    chk.add_argument("--json", action="store_true",
+                     help="print one JSON list of the per-clip records (instead of the table) "
+                          "before the summary line")
+    chk.add_argument("--library", default=None, metavar="DIR",
+                     help="where to look clip names up (default: the built-in clips)")
+    chk.set_defaults(func=cmd_motion_check)
 
     ctrl = sub.add_parser("controller", formatter_class=Formatter,
                           help="evaluate or watch the imitation controller",

@@ -42,11 +42,32 @@ def method_config(args: argparse.Namespace, method: str, seed: int):
     from bodies.design import parse_assignments
     from evo_design.constraints import parse_constraints
     fixed = tuple(parse_assignments(args.fix, option="--fix").items())
+    init = init_design(args.init, preset=args.preset) if getattr(args, "init", None) else None
     return METHODS[method].config(budget=args.budget, popsize=args.popsize, sigma0=args.sigma0,
                                   symmetric=not args.asymmetric, seed=seed,
                                   objective=args.objective, keep_weight=args.keep_weight,
                                   fixed=fixed, constraints=parse_constraints(args.constrain),
-                                  preset=args.preset)
+                                  preset=args.preset,
+                                  init=tuple(init.as_flat().items()) if init else ())
+
+
+def init_design(path: str, *, preset: str) -> Design:
+    """The design ``--init`` names: a design JSON, or a search folder's ``best_design.json``;
+    ``OptionError`` names the file when there is none, and the fields outside ``preset``'s
+    ranges when the design lies outside them (a search cannot start outside its space)."""
+    from evo_design.presets import preset_named
+    p = Path(path)
+    if p.is_dir():
+        p = p / "best_design.json"
+    if not p.is_file():
+        raise OptionError(f"--init {path}: no design file (expected a design JSON or a search "
+                          f"folder with best_design.json){'; ' + str(p) + ' is missing' if p != Path(path) else ''}")
+    design = Design.load(p)
+    outside = [r for r in preset_named(preset).outside(design) if not r.startswith("tissue")]
+    if outside:
+        raise OptionError(f"--init {p}: outside the {preset} preset's ranges ({'; '.join(outside[:4])}"
+                          f"{' ...' if len(outside) > 4 else ''}); start a search in --preset free")
+    return design
 
 
 def write_report_apart(out: Path, *, library: str | None) -> str:

@@ -39,17 +39,18 @@ class SearchMethod:
                seed: int, objective: str, keep_weight: float,
                fixed: tuple[tuple[str, float], ...] = (),
                constraints: tuple[tuple[str, float, float], ...] = (),
-               preset: str = "free") -> Any:
+               preset: str = "free", init: tuple[tuple[str, float], ...] = ()) -> Any:
         """The method's settings from the shared options: ``popsize`` is CMA-ES's population
         and the PPO design policy's designs per update (``None``: the method's default);
         ``sigma0`` the initial step size (CMA-ES) or standard deviation (PPO), in normalised
         design units; ``fixed`` the (key, value) fields left out of the search;
         ``constraints`` the (property, low, high) bounds on the body (``evo_design.constraints``);
-        ``preset`` the ranges a body may take (``evo_design.presets``)."""
+        ``preset`` the ranges a body may take (``evo_design.presets``); ``init`` the start
+        design's (key, value) fields (default: the base body)."""
         return self._attr(self.config_class).from_options(
             budget=budget, popsize=popsize, sigma0=sigma0, symmetric=symmetric, seed=seed,
             objective=objective, keep_weight=keep_weight, fixed=fixed, constraints=constraints,
-            preset=preset)
+            preset=preset, init=init)
 
 
 METHODS: dict[str, SearchMethod] = {

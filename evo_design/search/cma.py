@@ -44,11 +44,13 @@ class CmaConfig:
     fixed: tuple[tuple[str, float], ...] = ()  # (key, value) fields left out of the search
     constraints: tuple[tuple[str, float, float], ...] = ()  # (property, low, high) on the body
     preset: str = "free"            # the ranges a body may take: presets.PRESET_NAMES
+    init: tuple[tuple[str, float], ...] = ()  # the start's (key, value) fields (): the base body
 
     def __post_init__(self) -> None:
         check_objective(self.objective)
         check_keep_weight(self.keep_weight)
         self.fixed = check_fixed(self.fixed)
+        self.init = check_fixed(self.init)
         self.constraints = check_constraints(preset_named(self.preset).merged(self.constraints))
         if not self.sigma0 > 0:
             raise SettingError(f"sigma0 must be > 0, got {self.sigma0}")
@@ -62,11 +64,12 @@ class CmaConfig:
                      seed: int, objective: str, keep_weight: float,
                      fixed: tuple[tuple[str, float], ...] = (),
                      constraints: tuple[tuple[str, float, float], ...] = (),
-                     preset: str = "free") -> "CmaConfig":
+                     preset: str = "free",
+                     init: tuple[tuple[str, float], ...] = ()) -> "CmaConfig":
         """The settings from the options every search method shares (``search.METHODS``)."""
         return cls(budget=budget, sigma0=sigma0, popsize=popsize, symmetric=symmetric,
                    seed=seed, objective=objective, keep_weight=keep_weight, fixed=fixed,
-                   constraints=constraints, preset=preset)
+                   constraints=constraints, preset=preset, init=init)
 
 
 def _revive(es) -> None:

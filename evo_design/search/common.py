@@ -95,7 +95,8 @@ class SearchSpace:
     ``fixed`` fields ((key, value) pairs, keys as ``--set`` takes them), which keep their
     values in every design. A fixed L_ field of the symmetric half fixes its R_ twin too.
     Under ``preset`` (``evo_design.presets``) a coordinate's [-1, 1] spans the preset's range
-    of its field, and the ``weight`` keeps the preset's tissue densities. With
+    of its field, and the ``weight`` keeps the preset's tissue densities. The search starts
+    from ``init`` ((key, value) fields over the base design; the base body when empty). With
     ``constraints`` ((property, low, high) triples, ``evo_design.constraints``) each design is
     projected onto them; one that cannot be is infeasible (``resolve``)."""
 
@@ -103,18 +104,19 @@ class SearchSpace:
     fixed: tuple[tuple[str, float], ...] = ()
     constraints: tuple[tuple[str, float, float], ...] = ()
     preset: str = "free"
+    init: tuple[tuple[str, float], ...] = ()
 
     @classmethod
     def of(cls, config: Any) -> "SearchSpace":
-        """A method config's space (configs saved before ``fixed``, ``constraints`` and
-        ``preset`` existed fix and constrain nothing, in the free box)."""
+        """A method config's space (configs saved before ``fixed``, ``constraints``, ``preset``
+        and ``init`` existed fix and constrain nothing, in the free box, from the base body)."""
         return cls(symmetric=config.symmetric, fixed=tuple(getattr(config, "fixed", ())),
                    constraints=tuple(getattr(config, "constraints", ())),
-                   preset=getattr(config, "preset", "free"))
+                   preset=getattr(config, "preset", "free"), init=tuple(getattr(config, "init", ())))
 
     @property
     def _start(self) -> Design:
-        return Design.default().with_values(dict(self.fixed))
+        return Design.default().with_values(dict(self.init)).with_values(dict(self.fixed))
 
     @property
     def _all_keys(self) -> tuple[str, ...]:
@@ -150,7 +152,8 @@ class SearchSpace:
         return tuple(self._all_keys[i] for i in self._free)
 
     def x0(self) -> np.ndarray:
-        """The start: the base design (with the fixed fields' values), its free coordinates."""
+        """The start: ``init`` (default the base design), with the fixed fields' values, its
+        free coordinates."""
         a, c = self._affine
         full = self._start.normalized(symmetric=self.symmetric)
         return ((full - c) / a)[self._free]

@@ -91,6 +91,7 @@ class PpoConfig:
     fixed: tuple[tuple[str, float], ...] = ()  # (key, value) fields left out of the search
     constraints: tuple[tuple[str, float, float], ...] = ()  # (property, low, high) on the body
     preset: str = "free"            # the ranges a body may take: presets.PRESET_NAMES
+    init: tuple[tuple[str, float], ...] = ()  # the start's (key, value) fields (): the base body
     update_epochs: int = 10          # PPO epochs over each batch
     minibatches: int = 1             # minibatches per epoch (a batch is a handful of designs)
     clip_coef: float = 0.2           # PPO's ratio clip
@@ -108,6 +109,7 @@ class PpoConfig:
         check_objective(self.objective)
         check_keep_weight(self.keep_weight)
         self.fixed = check_fixed(self.fixed)
+        self.init = check_fixed(self.init)
         self.constraints = check_constraints(preset_named(self.preset).merged(self.constraints))
         if self.budget < 1:
             raise SettingError(f"budget must be >= 1 control step, got {self.budget}")
@@ -132,12 +134,13 @@ class PpoConfig:
                      seed: int, objective: str, keep_weight: float,
                      fixed: tuple[tuple[str, float], ...] = (),
                      constraints: tuple[tuple[str, float, float], ...] = (),
-                     preset: str = "free") -> "PpoConfig":
+                     preset: str = "free",
+                     init: tuple[tuple[str, float], ...] = ()) -> "PpoConfig":
         """The settings from the options every search method shares (``search.METHODS``):
         ``popsize`` is the designs per update (``None``: the default batch size)."""
         return cls(budget=budget, batch_size=popsize or cls.batch_size, sigma0=sigma0,
                    symmetric=symmetric, seed=seed, objective=objective, keep_weight=keep_weight,
-                   fixed=fixed, constraints=constraints, preset=preset)
+                   fixed=fixed, constraints=constraints, preset=preset, init=init)
 
 
 # ---- networks -------------------------------------------------------------------------------

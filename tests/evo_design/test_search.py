@@ -310,6 +310,32 @@ def test_search_under_the_human_preset_scores_only_human_bodies(tiny_controller,
     assert scored >= 6
 
 
+def test_search_init_starts_from_a_given_design(tiny_controller, tmp_path):
+    start = Design.default().with_values({"height": 0.95, "size.L_Knee": 1.1, "size.R_Knee": 1.1,
+                                          "gear.all": 1.3})
+    (tmp_path / "prior").mkdir()
+    start.save(tmp_path / "prior" / "best_design.json")
+    common = ["search", "--clip", "humanoid3d_walk", "--budget", str(WALK_STEPS * 6), "--popsize",
+              "4", "--checkpoint", str(tiny_controller), "--jobs", "1", "--test-clips", "0",
+              "--no-progress", "--parsimony-steps", "0"]
+    for method in ("cma", "ppo"):
+        out = tmp_path / method
+        run(*common, "--method", method, "--init", str(tmp_path / "prior"), "--out", str(out))
+        result = json.loads((out / "result.json").read_text())
+        assert result["search"]["init"] == start.as_flat()
+        with open(out / "history.csv") as fh:
+            first = next(csv.DictReader(fh))            # the first design scored is the start
+        for key in ("height", "size.L_Knee", "size.R_Knee", "gear.L_Hip", "beta.gender"):
+            assert float(first[key]) == pytest.approx(start[key], rel=1e-5), (method, key)
+    bad = run(*common, "--init", str(tmp_path / "nowhere"), "--out", str(tmp_path / "b"), check=False)
+    assert bad.returncode == 2 and "nowhere" in bad.stderr and "best_design.json" in bad.stderr
+    Design.default().with_values({"size.L_Elbow": 2.0}).save(tmp_path / "wide.json")
+    bad = run(*common, "--init", str(tmp_path / "wide.json"), "--out", str(tmp_path / "w"), check=False)
+    assert bad.returncode == 2 and "size.L_Elbow 2 outside 0.8:1.3" in bad.stderr
+    run(*common, "--init", str(tmp_path / "wide.json"), "--preset", "free", "--out",
+        str(tmp_path / "wide"))
+
+
 def test_search_command_end_to_end(tiny_controller, tmp_path):
     import imageio.v3 as iio
     out = tmp_path / "search"

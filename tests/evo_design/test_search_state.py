@@ -171,3 +171,25 @@ def test_fixed_fields_are_checked():
         CmaConfig(fixed=(("no_such.field", 1.0),))
     with pytest.raises(DesignError, match="height"):
         CmaConfig(fixed=(("height", 50.0),))
+
+
+def test_a_search_starts_from_its_init_design():
+    from bodies import DesignError
+    from evo_design.search.cma import CmaConfig
+    from evo_design.search.common import SearchSpace
+    from evo_design.search.ppo import PpoConfig
+    start = Design.default().with_values({"height": 0.9, "size.L_Elbow": 1.2, "size.R_Elbow": 1.1,
+                                          "gear.all": 1.5})
+    init = tuple(start.as_flat().items())
+    free = SearchSpace.of(CmaConfig(init=init))
+    got = free.design(free.x0()).as_flat()      # through the normalised coordinates: to rounding
+    assert all(got[k] == pytest.approx(v, rel=1e-12, abs=1e-12) for k, v in init)
+    sym = SearchSpace.of(CmaConfig(symmetric=True, init=init, fixed=(("gear.L_Knee", 2.0),)))
+    d = sym.design(sym.x0())            # the left side mirrored, the fixed field kept
+    assert d["size.R_Elbow"] == pytest.approx(1.2) and d["height"] == pytest.approx(0.9)
+    assert d["gear.L_Knee"] == d["gear.R_Knee"] == 2.0 and d["gear.L_Hip"] == pytest.approx(1.5)
+    human = SearchSpace.of(PpoConfig(symmetric=True, preset="human", init=init))
+    assert human.design(human.x0())["size.L_Elbow"] == pytest.approx(1.2)
+    assert np.all(np.abs(human.x0()) <= 1.0)
+    with pytest.raises(DesignError, match="height"):
+        CmaConfig(init=(("height", 9.0),))

@@ -1,0 +1,220 @@
+"""How physically valid a reference clip is on a body, in numbers (``evo-design motion check``).
+
+The clip is posed kinematically on the body frame by frame (``kinematics.clip_qpos``, the root
+path as stored: an imported clip is stored for the base body) and measured as the simulation
+would meet it:
+
+- **penetration**: per frame, the deepest interpenetration (mm) between two segments that the
+  model lets collide, found by MuJoCo's own collision (``mj_kinematics`` + ``mj_collision`` on
+  the posed model: its exclude list, contype/conaffinity and parent-child filter are the ones
+  the simulation uses); floor contacts are left out. Per clip: the maximum over frames, the
+  95th percentile over frames (a frame with no penetration counts 0) and the worst pair.
+- **joint-limit excess**: how far (deg) a hinge angle of the reference goes past the model's
+  joint range (the angles ``clip_qpos`` sets), the maximum over frames and hinges and which
+  hinge. The import projects every pose into the limits (``joint_limits.py``), so an imported
+  clip's excess is numerical noise unless it was imported with ``--no-limits``.
+- **stance foot height**: over the frames in which the lower foot stands
+  (``contacts.standing_frames``), that foot's lowest point above the floor (mm): median and max.
+- **scene**: the clip stands on something that is not the floor (a climbing frame, a box): its
+  lowest point stays above ``SCENE_HEIGHT_M`` for longer than ``SCENE_MIN_S`` without a break.
+  A jump or a flip leaves the floor too, but ballistically and briefly (a flight of 1 s would
+  need the pelvis to rise 1.2 m); no body can do a scene clip on the floor.
+
+No cleaning pass (moving poses out of interpenetration) exists yet: every record has
+``cleaned`` False and ``moved_mm`` 0, and its penetration figures are those of the reference as
+imported (``before`` holds the same figures; once cleaning runs, the top-level figures will be
+the cleaned clip's and ``before`` the imported one's).
+
+This module sits in ``controller.sim`` rather than ``controller.motion`` because the clip cache
+key hashes every module under ``controller/motion/`` (``library._code_signature``): a new
+module there would re-import every cached clip.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Sequence
+
+import mujoco
+import numpy as np
+
+from bodies import Humanoid
+from controller.motion.clip import Clip
+from controller.motion.contacts import standing_frames
+from controller.motion.kinematics import clip_qpos, hinge_angles, lowest_points
+
+SCENE_HEIGHT_M = 0.25
+"""A clip whose lowest point stays above this (m) ... """
+SCENE_MIN_S = 1.0
+"""... for longer than this (s, one unbroken stretch) stands on something: a scene clip."""
+LIMIT_FRAME_DEG = 1.0
+"""A frame counts as past the limits (``joint_limit_frames``) when a hinge passes by more."""
+PENETRATING_MM = 1.0
+"""A frame counts as penetrating (``penetrating_frames``) when its deepest overlap passes this."""
+
+
+@dataclass(frozen=True)
+class Penetration:
+    """Per frame of a posed clip: the deepest segment-segment interpenetration and its pair."""
+    depth_m: np.ndarray            # (T,) metres, 0 where no two segments overlap
+    pair: list[str | None]         # (T,) "A-B" body names of the deepest pair (joint order), or None
+
+    def summary(self) -> dict:
+        """max_penetration_mm, p95_penetration_mm (over frames), worst_pair, worst_frame and
+        penetrating_frames (frames deeper than ``PENETRATING_MM``)."""
+        depth_mm = self.depth_m * 1000.0
+        if depth_mm.size == 0:
+            return {"max_penetration_mm": 0.0, "p95_penetration_mm": 0.0,
+                    "worst_pair": None, "worst_frame": None, "penetrating_frames": 0}
+        t = int(np.argmax(depth_mm))
+        return {"max_penetration_mm": round(float(depth_mm[t]), 2),
+                "p95_penetration_mm": round(float(np.percentile(depth_mm, 95)), 2),
+                "worst_pair": self.pair[t] if depth_mm[t] > 0 else None,
+                "worst_frame": t if depth_mm[t] > 0 else None,
+                "penetrating_frames": int(np.sum(depth_mm > PENETRATING_MM))}
+
+
+def _pair_name(model: mujoco.MjModel, b1: int, b2: int) -> str:
+    a, b = sorted((b1, b2))                          # body ids follow the joint order
+    return f"{model.body(a).name}-{model.body(b).name}"
+
+
+def penetrations(qpos: np.ndarray, model: mujoco.MjModel) -> Penetration:
+    """The deepest self-interpenetration of ``model`` posed at each row of ``qpos`` (T, nq), by
+    MuJoCo's collision detection (the model's own contact filters; the world body, i.e. the
+    floor, left out)."""
+    qpos = np.atleast_2d(np.asarray(qpos, dtype=float))
+    if qpos.shape[1] != model.nq:
+        raise ValueError(f"qpos has {qpos.shape[1]} columns, the model has nq = {model.nq}")
+    data = mujoco.MjData(model)
+    body = model.geom_bodyid
+    depth = np.zeros(len(qpos))
+    pair: list[str | None] = [None] * len(qpos)
+    for t, q in enumerate(qpos):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_collision(model, data)
+        n = data.ncon
+        if n == 0:
+            continue
+        dist = data.contact.dist[:n]
+        geoms = data.contact.geom[:n]
+        b1, b2 = body[geoms[:, 0]], body[geoms[:, 1]]
+        self_contact = (b1 != 0) & (b2 != 0) & (dist < 0.0)
+        if not self_contact.any():
+            continue
+        k = int(np.argmin(np.where(self_contact, dist, np.inf)))
+        depth[t] = -float(dist[k])
+        pair[t] = _pair_name(model, int(b1[k]), int(b2[k]))
+    return Penetration(depth_m=depth, pair=pair)
+
+
+def joint_limit_excess(clip: Clip, humanoid: Humanoid) -> tuple[float, str | None, np.ndarray]:
+    """The largest excess (deg) of a hinge angle of ``clip`` past ``humanoid``'s joint range
+    (over frames and hinges), that hinge (None when every angle is inside), and (T,) the
+    per-frame maximum excess, deg."""
+    m = humanoid.model
+    per_frame = np.zeros(clip.n_frames)
+    worst, worst_hinge = 0.0, None
+    for hinge, angle in hinge_angles(clip).items():
+        lo, hi = m.jnt_range[m.joint(hinge).id]
+        excess = np.degrees(np.maximum(np.maximum(lo - angle, angle - hi), 0.0))
+        per_frame = np.maximum(per_frame, excess)
+        if excess.size and excess.max() > worst:
+            worst, worst_hinge = float(excess.max()), hinge
+    return worst, worst_hinge, per_frame
+
+
+def _longest_run(mask: np.ndarray) -> tuple[int, int]:
+    """(start, length) of the longest run of True in ``mask`` ((0, 0) when none)."""
+    best, start = (0, 0), None
+    for t, v in enumerate(np.append(mask, False)):
+        if v and start is None:
+            start = t
+        elif not v and start is not None:
+            if t - start > best[1]:
+                best = (start, t - start)
+            start = None
+    return best
+
+
+def scene_stretch(clip: Clip, humanoid: Humanoid, *,
+                  height_m: float = SCENE_HEIGHT_M) -> tuple[float, float]:
+    """The longest unbroken stretch (s) in which the body's lowest point stays above
+    ``height_m``, and the highest of the lowest point (m) over the clip's frames."""
+    low = lowest_points(clip, humanoid)
+    _, n = _longest_run(low > height_m)
+    return n / clip.fps, float(low.max()) if low.size else 0.0
+
+
+@dataclass
+class ReferenceCheck:
+    """One clip's figures (see the module docstring); lengths in mm, angles in deg, times in s."""
+    name: str
+    source: str
+    category: str
+    frames: int
+    seconds: float
+    cleaned: bool                           # False: no cleaning pass ran (none exists yet)
+    moved_mm: float                         # how far cleaning moved the joints: 0 uncleaned
+    max_penetration_mm: float
+    p95_penetration_mm: float
+    worst_pair: str | None                  # "L_Wrist-Spine1": the deepest pair
+    worst_frame: int | None
+    penetrating_frames: int                 # frames deeper than PENETRATING_MM
+    joint_limit_excess_deg: float
+    joint_limit_hinge: str | None
+    joint_limit_frames: int                 # frames with a hinge past by over LIMIT_FRAME_DEG
+    stance_frames: int
+    stance_foot_median_mm: float | None     # None: no foot ever stands
+    stance_foot_max_mm: float | None
+    high_stretch_s: float                   # longest stretch with the lowest point > SCENE_HEIGHT_M
+    scene: bool
+    before: dict = field(default_factory=dict)   # penetration of the clip as imported
+
+    def row(self) -> dict:
+        return asdict(self)
+
+
+def check_reference(clip: Clip, humanoid: Humanoid) -> ReferenceCheck:
+    """``clip`` measured on ``humanoid`` as it is (no cleaning: ``cleaned`` False)."""
+    pen = penetrations(clip_qpos(clip, humanoid), humanoid.model).summary()
+    excess, hinge, excess_per_frame = joint_limit_excess(clip, humanoid)
+    standing, low = standing_frames(clip, humanoid)
+    stance_mm = low[standing] * 1000.0
+    stretch_s, _ = scene_stretch(clip, humanoid)
+    return ReferenceCheck(
+        name=clip.name, source=str(clip.source), category=clip.category, frames=clip.n_frames,
+        seconds=round(clip.seconds, 3), cleaned=False, moved_mm=0.0,
+        max_penetration_mm=pen["max_penetration_mm"], p95_penetration_mm=pen["p95_penetration_mm"],
+        worst_pair=pen["worst_pair"], worst_frame=pen["worst_frame"],
+        penetrating_frames=pen["penetrating_frames"],
+        joint_limit_excess_deg=round(excess, 3), joint_limit_hinge=hinge,
+        joint_limit_frames=int(np.sum(excess_per_frame > LIMIT_FRAME_DEG)),
+        stance_frames=int(standing.sum()),
+        stance_foot_median_mm=round(float(np.median(stance_mm)), 1) if stance_mm.size else None,
+        stance_foot_max_mm=round(float(stance_mm.max()), 1) if stance_mm.size else None,
+        high_stretch_s=round(stretch_s, 3), scene=bool(stretch_s > SCENE_MIN_S),
+        before={k: pen[k] for k in ("max_penetration_mm", "p95_penetration_mm", "worst_pair")},
+    )
+
+
+def aggregate(checks: Sequence[ReferenceCheck], failed: Sequence[dict] = ()) -> dict:
+    """The batch in one object: clips, failed (each ``{"spec", "error"}``), median and p95 over
+    clips of max_penetration_mm, the 5 worst clips by it (with their pairs), the scene clips and
+    the largest joint-limit excess (deg, with clip and hinge)."""
+    peaks = np.array([c.max_penetration_mm for c in checks], dtype=float)
+    worst = sorted(checks, key=lambda c: -c.max_penetration_mm)[:5]
+    limit = max(checks, key=lambda c: c.joint_limit_excess_deg, default=None)
+    return {
+        "clips": len(checks),
+        "failed": list(failed),
+        "cleaned": False,
+        "median_max_penetration_mm": round(float(np.median(peaks)), 2) if peaks.size else None,
+        "p95_max_penetration_mm": round(float(np.percentile(peaks, 95)), 2) if peaks.size else None,
+        "worst": [{"clip": c.name, "max_penetration_mm": c.max_penetration_mm,
+                   "pair": c.worst_pair, "frame": c.worst_frame} for c in worst],
+        "scene": [c.name for c in checks if c.scene],
+        "max_joint_limit_excess_deg": None if limit is None else limit.joint_limit_excess_deg,
+        "joint_limit_excess_at": None if limit is None or limit.joint_limit_hinge is None
+        else {"clip": limit.name, "hinge": limit.joint_limit_hinge},
+    }

@@ -1,0 +1,54 @@
+"""``evo-design motion check`` as a user runs it: per-clip records, the summary line, and a
+broken file that fails on its own while the batch goes on (exit 1)."""
+import json
+
+from cli_runner import run
+
+
+def _walk_bvh(path):
+    """The built-in DeepMimic walk written as a BVH file: a good BVH that needs no mocap data."""
+    from controller.motion.formats.bvh import write_bvh
+    from controller.motion.formats.deepmimic import read_deepmimic
+    from controller.motion.library import builtin_motion_files
+    walk = next(p for p in builtin_motion_files() if p.stem == "humanoid3d_walk")
+    return write_bvh(path, read_deepmimic(walk))
+
+
+def test_motion_check_reports_every_clip_and_goes_on_past_a_broken_file(tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    _walk_bvh(folder / "walkbvh.bvh")
+    (folder / "broken.bvh").write_text("garbage")
+    proc = run("motion", "check", str(folder), "humanoid3d_backflip", "humanoid3d_nothing",
+               "--json", check=False)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    records, summary = json.loads(lines[-2]), json.loads(lines[-1])
+    assert [r["name"] for r in records] == ["walkbvh", "humanoid3d_backflip"]
+    for r in records:
+        assert r["cleaned"] is False and r["moved_mm"] == 0.0
+        assert r["before"]["max_penetration_mm"] == r["max_penetration_mm"]
+        assert r["p95_penetration_mm"] <= r["max_penetration_mm"]
+        assert r["frames"] > 30 and r["scene"] is False
+    flip = records[1]
+    assert flip["max_penetration_mm"] > 10.0 and "-" in flip["worst_pair"]   # knees meet hands
+    assert summary["clips"] == 2 and summary["cleaned"] is False and summary["scene"] == []
+    failed = {f["spec"]: f["error"] for f in summary["failed"]}
+    assert set(failed) == {str(folder), "humanoid3d_nothing"}
+    assert str(folder / "broken.bvh") in failed[str(folder)]
+    assert "no clip named 'humanoid3d_nothing'" in failed["humanoid3d_nothing"]
+    assert summary["worst"][0]["clip"] == "humanoid3d_backflip"
+    assert summary["worst"][0]["pair"] == flip["worst_pair"]
+    assert summary["median_max_penetration_mm"] > 0.0
+    assert summary["max_joint_limit_excess_deg"] < 0.5     # the import projects into the limits
+    assert proc.stderr.strip().splitlines()[-1].startswith("evo-design motion check: 2 failed")
+
+
+def test_motion_check_of_good_clips_exits_0_with_a_table():
+    proc = run("motion", "check", "humanoid3d_walk")
+    lines = proc.stdout.strip().splitlines()
+    assert lines[0].split()[:4] == ["clip", "frames", "max", "mm"]
+    assert lines[1].startswith("humanoid3d_walk")
+    summary = json.loads(lines[-1])
+    assert summary["clips"] == 1 and summary["failed"] == []
+    assert "cleaning" in run("motion", "check", "--help").stdout
