@@ -7,7 +7,7 @@ from ``data/cmu_trials.csv``; otherwise the file's own rate.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +20,7 @@ from controller.motion.foot_ik import restore_ankles
 from controller.motion.joint_limits import project_to_limits
 from controller.motion.kinematics import ground
 from controller.motion.retarget import default_body, retarget
+from controller.motion.self_contact import CleaningReport, clean_self_contact
 from controller.motion.source import MotionFormatError, NotMotionFile, SourceMotion, read_npz
 
 IMPORTER_VERSION = 20
@@ -39,11 +40,14 @@ _NOT_MOTION_STEMS = ("readme", "license", "licence", "copying", "source", "notic
 class ImportOptions:
     """fps: override of the capture rate (frames per second); asf: the skeleton for AMC files;
     project_limits: clamp poses into the skeleton's joint limits (``controller.motion.joint_limits``;
-    off only to measure the raw retarget)."""
+    off only to measure the raw retarget); clean_contacts: move poses out of self-interpenetration
+    on the body (``controller.motion.self_contact``; off by default until the controller is
+    trained on cleaned references)."""
 
     fps: float | None = None
     asf: str | None = None
     project_limits: bool = True
+    clean_contacts: bool = False
 
 
 def not_motion_reason(path: Path) -> str | None:
@@ -125,4 +129,19 @@ def import_clip(path: str | Path, *, options: ImportOptions = ImportOptions(),
             clip = restore_ankles(raw, clip, body)
     # resampling and the projection move the lowest point; then standing feet go on the floor
     clip = plant_feet(ground(clip, body), body)
-    return replace(clip, source_fps=float(fps), meta={**clip.meta, "format": motion.fmt})
+    meta = {**clip.meta, "format": motion.fmt}
+    if options.clean_contacts:
+        clip, cleaning = clean_contacts(clip, body)
+        meta["self_contact"] = asdict(cleaning)
+    return replace(clip, source_fps=float(fps), meta=meta)
+
+
+def clean_contacts(clip: Clip, body: Humanoid) -> tuple[Clip, CleaningReport]:
+    """The import's last step under ``clean_contacts``: an imported clip moved out of
+    self-interpenetration on ``body`` (``self_contact.clean_self_contact``, standing feet
+    held), grounded and its standing feet planted again. ``motion check --clean-contacts``
+    applies the same step to the clips as imported."""
+    cleaned, report = clean_self_contact(clip, body)
+    if not report.frames_changed:
+        return clip, report
+    return plant_feet(ground(cleaned, body), body), report

@@ -134,6 +134,8 @@ class ClipCache:
         h.update(_IMPORTER_CODE_SIG.encode())
         h.update(f"{IMPORTER_VERSION}/{RETARGET_VERSION}/{options.fps}/{options.project_limits}/"
                  f"{self._body_sig}".encode())
+        if options.clean_contacts:
+            h.update(b"/clean_contacts")
         return h.hexdigest()[:16]
 
     def load(self, path: Path, options: ImportOptions) -> Clip:

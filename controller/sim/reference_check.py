@@ -20,10 +20,12 @@ would meet it:
   A jump or a flip leaves the floor too, but ballistically and briefly (a flight of 1 s would
   need the pelvis to rise 1.2 m); no body can do a scene clip on the floor.
 
-No cleaning pass (moving poses out of interpenetration) exists yet: every record has
-``cleaned`` False and ``moved_mm`` 0, and its penetration figures are those of the reference as
-imported (``before`` holds the same figures; once cleaning runs, the top-level figures will be
-the cleaned clip's and ``before`` the imported one's).
+A record measures a clip as given (``cleaned`` False, ``moved_mm`` 0, ``before`` the same
+penetration figures), or, given the clip ``before`` cleaning too (``motion check
+--clean-contacts``: ``importing.clean_contacts``, the import's cleaning step), the cleaned clip
+with ``before`` the figures of the clip as imported and ``moved_mm``/``moved_max_mm`` what the
+cleaning cost: the mean over frames, and the largest frame, of the mean distance its 24 joints
+moved.
 
 This module sits in ``controller.sim`` rather than ``controller.motion`` because the clip cache
 key hashes every module under ``controller/motion/`` (``library._code_signature``): a new
@@ -154,8 +156,8 @@ class ReferenceCheck:
     category: str
     frames: int
     seconds: float
-    cleaned: bool                           # False: no cleaning pass ran (none exists yet)
-    moved_mm: float                         # how far cleaning moved the joints: 0 uncleaned
+    cleaned: bool                           # False: measured as given, no cleaning
+    moved_mm: float                         # mean joint displacement cleaning caused: 0 uncleaned
     max_penetration_mm: float
     p95_penetration_mm: float
     worst_pair: str | None                  # "L_Wrist-Spine1": the deepest pair
@@ -170,21 +172,46 @@ class ReferenceCheck:
     high_stretch_s: float                   # longest stretch with the lowest point > SCENE_HEIGHT_M
     scene: bool
     before: dict = field(default_factory=dict)   # penetration of the clip as imported
+    moved_max_mm: float = 0.0               # the frame cleaning moved most: its mean joint move
 
     def row(self) -> dict:
         return asdict(self)
 
 
-def check_reference(clip: Clip, humanoid: Humanoid) -> ReferenceCheck:
-    """``clip`` measured on ``humanoid`` as it is (no cleaning: ``cleaned`` False)."""
+def _moved(clip: Clip, before: Clip, humanoid: Humanoid) -> np.ndarray:
+    """(T,) mean distance (m) the 24 joints of each frame moved from ``before`` to ``clip``."""
+    m = humanoid.model
+    d = mujoco.MjData(m)
+    out = np.empty(clip.n_frames)
+    for t, (q0, q1) in enumerate(zip(clip_qpos(before, humanoid), clip_qpos(clip, humanoid))):
+        d.qpos[:] = q0
+        mujoco.mj_kinematics(m, d)
+        x0 = d.xpos[1:].copy()
+        d.qpos[:] = q1
+        mujoco.mj_kinematics(m, d)
+        out[t] = np.linalg.norm(d.xpos[1:] - x0, axis=1).mean()
+    return out
+
+
+def check_reference(clip: Clip, humanoid: Humanoid, *, before: Clip | None = None) -> ReferenceCheck:
+    """``clip`` measured on ``humanoid``; ``before``: the same clip before cleaning (same
+    frames), whose penetration goes in ``before`` and its distance in ``moved_mm``."""
     pen = penetrations(clip_qpos(clip, humanoid), humanoid.model).summary()
+    if before is not None:
+        if before.n_frames != clip.n_frames:
+            raise ValueError(f"{clip.name}: {before.n_frames} frames before cleaning, {clip.n_frames} after")
+        old = penetrations(clip_qpos(before, humanoid), humanoid.model).summary()
+        moved = _moved(clip, before, humanoid) * 1000.0
+    else:
+        old, moved = pen, np.zeros(1)
     excess, hinge, excess_per_frame = joint_limit_excess(clip, humanoid)
     standing, low = standing_frames(clip, humanoid)
     stance_mm = low[standing] * 1000.0
     stretch_s, _ = scene_stretch(clip, humanoid)
     return ReferenceCheck(
         name=clip.name, source=str(clip.source), category=clip.category, frames=clip.n_frames,
-        seconds=round(clip.seconds, 3), cleaned=False, moved_mm=0.0,
+        seconds=round(clip.seconds, 3), cleaned=before is not None,
+        moved_mm=round(float(moved.mean()), 2), moved_max_mm=round(float(moved.max()), 2),
         max_penetration_mm=pen["max_penetration_mm"], p95_penetration_mm=pen["p95_penetration_mm"],
         worst_pair=pen["worst_pair"], worst_frame=pen["worst_frame"],
         penetrating_frames=pen["penetrating_frames"],
@@ -194,21 +221,23 @@ def check_reference(clip: Clip, humanoid: Humanoid) -> ReferenceCheck:
         stance_foot_median_mm=round(float(np.median(stance_mm)), 1) if stance_mm.size else None,
         stance_foot_max_mm=round(float(stance_mm.max()), 1) if stance_mm.size else None,
         high_stretch_s=round(stretch_s, 3), scene=bool(stretch_s > SCENE_MIN_S),
-        before={k: pen[k] for k in ("max_penetration_mm", "p95_penetration_mm", "worst_pair")},
+        before={k: old[k] for k in ("max_penetration_mm", "p95_penetration_mm", "worst_pair")},
     )
 
 
 def aggregate(checks: Sequence[ReferenceCheck], failed: Sequence[dict] = ()) -> dict:
     """The batch in one object: clips, failed (each ``{"spec", "error"}``), median and p95 over
     clips of max_penetration_mm, the 5 worst clips by it (with their pairs), the scene clips and
-    the largest joint-limit excess (deg, with clip and hinge)."""
+    the largest joint-limit excess (deg, with clip and hinge); for cleaned clips also the same
+    median and p95 before cleaning and moved_mm's median and worst clip."""
     peaks = np.array([c.max_penetration_mm for c in checks], dtype=float)
+    cleaned = bool(checks) and all(c.cleaned for c in checks)
     worst = sorted(checks, key=lambda c: -c.max_penetration_mm)[:5]
     limit = max(checks, key=lambda c: c.joint_limit_excess_deg, default=None)
     return {
         "clips": len(checks),
         "failed": list(failed),
-        "cleaned": False,
+        "cleaned": cleaned,
         "median_max_penetration_mm": round(float(np.median(peaks)), 2) if peaks.size else None,
         "p95_max_penetration_mm": round(float(np.percentile(peaks, 95)), 2) if peaks.size else None,
         "worst": [{"clip": c.name, "max_penetration_mm": c.max_penetration_mm,
@@ -217,4 +246,16 @@ def aggregate(checks: Sequence[ReferenceCheck], failed: Sequence[dict] = ()) -> 
         "max_joint_limit_excess_deg": None if limit is None else limit.joint_limit_excess_deg,
         "joint_limit_excess_at": None if limit is None or limit.joint_limit_hinge is None
         else {"clip": limit.name, "hinge": limit.joint_limit_hinge},
+        **(_cleaning_summary(checks) if cleaned else {}),
     }
+
+
+def _cleaning_summary(checks: Sequence[ReferenceCheck]) -> dict:
+    before = np.array([c.before["max_penetration_mm"] for c in checks], dtype=float)
+    moved = np.array([c.moved_mm for c in checks], dtype=float)
+    most = max(checks, key=lambda c: c.moved_mm)
+    return {"before": {"median_max_penetration_mm": round(float(np.median(before)), 2),
+                       "p95_max_penetration_mm": round(float(np.percentile(before, 95)), 2)},
+            "median_moved_mm": round(float(np.median(moved)), 2),
+            "worst_moved": {"clip": most.name, "moved_mm": most.moved_mm,
+                            "moved_max_mm": most.moved_max_mm}}

@@ -21,7 +21,8 @@ def cmd_motion_import(args: argparse.Namespace) -> int:
     from controller.motion.library import import_paths
 
     report = import_paths(args.paths, options=ImportOptions(fps=args.fps, asf=args.asf,
-                                                        project_limits=not args.no_limits),
+                                                        project_limits=not args.no_limits,
+                                                        clean_contacts=args.clean_contacts),
                           cache=None if args.no_cache else args.cache, jobs=args.jobs,
                           progress=sys.stderr.isatty())
     out = Path(args.out)
@@ -121,7 +122,11 @@ def cmd_motion_check(args: argparse.Namespace) -> int:
     body = default_body()
     checks = []
     for k, clip in enumerate(clips):
-        checks.append(check_reference(clip, body))
+        if args.clean_contacts:
+            from controller.motion.importing import clean_contacts
+            checks.append(check_reference(clean_contacts(clip, body)[0], body, before=clip))
+        else:
+            checks.append(check_reference(clip, body))
         if sys.stderr.isatty():
             print(f"\r{k + 1}/{len(clips)} {clip.name[:50]:50s}", end="", file=sys.stderr, flush=True)
     if sys.stderr.isatty() and clips:

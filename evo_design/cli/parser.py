@@ -210,6 +210,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="keep poses outside the skeleton's joint limits as they are (a "
                           "simulated motion, e.g. `export --bvh`'s, passes MuJoCo's soft "
                           "limits a little; by default poses are projected into them)")
+    imp.add_argument("--clean-contacts", action="store_true",
+                     help="move each pose out of self-interpenetration on the base body, the "
+                          "least change with standing feet held (off by default until the "
+                          "controller is trained on cleaned references)")
     imp.add_argument("--jobs", type=int, default=2, help="worker processes")
     imp.add_argument("--cache", default=str(Path.home() / ".cache" / "evo-design" / "clips"),
                      help="cache of imported clips")
@@ -245,9 +249,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "past the model's range, and which hinge; stance_foot_median_mm and _max_mm, "
                     "the standing foot's height above the floor; scene, true when the body's "
                     "lowest point stays above 0.25 m for over 1 s (standing on something that "
-                    "is not the floor: no jump is that long). No cleaning pass exists yet: every "
-                    "clip is measured as imported, with cleaned false and moved_mm 0 (the JSON's "
-                    "`before` holds the same figures). Files that fail are reported and the "
+                    "is not the floor: no jump is that long). Each clip is measured as "
+                    "imported (cleaned false, moved_mm 0, the JSON's `before` the same figures); "
+                    "with --clean-contacts, after the import's cleaning step (`motion import "
+                    "--clean-contacts`: poses moved out of self-interpenetration, standing feet "
+                    "held), `before` the clip as imported and moved_mm the mean distance its "
+                    "joints moved. Files that fail are reported and the "
                     "rest go on (exit 1). The last stdout line is a JSON object: clips, failed "
                     "(spec and error), median_ and p95_max_penetration_mm over clips, the 5 "
                     "worst clips with their pairs, the scene clips, the largest joint-limit "
@@ -259,6 +266,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "before the summary line")
     chk.add_argument("--library", default=None, metavar="DIR",
                      help="where to look clip names up (default: the built-in clips)")
+    chk.add_argument("--clean-contacts", action="store_true",
+                     help="measure each clip after the import's cleaning step, beside the clip "
+                          "as imported")
     chk.set_defaults(func=cmd_motion_check)
 
     ctrl = sub.add_parser("controller", formatter_class=Formatter,

@@ -52,3 +52,17 @@ def test_motion_check_of_good_clips_exits_0_with_a_table():
     summary = json.loads(lines[-1])
     assert summary["clips"] == 1 and summary["failed"] == []
     assert "cleaning" in run("motion", "check", "--help").stdout
+
+
+def test_motion_check_clean_contacts_measures_the_cleaned_clip_beside_the_imported():
+    proc = run("motion", "check", "humanoid3d_backflip", "humanoid3d_walk", "--clean-contacts",
+               "--json")
+    lines = proc.stdout.strip().splitlines()
+    records, summary = json.loads(lines[-2]), json.loads(lines[-1])
+    flip = next(r for r in records if r["name"] == "humanoid3d_backflip")
+    assert flip["cleaned"] is True and flip["before"]["max_penetration_mm"] > 10.0
+    assert flip["max_penetration_mm"] < 0.2 * flip["before"]["max_penetration_mm"]
+    assert 0.0 < flip["moved_mm"] <= flip["moved_max_mm"]
+    assert summary["cleaned"] is True
+    assert summary["before"]["median_max_penetration_mm"] >= summary["median_max_penetration_mm"]
+    assert summary["worst_moved"]["clip"] in ("humanoid3d_backflip", "humanoid3d_walk")

@@ -1,0 +1,105 @@
+"""Cleaning (``controller.motion.self_contact``, ``importing.clean_contacts``): a pose that
+interpenetrates is moved out of it by little, a standing foot stays, a clean clip is untouched,
+and ``motion check --clean-contacts``' record says what it cost."""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from bodies import JOINTS
+from controller.motion.clip import Clip
+from controller.motion.importing import clean_contacts
+from controller.motion.kinematics import clip_qpos, joint_positions
+from controller.motion.library import builtin_motion_files, import_paths
+from controller.motion.retarget import default_body
+from controller.motion.self_contact import _clip_from_qpos, clean_self_contact
+from controller.sim.reference_check import check_reference, penetrations
+
+BELLY = {"L_Shoulder": Rotation.from_euler("YZX", [1.3, 0.6, 0.7]),
+         "L_Elbow": Rotation.from_euler("Z", -1.8)}
+"""The left hand swung into the belly: ~80 mm deep into Spine1 (test_reference_check.py)."""
+
+
+@pytest.fixture(scope="module")
+def body():
+    return default_body()
+
+
+@pytest.fixture(scope="module")
+def walk():
+    path = next(p for p in builtin_motion_files() if p.stem == "humanoid3d_walk")
+    return import_paths([path]).clips[0]
+
+
+def _pose_clip(body, local: dict, frames: int, name: str = "pose") -> Clip:
+    rot = np.zeros((frames, len(JOINTS), 4))
+    rot[..., 0] = 1.0
+    for joint, r in local.items():
+        rot[:, JOINTS.index(joint)] = r.as_quat(scalar_first=True)
+    return Clip(name=name, category="test", fps=30.0,
+                root_pos=np.repeat(body.model.qpos0[None, :3], frames, 0), rot=rot)
+
+
+def _depth_mm(clip, body) -> np.ndarray:
+    return penetrations(clip_qpos(clip, body), body.model).depth_m * 1000.0
+
+
+def test_the_qpos_round_trip_is_exact(body, walk):
+    q = clip_qpos(walk, body)
+    back = _clip_from_qpos(walk, q, np.ones(walk.n_frames, bool), body)
+    np.testing.assert_allclose(back.root_pos, walk.root_pos, atol=1e-12)
+    dots = np.abs(np.sum(back.rot * walk.rot, axis=-1))        # the same rotations
+    assert dots.min() > 1 - 1e-12
+
+
+def test_a_hand_in_the_belly_comes_out_by_little(body):
+    clip = _pose_clip(body, BELLY, frames=5)
+    assert _depth_mm(clip, body).min() > 50.0
+    cleaned, report = clean_self_contact(clip, body)
+    after = _depth_mm(cleaned, body)
+    assert after.max() < 1.0 and report.max_depth_after_m * 1000 < 1.0
+    assert report.frames_changed == 5 and report.max_depth_before_m * 1000 > 50.0
+    # the least change: the hand leaves the belly, the rest of the body hardly moves
+    before_j, after_j = (joint_positions(c, body) for c in (clip, cleaned))
+    moved = np.linalg.norm(after_j - before_j, axis=2)[0] * 1000.0     # (24,) mm, frame 0
+    hand = [JOINTS.index(j) for j in ("L_Elbow", "L_Wrist", "L_Hand")]
+    assert moved[hand].max() > 20.0
+    legs = [JOINTS.index(j) for j in ("L_Knee", "R_Knee", "L_Ankle", "R_Ankle")]
+    assert moved[legs].max() < 5.0
+    assert 1.0 < report.moved_mean_m * 1000 < 40.0
+
+
+def test_a_clip_without_overlap_is_returned_untouched(body):
+    clip = _pose_clip(body, {}, frames=3)
+    cleaned, report = clean_self_contact(clip, body)
+    assert cleaned is clip and report.frames_changed == 0 and report.moved_max_m == 0.0
+
+
+def test_frames_far_from_an_overlap_keep_their_poses_bit_for_bit(body):
+    belly, tpose = _pose_clip(body, BELLY, 1), _pose_clip(body, {}, 1)
+    frames = 30
+    clip = replace(tpose, root_pos=np.repeat(tpose.root_pos, frames, 0),
+                   rot=np.concatenate([belly.rot] * 3 + [tpose.rot] * (frames - 3)))
+    cleaned, report = clean_self_contact(clip, body)
+    assert report.frames_changed == 3 and _depth_mm(cleaned, body).max() < 1.0
+    far = slice(3 + 9, frames)                 # beyond the smoothing's reach (4 std of 2 frames)
+    np.testing.assert_array_equal(cleaned.rot[far], clip.rot[far])
+    np.testing.assert_array_equal(cleaned.root_pos[far], clip.root_pos[far])
+
+
+def test_a_standing_foot_stays_where_it_stands(body, walk):
+    # the walk with its left hand swung into the belly from frame 10 to 20
+    rot = walk.rot.copy()
+    for joint, r in BELLY.items():
+        rot[10:20, JOINTS.index(joint)] = r.as_quat(scalar_first=True)
+    clip = replace(walk, rot=rot)
+    cleaned, report = clean_contacts(clip, body)
+    assert report.frames_changed >= 10 and _depth_mm(cleaned, body).max() < 2.0
+    ankles = [JOINTS.index(j) for j in ("L_Ankle", "R_Ankle")]
+    shift = np.linalg.norm(joint_positions(cleaned, body)[:, ankles]
+                           - joint_positions(clip, body)[:, ankles], axis=2)
+    assert shift.max() * 1000 < 10.0            # feet held (and planted again)
+    record = check_reference(cleaned, body, before=clip)
+    assert record.cleaned and record.before["max_penetration_mm"] > 50.0
+    assert record.max_penetration_mm < 2.0 and 0.0 < record.moved_mm < record.moved_max_mm
