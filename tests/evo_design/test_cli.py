@@ -8,6 +8,7 @@ import pytest
 
 from bodies import Design
 from cli_runner import run
+from motion_files import walk_bvh
 
 
 def _xml_gears(path) -> np.ndarray:
@@ -110,15 +111,6 @@ def test_motion_commands_report_missing_inputs(tmp_path):
     assert proc.returncode == 2 and "must be a .png or an .mp4" in proc.stderr
 
 
-def _walk_bvh(path):
-    """The built-in DeepMimic walk written as a BVH file: a good BVH that needs no mocap data."""
-    from controller.motion.formats.bvh import write_bvh
-    from controller.motion.formats.deepmimic import read_deepmimic
-    from controller.motion.library import builtin_motion_files
-    walk = next(p for p in builtin_motion_files() if p.stem == "humanoid3d_walk")
-    return write_bvh(path, read_deepmimic(walk))
-
-
 def test_motion_import_exits_1_when_every_file_fails(tmp_path):
     folder = tmp_path / "in"
     folder.mkdir()
@@ -135,7 +127,7 @@ def test_motion_import_exits_1_when_every_file_fails(tmp_path):
 def test_motion_import_of_a_mixed_folder_imports_the_good_file_and_exits_1(tmp_path):
     folder = tmp_path / "in"
     folder.mkdir()
-    _walk_bvh(folder / "walk.bvh")
+    walk_bvh(folder / "walk.bvh")
     (folder / "broken.bvh").write_text("garbage")
     out = tmp_path / "out"
     proc = run("motion", "import", str(folder), "--out", str(out), "--no-cache", check=False)

@@ -3,21 +3,13 @@ broken file that fails on its own while the batch goes on (exit 1)."""
 import json
 
 from cli_runner import run
-
-
-def _walk_bvh(path):
-    """The built-in DeepMimic walk written as a BVH file: a good BVH that needs no mocap data."""
-    from controller.motion.formats.bvh import write_bvh
-    from controller.motion.formats.deepmimic import read_deepmimic
-    from controller.motion.library import builtin_motion_files
-    walk = next(p for p in builtin_motion_files() if p.stem == "humanoid3d_walk")
-    return write_bvh(path, read_deepmimic(walk))
+from motion_files import walk_bvh
 
 
 def test_motion_check_reports_every_clip_and_goes_on_past_a_broken_file(tmp_path):
     folder = tmp_path / "in"
     folder.mkdir()
-    _walk_bvh(folder / "walkbvh.bvh")
+    walk_bvh(folder / "walkbvh.bvh")
     (folder / "broken.bvh").write_text("garbage")
     proc = run("motion", "check", str(folder), "humanoid3d_backflip", "humanoid3d_nothing",
                "--json", check=False)
