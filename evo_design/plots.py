@@ -185,3 +185,86 @@ def save_bodies(out: str | Path, bodies: Sequence[tuple[str, Humanoid]], *, clip
         columns.append(np.asarray(column))
     iio.imwrite(out, np.concatenate(columns, axis=1))
     return out
+
+
+_VIRIDIS = [(68, 1, 84), (59, 82, 139), (33, 145, 140), (94, 201, 98), (253, 231, 37)]
+"""Anchors of the colour scale archive pictures use (matplotlib's viridis), low to high."""
+
+
+def _scale_colour(t: float) -> tuple[int, int, int]:
+    """The colour of ``t`` in [0, 1] on ``_VIRIDIS``, interpolated linearly."""
+    t = min(max(t, 0.0), 1.0) * (len(_VIRIDIS) - 1)
+    k = min(int(t), len(_VIRIDIS) - 2)
+    a, b = np.array(_VIRIDIS[k], float), np.array(_VIRIDIS[k + 1], float)
+    return tuple(int(round(v)) for v in a + (t - k) * (b - a))
+
+
+def save_archive(out: str | Path, elites: Sequence[tuple[tuple[int, int], float, bool]], *,
+                 cells: Sequence[int], ranges: Sequence[tuple[float, float]], title: str,
+                 value_label: str = "objective", xlabel: str = "height (m)",
+                 ylabel: str = "mass (kg)", size: tuple[int, int] = (860, 660)) -> Path:
+    """A quality-diversity archive as a PNG: the grid of ``cells`` (along x, along y) over
+    ``ranges`` ((low, high) per axis, in the axes' units), each elite's cell ((i, j), counted
+    from the low ends) filled with its value's colour (viridis, the colour bar on the right),
+    a white dot on the elites that succeed, empty cells light grey."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    W, H = size
+    left, right, top, bottom = 90, 170, 50, 70
+    img = Image.new("RGB", (W, H), "white")
+    draw = ImageDraw.Draw(img)
+    font = ImageFont.load_default(size=14)
+    (x0, x1), (y0, y1) = ranges
+    nx, ny = cells
+    px = lambda x: left + (x - x0) / (x1 - x0) * (W - left - right)
+    py = lambda y: H - bottom - (y - y0) / (y1 - y0) * (H - top - bottom)
+    values = np.array([v for _, v, _ in elites], float)
+    finite = values[np.isfinite(values)]
+    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    if not hi > lo:
+        lo, hi = lo - 0.5, hi + 0.5
+    dx, dy = (x1 - x0) / nx, (y1 - y0) / ny
+    for i in range(nx):
+        for j in range(ny):
+            draw.rectangle([px(x0 + i * dx), py(y0 + (j + 1) * dy), px(x0 + (i + 1) * dx),
+                            py(y0 + j * dy)], fill=(238, 238, 238), outline="white")
+    for (i, j), v, ok in elites:
+        box = [px(x0 + i * dx), py(y0 + (j + 1) * dy), px(x0 + (i + 1) * dx), py(y0 + j * dy)]
+        colour = _scale_colour((v - lo) / (hi - lo)) if math.isfinite(v) else (180, 180, 180)
+        draw.rectangle(box, fill=colour, outline="white")
+        if ok:
+            cx, cy, r = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2, 5
+            draw.ellipse([cx - r, cy - r, cx + r, cy + r], fill="white", outline="black")
+    draw.rectangle([left, top, W - right, H - bottom], outline="black")
+    for t in _ticks(x0, x1):
+        draw.line([px(t), H - bottom, px(t), H - bottom + 5], fill="black")
+        draw.text((px(t), H - bottom + 8), _label(t), fill="black", font=font, anchor="mt")
+    for t in _ticks(y0, y1):
+        draw.line([left - 5, py(t), left, py(t)], fill="black")
+        draw.text((left - 8, py(t)), _label(t), fill="black", font=font, anchor="rm")
+    bar_x, bar_top, bar_bottom = W - right + 30, top + 30, H - bottom
+    for row in range(int(bar_top), int(bar_bottom) + 1):
+        t = (bar_bottom - row) / (bar_bottom - bar_top)
+        draw.line([bar_x, row, bar_x + 18, row], fill=_scale_colour(t))
+    draw.rectangle([bar_x, bar_top, bar_x + 18, bar_bottom], outline="black")
+    for t in _ticks(lo, hi):
+        y = bar_bottom - (t - lo) / (hi - lo) * (bar_bottom - bar_top)
+        draw.line([bar_x + 18, y, bar_x + 23, y], fill="black")
+        draw.text((bar_x + 26, y), _label(t), fill="black", font=font, anchor="lm")
+    draw.text((bar_x, top + 8), value_label, fill="black", font=font, anchor="lm")
+    r = 5
+    lx, ly = left + 10, top - 14
+    draw.ellipse([W - right - 190 - r, ly - r, W - right - 190 + r, ly + r], fill="white",
+                 outline="black")
+    draw.text((W - right - 180, ly), "succeeds on the targets", fill="black", font=font,
+              anchor="lm")
+    draw.text((lx, 20), title, fill="black", font=ImageFont.load_default(size=16), anchor="lm")
+    draw.text(((left + W - right) / 2, H - 25), xlabel, fill="black", font=font, anchor="mm")
+    label = Image.new("RGB", (H - top - bottom, 20), "white")
+    ImageDraw.Draw(label).text(((H - top - bottom) / 2, 10), ylabel, fill="black", font=font,
+                               anchor="mm")
+    img.paste(label.rotate(90, expand=True), (8, top))
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    img.save(out)
+    return out

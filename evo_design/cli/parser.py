@@ -21,6 +21,7 @@ from evo_design.objectives import OBJECTIVES
 from evo_design.presets import DEFAULT_PRESET, PRESET_NAMES
 from evo_design.search import METHODS
 from evo_design.search.common import DEFAULT_BUDGET
+from evo_design.search.map_elites import EMITTERS
 
 DESCRIPTION = (
     "Physically valid character creation: find a humanoid body (shape, weight, height, bone "
@@ -319,10 +320,23 @@ def build_parser() -> argparse.ArgumentParser:
                     "clips and on the checkpoint's test split), DIR/curve.png and "
                     "DIR/bodies.png (PPO: also DIR/ppo_updates.csv); DIR/evaluations.jsonl and "
                     "DIR/cma_state.pkl (ppo_state.pkl) let --resume go on after a kill without "
-                    "repeating an evaluation.")
+                    "repeating an evaluation. --method map-elites (quality diversity) keeps the "
+                    "best design of each cell of a height x mass grid and writes "
+                    "DIR/archive.csv (one row per elite), DIR/archive.png (the grid) and "
+                    "DIR/elites.png (the best distinct bodies); its best elite is the found "
+                    "body.")
     target_options(search, paths=True)
     search.add_argument("--method", choices=tuple(METHODS), default="cma",
-                        help="CMA-ES, or PPO on a design policy pi(D | s_0, q_0) (the paper's)")
+                        help="CMA-ES, PPO on a design policy pi(D | s_0, q_0) (the paper's), or "
+                             "MAP-Elites over height x mass (several distinct bodies)")
+    elites = search.add_argument_group("map-elites", "settings of --method map-elites only")
+    elites.add_argument("--emitter", choices=EMITTERS, default=argparse.SUPPRESS,
+                        help="es: CMA-ME (CMA-ES ranked by archive improvement); iso: "
+                             "MAP-Elites's iso+line operator (default: es)")
+    elites.add_argument("--emitters", type=int, default=argparse.SUPPRESS, metavar="N",
+                        help="emitters asked per batch, each --popsize designs (default: 3)")
+    elites.add_argument("--cells", type=int, nargs=2, default=argparse.SUPPRESS, metavar=("HEIGHT", "MASS"),
+                        help="the archive's cells along height and along mass (default: 10 10)")
     search.add_argument("--budget", type=int, default=DEFAULT_BUDGET, metavar="STEPS",
                         help="simulated control steps (a design on a clip costs its frames - 1)")
     search.add_argument("--seed", type=int, default=0)

@@ -48,7 +48,24 @@ def method_config(args: argparse.Namespace, method: str, seed: int):
                                   objective=args.objective, keep_weight=args.keep_weight,
                                   fixed=fixed, constraints=parse_constraints(args.constrain),
                                   preset=args.preset,
-                                  init=tuple(init.as_flat().items()) if init else ())
+                                  init=tuple(init.as_flat().items()) if init else (),
+                                  **own_options(args, method))
+
+
+def own_options(args: argparse.Namespace, method: str) -> dict:
+    """The settings of ``method``'s own (``SearchMethod.options``) that the options give
+    (``--emitter``, ``--emitters``, ``--cells`` for map-elites); ``OptionError`` names an
+    option given for another method."""
+    own = {}
+    for other in METHODS.values():
+        for name in other.options:
+            value = getattr(args, name, None)
+            if value is None:
+                continue
+            if name not in METHODS[method].options:
+                raise OptionError(f"--{name} is for --method {other.name}, not {method}")
+            own[name] = tuple(value) if isinstance(value, list) else value
+    return own
 
 
 def init_design(path: str, *, preset: str) -> Design:
@@ -163,6 +180,51 @@ def make_parsimonious(args: argparse.Namespace, result, config, targets: list, *
             "objective_before": best.objective, "objective_after": done.objective}
 
 
+ELITES_SHOWN = 8
+"""Bodies ``elites.png`` shows side by side."""
+
+
+def write_archive(out: Path, result, config, *, clip) -> dict:
+    """A MAP-Elites search's own outputs: ``out/archive.csv`` (one row per elite),
+    ``out/archive.png`` (the grid, each cell coloured by its elite's objective, succeeding
+    elites marked) and ``out/elites.png`` (``ELITES_SHOWN`` distinct elites side by side at one
+    scale, posed at ``clip``'s middle frame too: ``map_elites.shown_elites``). Returns
+    ``result.json``'s ``archive`` entry: the grid, the elites' counts, the succeeding ones'
+    height and mass spans, the pictures' paths."""
+    from evo_design.plots import save_archive, save_bodies
+    from evo_design.search.common import SearchSpace
+    from evo_design.search.map_elites import DESCRIPTORS, shown_elites, write_archive_csv
+    space = SearchSpace.of(config)
+    write_archive_csv(out / "archive.csv", result, space=space)
+    wins = [e for e in result.elites if e.succeeds]
+    entry = {"descriptors": list(DESCRIPTORS), "cells": list(result.cells),
+             "ranges": [list(r) for r in result.ranges], "emitter": result.emitter,
+             "elites": len(result.elites), "succeeding": len(wins),
+             "coverage": len(result.elites) / float(np.prod(result.cells)),
+             "succeeding_height_m": [min(e.height_m for e in wins), max(e.height_m for e in wins)]
+             if wins else None,
+             "succeeding_mass_kg": [min(e.mass_kg for e in wins), max(e.mass_kg for e in wins)]
+             if wins else None, "csv": str(out / "archive.csv")}
+    save_archive(out / "archive.png", [(e.cell, e.evaluation.objective, e.succeeds)
+                                       for e in result.elites],
+                 cells=result.cells, ranges=result.ranges,
+                 title=f"MAP-Elites ({result.emitter}): {len(result.elites)} elites, "
+                       f"{len(wins)} succeed on {clip.name}",
+                 value_label=_objective_name(config))
+    entry["archive_png"] = str(out / "archive.png")
+    shown = shown_elites(result.elites, ELITES_SHOWN)
+    entry["shown"] = [e.evaluation.index for e in shown]
+    try:
+        save_bodies(out / "elites.png",
+                    [(f"{'ok' if e.succeeds else 'fails'} {e.evaluation.mpjpe:.0f} mm",
+                      build_humanoid(space.design(np.array(e.evaluation.x)))) for e in shown],
+                    clip=clip)
+        entry["elites_png"] = str(out / "elites.png")
+    except Exception as err:  # noqa: BLE001 - no OpenGL must not lose a finished search
+        print(f"warning: elites.png not rendered ({err})", file=sys.stderr)
+    return entry
+
+
 def write_updates(folder: Path, result) -> None:
     """``folder/ppo_updates.csv`` for a method that reports per-update statistics (PPO)."""
     updates = getattr(result, "updates", None)
@@ -212,7 +274,12 @@ def cmd_search(args: argparse.Namespace) -> int:
         result = run_search(method, targets, config, evaluator=ev, state_path=state,
                             resume=args.resume, history_csv=out / "history.csv",
                             progress=not args.no_progress, desc=method, keep=keep)
-        parsimony = make_parsimonious(args, result, config, targets, evaluator=ev, keep=keep)
+        if hasattr(result, "elites"):        # MAP-Elites: the archive is the answer
+            parsimony = None
+            print("parsimony: not run for map-elites (it would move the elites out of their "
+                  "cells; the archive is the answer)", file=sys.stderr)
+        else:
+            parsimony = make_parsimonious(args, result, config, targets, evaluator=ev, keep=keep)
         print(f"search done: {result.stop}; {result.steps} control steps, {len(result.history)} "
               f"designs, {result.generations} generations; {_objective_name(config)} "
               f"{result.base_objective:.3f} "
@@ -240,6 +307,11 @@ def cmd_search(args: argparse.Namespace) -> int:
                                        checkpoint=args.checkpoint, base_body=base_body,
                                        found_body=humanoid)
     document["parsimony"] = parsimony
+    if hasattr(result, "elites"):
+        document["archive"] = write_archive(out, result, config, clip=targets[0])
+        pictures["archive"] = document["archive"]["archive_png"]
+        if document["archive"].get("elites_png"):
+            pictures["elites"] = document["archive"]["elites_png"]
     write_updates(out, result)
     reports.write_json(out / "result.json", document)
     checks = document["checks"]

@@ -5,7 +5,9 @@ entry keeps one calling convention: ``method.config(...)`` builds its settings f
 the methods share, and ``method.run(clips, evaluator=, config=, state_path=, resume=,
 keep_clips=, on_start=, on_result=, on_generation=)`` runs (or resumes) one search and returns a
 ``SearchResult``. A method's module is imported only when it is used, so that choosing CMA-ES
-never imports torch.
+never imports torch (nor MAP-Elites's ``ribs``). A method may take settings of its own beyond
+the shared ones (``options``: its config's field names, which the CLI's options of the same
+name set).
 """
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ class SearchMethod:
     module: str        # the module holding the search function and its config class
     function: str      # the search function in ``module``
     config_class: str  # the settings dataclass in ``module``
+    options: tuple[str, ...] = ()  # its own settings (config fields) beyond the shared ones
 
     def _attr(self, name: str) -> Any:
         return getattr(importlib.import_module(self.module), name)
@@ -39,18 +42,23 @@ class SearchMethod:
                seed: int, objective: str, keep_weight: float,
                fixed: tuple[tuple[str, float], ...] = (),
                constraints: tuple[tuple[str, float, float], ...] = (),
-               preset: str = "free", init: tuple[tuple[str, float], ...] = ()) -> Any:
+               preset: str = "free", init: tuple[tuple[str, float], ...] = (),
+               **own: Any) -> Any:
         """The method's settings from the shared options: ``popsize`` is CMA-ES's population
         and the PPO design policy's designs per update (``None``: the method's default);
         ``sigma0`` the initial step size (CMA-ES) or standard deviation (PPO), in normalised
         design units; ``fixed`` the (key, value) fields left out of the search;
         ``constraints`` the (property, low, high) bounds on the body (``evo_design.constraints``);
         ``preset`` the ranges a body may take (``evo_design.presets``); ``init`` the start
-        design's (key, value) fields (default: the base body)."""
+        design's (key, value) fields (default: the base body); ``own`` the method's own
+        settings (names in ``options``; a name it does not take is a ``SettingError``)."""
+        foreign = sorted(set(own) - set(self.options))
+        if foreign:
+            raise SettingError(f"search method {self.name} takes no setting {', '.join(foreign)}")
         return self._attr(self.config_class).from_options(
             budget=budget, popsize=popsize, sigma0=sigma0, symmetric=symmetric, seed=seed,
             objective=objective, keep_weight=keep_weight, fixed=fixed, constraints=constraints,
-            preset=preset, init=init)
+            preset=preset, init=init, **own)
 
 
 METHODS: dict[str, SearchMethod] = {
@@ -58,6 +66,9 @@ METHODS: dict[str, SearchMethod] = {
                         "cma_search", "CmaConfig"),
     "ppo": SearchMethod("ppo", "PPO design policy", "ppo_state.pkl", "evo_design.search.ppo",
                         "ppo_search", "PpoConfig"),
+    "map-elites": SearchMethod("map-elites", "MAP-Elites", "map_elites_state.pkl",
+                               "evo_design.search.map_elites", "map_elites_search",
+                               "MapElitesConfig", options=("emitter", "emitters", "cells")),
 }
 
 

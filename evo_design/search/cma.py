@@ -22,11 +22,8 @@ import numpy as np
 from controller.motion.clip import Clip
 from evo_design.errors import SettingError
 from evo_design.evaluator import Evaluator, PairResult
-from evo_design.objectives import check_objective
-from evo_design.presets import preset_named
 from evo_design.search.common import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchRun,
-                                      SearchSpace, check_constraints, check_fixed, check_keep_weight,
-                                      load_state)
+                                      SearchSpace, check_shared_settings, load_state)
 
 __all__ = ["CmaConfig", "STATE_FORMAT", "cma_search"]
 STATE_FORMAT = "evo-design cma state 1"
@@ -47,17 +44,11 @@ class CmaConfig:
     init: tuple[tuple[str, float], ...] = ()  # the start's (key, value) fields (): the base body
 
     def __post_init__(self) -> None:
-        check_objective(self.objective)
-        check_keep_weight(self.keep_weight)
-        self.fixed = check_fixed(self.fixed)
-        self.init = check_fixed(self.init)
-        self.constraints = check_constraints(preset_named(self.preset).merged(self.constraints))
+        check_shared_settings(self)
         if not self.sigma0 > 0:
             raise SettingError(f"sigma0 must be > 0, got {self.sigma0}")
         if self.popsize is not None and self.popsize < 2:
             raise SettingError(f"popsize must be >= 2, got {self.popsize}")
-        if self.budget < 1:
-            raise SettingError(f"budget must be >= 1 control step, got {self.budget}")
 
     @classmethod
     def from_options(cls, *, budget: int, popsize: int | None, sigma0: float, symmetric: bool,

@@ -66,6 +66,8 @@ class Evaluation:
     x: list[float]         # the design in the search space (normalised, maybe the symmetric half)
     keep_return: float = 0.0           # the objective summed over the keep clips (none: 0)
     keep_success: float = math.nan     # success rate on the keep clips (none: NaN)
+    ret: float = math.nan              # the imitation return summed over the targets (a state
+                                       # saved before this field: NaN)
 
 
 @dataclass
@@ -219,6 +221,21 @@ def check_constraints(constraints) -> tuple[tuple[str, float, float], ...]:
     return tuple((c.prop, c.low, c.high) for c in sorted(checked, key=lambda c: PROPERTIES.index(c.prop)))
 
 
+def check_shared_settings(config: Any) -> None:
+    """Check (and normalise in place) the settings every method's config shares: objective,
+    keep_weight, budget (>= 1 control step), fixed and init fields (sorted, inside the
+    bounds), and the constraints merged under the preset's (``presets.Preset.merged``)."""
+    from evo_design.objectives import check_objective
+    from evo_design.presets import preset_named
+    check_objective(config.objective)
+    check_keep_weight(config.keep_weight)
+    if config.budget < 1:
+        raise SettingError(f"budget must be >= 1 control step, got {config.budget}")
+    config.fixed = check_fixed(config.fixed)
+    config.init = check_fixed(config.init)
+    config.constraints = check_constraints(preset_named(config.preset).merged(config.constraints))
+
+
 def check_keep_weight(weight: float) -> None:
     if not (math.isfinite(weight) and weight >= 0.0):
         raise SettingError(f"keep_weight must be a finite number >= 0, got {weight}")
@@ -262,7 +279,8 @@ def score_design(index: int, generation: int, steps: int, x: np.ndarray, row: Se
                       success_rate=s["success_rate"], mpjpe=s["mpjpe"], mpjpe_g=s["mpjpe_g"],
                       accel=s["accel"], errors=len(errors), error=errors[0] if errors else "",
                       x=[float(v) for v in x], keep_return=keep_return,
-                      keep_success=keep["success_rate"] if keep else math.nan)
+                      keep_success=keep["success_rate"] if keep else math.nan,
+                      ret=s["return"])
 
 
 # ---- the state file -------------------------------------------------------------------------

@@ -66,10 +66,8 @@ from bodies import Design
 from controller.motion.clip import Clip
 from evo_design.errors import SettingError
 from evo_design.evaluator import Evaluator, PairResult
-from evo_design.objectives import check_objective
-from evo_design.presets import preset_named
 from evo_design.search.common import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchRun,
-                                      SearchSpace, check_constraints, check_fixed, check_keep_weight)
+                                      SearchSpace, check_shared_settings)
 
 STATE_FORMAT = "evo-design ppo state 1"
 _DTYPE = torch.float64      # designs are keyed by their exact values: sample in double
@@ -106,13 +104,7 @@ class PpoConfig:
     hidden: int = 64                 # width of the policy and value MLPs
 
     def __post_init__(self) -> None:
-        check_objective(self.objective)
-        check_keep_weight(self.keep_weight)
-        self.fixed = check_fixed(self.fixed)
-        self.init = check_fixed(self.init)
-        self.constraints = check_constraints(preset_named(self.preset).merged(self.constraints))
-        if self.budget < 1:
-            raise SettingError(f"budget must be >= 1 control step, got {self.budget}")
+        check_shared_settings(self)
         if self.batch_size < 2:
             raise SettingError(f"batch_size must be >= 2 designs, got {self.batch_size}")
         if not (self.sigma0 > 0 and self.sigma_final > 0):
