@@ -4,6 +4,12 @@ import sys
 # The physics helpers live beside the tests.
 sys.path.insert(0, os.path.dirname(__file__))
 
+# MuJoCo picks its OpenGL back end when it is first imported, and ``bodies`` sets MUJOCO_GL=egl
+# (on a machine without a display) before it imports MuJoCo; a test module that imports
+# ``mujoco`` before ``bodies`` (tests/evo_design/test_cli.py) would otherwise leave every
+# in-process render of the run without a context (tests/evo_design/test_plots.py in CI).
+import bodies  # noqa: E402,F401
+
 import pytest
 
 
