@@ -19,6 +19,7 @@ modules before this one held what they share).
 from __future__ import annotations
 
 import csv
+import functools
 import hashlib
 import math
 import os
@@ -90,6 +91,23 @@ class SearchResult:
         return steps, best
 
 
+@functools.lru_cache(maxsize=8)
+def _affine_map(preset: str, symmetric: bool) -> tuple[np.ndarray, np.ndarray]:
+    """``SearchSpace._affine`` of a preset and a view (read-only arrays)."""
+    from evo_design.presets import preset_named
+    p = preset_named(preset)
+    bounds = {f.key: (f.low, f.high) for f in FIELDS}
+    a, c = [], []
+    for key in (SYMMETRIC_KEYS if symmetric else tuple(f.key for f in FIELDS)):
+        lo, hi = p.field_range(key)
+        blo, bhi = bounds[key]
+        a.append((hi - lo) / (bhi - blo))
+        c.append((lo + hi - blo - bhi) / (bhi - blo))
+    a, c = np.array(a), np.array(c)
+    a.flags.writeable = c.flags.writeable = False
+    return a, c
+
+
 @dataclass(frozen=True)
 class SearchSpace:
     """The coordinates a search moves: the normalised design vector (the symmetric half with
@@ -132,17 +150,8 @@ class SearchSpace:
     @property
     def _affine(self) -> tuple[np.ndarray, np.ndarray]:
         """(a, c): the design's normalised coordinate is a x + c for the space's x in [-1, 1]
-        (1 and 0 in the free box)."""
-        from evo_design.presets import preset_named
-        p = preset_named(self.preset)
-        bounds = {f.key: (f.low, f.high) for f in FIELDS}
-        a, c = [], []
-        for key in self._all_keys:
-            lo, hi = p.field_range(key)
-            blo, bhi = bounds[key]
-            a.append((hi - lo) / (bhi - blo))
-            c.append((lo + hi - blo - bhi) / (bhi - blo))
-        return np.array(a), np.array(c)
+        (1 and 0 in the free box); computed once per (preset, symmetric)."""
+        return _affine_map(self.preset, self.symmetric)
 
     @property
     def dimension(self) -> int:
