@@ -40,9 +40,9 @@ def walk():
     return lib["humanoid3d_walk"]
 
 
-def _evaluator(ckpt, *, jobs=1, store=None):
+def _evaluator(ckpt, *, jobs=1, store=None, **options):
     from evo_design.evaluator import Evaluator, EvaluatorConfig
-    return Evaluator(EvaluatorConfig(checkpoint=str(ckpt), jobs=jobs), store=store)
+    return Evaluator(EvaluatorConfig(checkpoint=str(ckpt), jobs=jobs, **options), store=store)
 
 
 def _pairs(path: Path) -> list[dict]:
@@ -419,16 +419,22 @@ def test_worker_killed_mid_search_is_retried_and_the_search_ends_as_usual(
     from evo_design.search.cma import cma_search
     from evo_design.evaluator import ResultStore
     whole, pairs = reference
-    killed = []
+    killed, seen = [], []
 
     def on_result(r):
-        if len(killed) == 0 and r.design != pairs[0]["design"]:   # mid-generation
+        # At the first result of a generation, while none has been seen to die: one design per
+        # task (task_steps below), so the generation's last two tasks are still running or
+        # queued, and the kill breaks the pool under them. (A worker killed with nothing left
+        # to do dies unseen: the next generation's pool is a new one.)
+        seen.append(r)
+        if len(seen) % POPSIZE == 2 and ev.worker_deaths == 0:
             workers = loky_workers()
             assert workers
             os.kill(workers[0], signal.SIGKILL)
             killed.append(workers[0])
 
-    with _evaluator(tiny_controller, jobs=2, store=ResultStore(tmp_path / "pairs.jsonl")) as ev:
+    with _evaluator(tiny_controller, jobs=2, store=ResultStore(tmp_path / "pairs.jsonl"),
+                    task_steps=WALK_STEPS) as ev:
         with pytest.warns(RuntimeWarning, match="a worker process died"):
             result = cma_search([walk], evaluator=ev, config=_config(),
                                 state_path=tmp_path / "s.pkl", on_result=on_result)
