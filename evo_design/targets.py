@@ -56,34 +56,38 @@ def resolve_clip(spec: str, *, library_dir: str | None = None):
     return library[spec]
 
 
-def search_library(info: dict, library_dir: str | None, *,
+def search_library(info: dict, library_dir: str | None, *, include_scene: bool = False,
                    warn: Callable[[str], None] = _stderr):
     """The library clip names and categories are looked up in: ``library_dir``, else the one
     the checkpoint was trained on (``info["motions"]``; ``../shared/motions`` when it records
-    none), else the built-in clips; mirrored copies included (``NAME_mirror``)."""
+    none), else the built-in clips; mirrored copies included (``NAME_mirror``); its scene clips
+    out of its splits unless ``include_scene``."""
     from controller.motion.library import MotionLibrary
     if library_dir is not None:
         paths = [library_dir]
     else:
         from controller.motion.library import default_motion_paths
         paths = info.get("motions") or default_motion_paths()
-    library, report = MotionLibrary.load(paths, mirrored=True, jobs=2)
+    library, report = MotionLibrary.load(paths, mirrored=True, jobs=2, include_scene=include_scene)
     _report_failed(report, warn)
     return library
 
 
-def test_split(info: dict, limit: int | None, *, warn: Callable[[str], None] = _stderr) -> list:
-    """The checkpoint's test split (``info["split"]``; unmirrored clips, by name), the first
-    ``limit`` of them (``None``: all; 0: none)."""
+def test_split(info: dict, limit: int | None, *, include_scene: bool = False,
+               warn: Callable[[str], None] = _stderr) -> list:
+    """The checkpoint's test split (``info["split"]``; unmirrored clips, by name; scene clips
+    left out unless ``include_scene``), the first ``limit`` of them (``None``: all; 0: none)."""
     split = info.get("split") or {}
     if not split or limit == 0:
         return []
-    library = _test_library(info, split, warn) or search_library(info, None, warn=warn)
+    library = (_test_library(info, split, warn, include_scene)
+               or search_library(info, None, include_scene=include_scene, warn=warn))
+    split = library.stored_split(split)
     names = [n for n in library.names() if split.get(n) == "test" and not library[n].mirrored]
     return [library[n] for n in names[:limit]]
 
 
-def _test_library(info: dict, split: dict, warn: Callable[[str], None]):
+def _test_library(info: dict, split: dict, warn: Callable[[str], None], include_scene: bool):
     """Only the files of the training library that hold test-split clips (a file's clip is
     named after its stem), so a search does not import the whole library for its check; None
     when they do not hold every test clip (then the caller loads the whole library)."""
@@ -93,7 +97,7 @@ def _test_library(info: dict, split: dict, warn: Callable[[str], None]):
              if f.stem in wanted]
     if not files:
         return None
-    library, report = MotionLibrary.load(files, jobs=2)
+    library, report = MotionLibrary.load(files, jobs=2, include_scene=include_scene)
     if not wanted <= set(library.clips):
         return None
     _report_failed(report, warn)
@@ -104,17 +108,17 @@ test_split.__test__ = False    # a function of the package, not a test for pytes
 
 
 def keep_clips(info: dict, *, keep_weight: float, count: int, targets: Sequence = (),
-               warn: Callable[[str], None] = _stderr) -> list:
-    """With ``keep_weight`` > 0: ``count`` training-split clips (unmirrored, ``targets`` left
-    out) that stand for general motion, as the test split does: round-robin over the training
+               include_scene: bool = False, warn: Callable[[str], None] = _stderr) -> list:
+    """With ``keep_weight`` > 0: ``count`` training-split clips (unmirrored; ``targets``, and
+    scene clips unless ``include_scene``, left out) that stand for general motion, as the test split does: round-robin over the training
     split's categories, the most common first, the shortest clip of each (ties by name), so a
     design costs few extra control steps. ``[]`` when ``keep_weight`` <= 0."""
     if keep_weight <= 0:
         return []
     if count < 1:
         raise TargetError(f"--keep-clips must be >= 1 with --keep-weight, got {count}")
-    split = info.get("split") or {}
-    library = search_library(info, None, warn=warn)
+    library = search_library(info, None, include_scene=include_scene, warn=warn)
+    split = library.stored_split(info.get("split") or {})
     skip = {t.name for t in targets}
     by_cat: dict[str, list] = {}
     for name in library.names():
@@ -179,28 +183,45 @@ def named_clip(info: dict, spec: str, *, library_dir: str | None = None,
     return lazy_library(info, library_dir, warn=warn)()[spec]
 
 
-def lazy_library(info: dict, library_dir: str | None, *,
+def lazy_library(info: dict, library_dir: str | None, *, include_scene: bool = False,
                  warn: Callable[[str], None] = _stderr) -> Callable[[], object]:
     """A function returning :func:`search_library`, loaded on its first call and kept."""
     cache: dict = {}
 
     def library():
         if "lib" not in cache:
-            cache["lib"] = search_library(info, library_dir, warn=warn)
+            cache["lib"] = search_library(info, library_dir, include_scene=include_scene, warn=warn)
         return cache["lib"]
 
     return library
 
 
 def target_clips(info: dict, *, specs: Sequence[str] | None, category: str | None,
-                 library_dir: str | None, mirrored: bool,
+                 library_dir: str | None, mirrored: bool, include_scene: bool = False,
                  warn: Callable[[str], None] = _stderr) -> list:
     """A search's target clips: every clip of ``category`` (its mirrored copies only with
-    ``mirrored``), else the clips ``specs`` name (:func:`clip_specs`)."""
-    library = lazy_library(info, library_dir, warn=warn)
+    ``mirrored``; its scene clips only with ``include_scene``, else each left out with a
+    warning), else the clips ``specs`` name (:func:`clip_specs`; a scene clip named is kept,
+    with a warning that no body can do it on a floor)."""
+    from controller.motion.scene import is_scene, scene_of
+    library = lazy_library(info, library_dir, include_scene=include_scene, warn=warn)
     if category:
         clips = library().category(category)
         if not mirrored:
             clips = [c for c in clips if not c.mirrored]
+        scene = [c.name for c in clips if is_scene(c)]
+        if scene and not include_scene:
+            clips = [c for c in clips if c.name not in scene]
+            warn(f"left out scene clip(s) of {category!r}: {', '.join(scene)} (they stand on "
+                 "something that is not the floor; --include-scene keeps them)")
+            if not clips:
+                raise TargetError(f"category {category!r} has only scene clips ({', '.join(scene)}); "
+                                  "--include-scene searches them")
         return clips
-    return clip_specs(specs or (), library, warn=warn)
+    clips = clip_specs(specs or (), library, warn=warn)
+    for c in clips:
+        if is_scene(c):
+            warn(f"{c.name} is a scene clip: it stands on something that is not the floor "
+                 f"for {scene_of(c)['high_stretch_s']:.1f} s, which no body can do on a "
+                 "floor; searching it as asked")
+    return clips

@@ -54,7 +54,7 @@ def main() -> None:
     if ctrl.net.act_dim != action_dim("relay"):
         raise SystemExit(f"{args.checkpoint}: rfc {ctrl.rfc!r}; relay needs a 6-number wrench head")
     lib, _ = MotionLibrary.load(ctrl.info.get("motions") or default_motion_paths(), mirrored=False)
-    split = ctrl.info.get("split") or lib.split             # the checkpoint's, as controller eval
+    split = lib.stored_split(ctrl.info.get("split") or lib.split)  # the checkpoint's, as controller eval
     clips = [lib[n] for n in lib.names() if split.get(n) == args.split][:args.max_clips]
     total: dict[str, list] = {}
     for clip in clips:

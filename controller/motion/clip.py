@@ -6,6 +6,7 @@ T-pose with every body frame aligned with the world. ``root_pos[t]`` is the pelv
 """
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -61,12 +62,13 @@ class Clip:
 
     # ---- file round trip ----------------------------------------------------------------
     def save(self, path: str | Path) -> None:
-        """An ``.npz`` with at least name, category, fps, root_pos (T,3), rot (T,24,4) wxyz."""
+        """An ``.npz`` with at least name, category, fps, root_pos (T,3), rot (T,24,4) wxyz;
+        ``meta`` as a JSON string (numpy numbers as Python ones)."""
         np.savez_compressed(
             path, name=self.name, category=self.category, fps=self.fps,
             root_pos=self.root_pos, rot=self.rot, joints=np.array(JOINTS), source=self.source,
             source_fps=self.source_fps, leg_length=self.leg_length, mirrored=self.mirrored,
-            format_version=CLIP_FORMAT_VERSION,
+            meta=json.dumps(self.meta, default=_json_number), format_version=CLIP_FORMAT_VERSION,
         )
 
     @classmethod
@@ -82,7 +84,8 @@ class Clip:
                        source=str(z["source"]) if "source" in z else "",
                        source_fps=float(z["source_fps"]) if "source_fps" in z else float(z["fps"]),
                        leg_length=float(z["leg_length"]) if "leg_length" in z else 0.0,
-                       mirrored=bool(z["mirrored"]) if "mirrored" in z else False)
+                       mirrored=bool(z["mirrored"]) if "mirrored" in z else False,
+                       meta=_meta(z["meta"], path) if "meta" in z else {})
         if not (np.isfinite(clip.fps) and clip.fps > 0):
             raise ValueError(f"{path}: frame rate {clip.fps!r} is not positive")
         if not (np.isfinite(clip.root_pos).all() and np.isfinite(clip.rot).all()):
@@ -125,3 +128,20 @@ def resample(clip: Clip, fps: float = CONTROL_FPS) -> Clip:
 def canonical_sign(q: np.ndarray) -> np.ndarray:
     """Quaternions (..., 4) w-first with w >= 0 (the same rotations, one sign)."""
     return np.where(q[..., :1] < 0, -q, q)
+
+
+def _json_number(value):
+    """``json.dumps``'s fallback for ``Clip.meta``: numpy scalars and arrays as Python values."""
+    if isinstance(value, (np.generic, np.ndarray)):
+        return value.tolist()
+    raise TypeError(f"clip meta holds a {type(value).__name__}, which a clip file cannot store")
+
+
+def _meta(raw: np.ndarray, path: str | Path) -> dict:
+    try:
+        meta = json.loads(str(raw))
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: meta is not JSON ({err})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: meta is a {type(meta).__name__}, not an object")
+    return meta

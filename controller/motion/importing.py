@@ -20,6 +20,7 @@ from controller.motion.foot_ik import restore_ankles
 from controller.motion.joint_limits import project_to_limits
 from controller.motion.kinematics import ground
 from controller.motion.retarget import default_body, retarget
+from controller.motion.scene import scene_meta
 from controller.motion.self_contact import CleaningReport, clean_self_contact
 from controller.motion.source import MotionFormatError, NotMotionFile, SourceMotion, read_npz
 
@@ -133,6 +134,7 @@ def import_clip(path: str | Path, *, options: ImportOptions = ImportOptions(),
     if options.clean_contacts:
         clip, cleaning = clean_contacts(clip, body)
         meta["self_contact"] = asdict(cleaning)
+    meta.update(scene_meta(clip, body))     # standing on something: kept out of the splits
     return replace(clip, source_fps=float(fps), meta=meta)
 
 

@@ -1,5 +1,6 @@
 """The motion library: clips from folders, file lists or index files, with categories, a
-deterministic train/test split, mirrored copies and a cache of imported clips.
+deterministic train/test split (scene clips set apart), mirrored copies and a cache of
+imported clips.
 
 A folder import reports each broken file and goes on with the rest; files that are not motion
 (READMEs, licences, ASF skeletons, CSV indexes, the DeepMimic character file) are skipped.
@@ -13,7 +14,7 @@ import tempfile
 from collections import Counter
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -21,6 +22,7 @@ from bodies.errors import InputError
 from controller.motion.clip import Clip, mirror
 from controller.motion.importing import IMPORTER_VERSION, ImportOptions, import_clip, not_motion_reason
 from controller.motion.retarget import RETARGET_VERSION, default_body
+from controller.motion.scene import is_scene
 from controller.motion.source import MotionFormatError, NotMotionFile
 
 TEST_FRACTION = 0.1
@@ -226,9 +228,14 @@ def import_paths(paths: Iterable[str | Path], *, options: ImportOptions = Import
 
 
 class MotionLibrary:
-    """Clips by name, with categories and the train/test split."""
+    """Clips by name, with categories and the split: "train", "test", or "scene" for a clip
+    that stands on something that is not the floor (``controller.motion.scene``), kept out of
+    training and testing unless ``include_scene`` (then it takes its train/test place). The
+    train/test assignment is made over every clip, scene clips too, so keeping them out moves
+    no other clip between the splits."""
 
-    def __init__(self, clips: Iterable[Clip], *, mirrored: bool = False) -> None:
+    def __init__(self, clips: Iterable[Clip], *, mirrored: bool = False,
+                 include_scene: bool = False) -> None:
         clips = list(clips)
         if mirrored:
             clips += [mirror(c) for c in clips if not c.mirrored]
@@ -237,16 +244,31 @@ class MotionLibrary:
             if c.name in self.clips:
                 raise ValueError(f"two clips are named {c.name!r} ({self.clips[c.name].source} and {c.source})")
             self.clips[c.name] = c
-        self.split = assign_splits(list(self.clips.values()))
+        self.include_scene = include_scene
+        self.split = self.stored_split(assign_splits(list(self.clips.values())))
 
     @classmethod
     def load(cls, paths: Iterable[str | Path] | None = None, *, mirrored: bool = False,
              options: ImportOptions = ImportOptions(), cache: str | Path | None = DEFAULT_CACHE,
-             jobs: int = 1) -> tuple["MotionLibrary", ImportReport]:
+             jobs: int = 1, include_scene: bool = False) -> tuple["MotionLibrary", ImportReport]:
         """From folders, files or index files (default: the built-in DeepMimic clips)."""
         report = import_paths(builtin_motion_files() if paths is None else paths, options=options,
                               cache=cache, jobs=jobs)
-        return cls(report.clips, mirrored=mirrored), report
+        return cls(report.clips, mirrored=mirrored, include_scene=include_scene), report
+
+    def stored_split(self, split: Mapping[str, str]) -> dict[str, str]:
+        """A split as this library keeps it: ``split`` (its own, or one recorded elsewhere,
+        such as a checkpoint's ``info["split"]``) with the library's scene clips marked
+        "scene", unless it includes them."""
+        out = dict(split)
+        if not self.include_scene:
+            out.update({name: "scene" for name in out
+                        if name in self.clips and is_scene(self.clips[name])})
+        return out
+
+    def scene_names(self) -> list[str]:
+        """The library's scene clips (whether or not it includes them in its splits)."""
+        return sorted(n for n, c in self.clips.items() if is_scene(c))
 
     def __len__(self) -> int:
         return len(self.clips)
@@ -271,6 +293,7 @@ class MotionLibrary:
         return [self.clips[n] for n in cats[name]]
 
     def names(self, split: str | None = None) -> list[str]:
-        if split not in (None, "train", "test"):
-            raise ValueError(f"split must be 'train' or 'test', got {split!r}")
+        """Clip names, sorted: all (``None``) or those of a split ("train", "test", "scene")."""
+        if split not in (None, "train", "test", "scene"):
+            raise ValueError(f"split must be 'train', 'test' or 'scene', got {split!r}")
         return sorted(n for n in self.clips if split is None or self.split[n] == split)

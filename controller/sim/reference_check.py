@@ -16,9 +16,9 @@ would meet it:
 - **stance foot height**: over the frames in which the lower foot stands
   (``contacts.standing_frames``), that foot's lowest point above the floor (mm): median and max.
 - **scene**: the clip stands on something that is not the floor (a climbing frame, a box): its
-  lowest point stays above ``SCENE_HEIGHT_M`` for longer than ``SCENE_MIN_S`` without a break.
-  A jump or a flip leaves the floor too, but ballistically and briefly (a flight of 1 s would
-  need the pelvis to rise 1.2 m); no body can do a scene clip on the floor.
+  lowest point stays above ``SCENE_HEIGHT_M`` for longer than ``SCENE_MIN_S`` without a break
+  (``controller.motion.scene``, the rule the import flags scene clips by), measured here on the
+  given body.
 
 A record measures a clip as given (``cleaned`` False, ``moved_mm`` 0, ``before`` the same
 penetration figures), or, given the clip ``before`` cleaning too (``motion check
@@ -42,12 +42,9 @@ import numpy as np
 from bodies import Humanoid
 from controller.motion.clip import Clip
 from controller.motion.contacts import standing_frames
-from controller.motion.kinematics import clip_qpos, hinge_angles, lowest_points
+from controller.motion.kinematics import clip_qpos, hinge_angles
+from controller.motion.scene import SCENE_MIN_S, scene_stretch
 
-SCENE_HEIGHT_M = 0.25
-"""A clip whose lowest point stays above this (m) ... """
-SCENE_MIN_S = 1.0
-"""... for longer than this (s, one unbroken stretch) stands on something: a scene clip."""
 LIMIT_FRAME_DEG = 1.0
 """A frame counts as past the limits (``joint_limit_frames``) when a hinge passes by more."""
 PENETRATING_MM = 1.0
@@ -124,28 +121,6 @@ def joint_limit_excess(clip: Clip, humanoid: Humanoid) -> tuple[float, str | Non
         if excess.size and excess.max() > worst:
             worst, worst_hinge = float(excess.max()), hinge
     return worst, worst_hinge, per_frame
-
-
-def _longest_run(mask: np.ndarray) -> tuple[int, int]:
-    """(start, length) of the longest run of True in ``mask`` ((0, 0) when none)."""
-    best, start = (0, 0), None
-    for t, v in enumerate(np.append(mask, False)):
-        if v and start is None:
-            start = t
-        elif not v and start is not None:
-            if t - start > best[1]:
-                best = (start, t - start)
-            start = None
-    return best
-
-
-def scene_stretch(clip: Clip, humanoid: Humanoid, *,
-                  height_m: float = SCENE_HEIGHT_M) -> tuple[float, float]:
-    """The longest unbroken stretch (s) in which the body's lowest point stays above
-    ``height_m``, and the highest of the lowest point (m) over the clip's frames."""
-    low = lowest_points(clip, humanoid)
-    _, n = _longest_run(low > height_m)
-    return n / clip.fps, float(low.max()) if low.size else 0.0
 
 
 @dataclass

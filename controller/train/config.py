@@ -104,6 +104,7 @@ class TrainConfig:
     out: str = "runs/controller"              # run directory: TensorBoard logs, checkpoint.pt
     motions: list[str] = field(default_factory=list)  # motion paths; empty: ../shared, else built-in
     mirrored: bool = True                     # add left-right mirrored copies of every clip
+    include_scene: bool = False               # train on scene clips too (controller.motion.scene)
     stages: str = "all:1e6,foot:9e6"          # curriculum: RFC mode and samples per stage
     n_workers: int = 2                        # sampling processes (or Dask tasks)
     scheduler: str | None = None              # Dask scheduler address; None: local processes
@@ -138,10 +139,12 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, values: dict, *, source: str) -> "TrainConfig":
         """The config a training state recorded (``asdict`` form) in ``source``: runs from before
-        the velocity feed-forward existed trained without it; removed settings at their old
-        defaults are dropped; one set otherwise, or stages this code cannot run, raise a
-        ``CheckpointError`` naming the field and value."""
-        values = drop_removed({"velocity_feedforward": False, **values}, source=source, where="config")
+        the velocity feed-forward existed trained without it, and runs from before scene clips
+        were set apart trained on them; removed settings at their old defaults are dropped; one
+        set otherwise, or stages this code cannot run, raise a ``CheckpointError`` naming the
+        field and value."""
+        values = drop_removed({"velocity_feedforward": False, "include_scene": True, **values},
+                              source=source, where="config")
         config = cls(**values)
         try:
             config.stage_list()

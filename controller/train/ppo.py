@@ -69,7 +69,8 @@ class HardNegatives:
 def _library(config: TrainConfig):
     from controller.motion.library import MotionLibrary, default_motion_paths
     paths = list(config.motions) or default_motion_paths()
-    lib, report = MotionLibrary.load(paths, mirrored=config.mirrored, jobs=config.n_workers)
+    lib, report = MotionLibrary.load(paths, mirrored=config.mirrored, jobs=config.n_workers,
+                                     include_scene=config.include_scene)
     for _path, message in report.failed:
         print(f"skipping a clip that failed to import: {message}", flush=True)
     return lib, paths

@@ -34,7 +34,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     with Evaluator(ev_config) as ev:
         targets = choose_targets(args, ev.controller_info)
         keep = clip_choice.keep_clips(ev.controller_info, keep_weight=args.keep_weight,
-                                      count=args.keep_clips, targets=targets)
+                                      count=args.keep_clips, targets=targets,
+                                      include_scene=args.include_scene)
     if not targets:
         raise OptionError("no target clips")
     print(f"comparing {', '.join(compare.COMPARED)} on {len(targets)} clip(s): "

@@ -12,7 +12,8 @@ from evo_design.targets import resolve_clip
 
 def eval_clips(args: argparse.Namespace, controller) -> list:
     """The clips ``controller eval`` runs: ``--clips`` paths, or a split of the checkpoint's
-    library (its mirrored copies only with ``--mirrored``)."""
+    library (its mirrored copies only with ``--mirrored``; its scene clips, listed on stderr,
+    only with ``--include-scene``)."""
     from controller.motion.library import MotionLibrary, import_paths
     if args.clips:
         report = import_paths(args.clips, jobs=args.jobs)
@@ -25,8 +26,15 @@ def eval_clips(args: argparse.Namespace, controller) -> list:
         raise OptionError("this checkpoint records no train/test split; give --clips")
     from controller.motion.library import default_motion_paths
     motions = info.get("motions") or default_motion_paths()
-    library, report = MotionLibrary.load(motions, mirrored=info.get("mirrored", True), jobs=args.jobs)
-    names = [n for n in library.names() if split.get(n) == args.split]
+    library, report = MotionLibrary.load(motions, mirrored=info.get("mirrored", True), jobs=args.jobs,
+                                         include_scene=args.include_scene)
+    kept = library.stored_split(split)
+    scene = [n for n in library.names() if split.get(n) == args.split and kept[n] == "scene"
+             and (args.mirrored or not library[n].mirrored)]
+    if scene:
+        print(f"left out of the {args.split} split: scene clip(s) {', '.join(scene)} (they stand "
+              "on something that is not the floor; --include-scene keeps them)", file=sys.stderr)
+    names = [n for n in library.names() if kept.get(n) == args.split]
     if not names:
         raise OptionError(f"no clips of the {args.split} split found (the checkpoint's library: "
                           f"{motions})")

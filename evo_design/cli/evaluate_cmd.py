@@ -146,9 +146,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     with Evaluator(evaluator_config(args)) as ev:
         info = ev.controller_info
         if args.clips:
-            clips = clip_choice.clip_specs(args.clips, clip_choice.lazy_library(info, args.library))
+            clips = clip_choice.clip_specs(args.clips, clip_choice.lazy_library(
+                info, args.library, include_scene=args.include_scene))
         else:
-            clips = clip_choice.test_split(info, None)
+            clips = clip_choice.test_split(info, None, include_scene=args.include_scene)
         if not clips:
             raise OptionError("no clips to evaluate on (the checkpoint records no test split: "
                               "give --clips)")

@@ -49,14 +49,20 @@ def cmd_motion_list(args: argparse.Namespace) -> int:
     from controller.motion.library import MotionLibrary
 
     library, report = MotionLibrary.load(None if args.dir is None else [args.dir],
-                                         mirrored=args.mirror)
+                                         mirrored=args.mirror, include_scene=args.include_scene)
     _print_failed(report)
     print(f"{'clip':44s} {'category':12s} {'frames':>6s} {'seconds':>8s}  split")
     for name in library.names():
         c = library[name]
         print(f"{name:44s} {c.category:12s} {c.n_frames:6d} {c.seconds:8.2f}  {library.split[name]}")
+    scene = library.scene_names()
+    if scene:
+        print(f"scene clips (they stand on something that is not the floor"
+              f"{'' if args.include_scene else '; out of the splits, --include-scene keeps them'}): "
+              f"{', '.join(scene)}")
     print(json.dumps({"clips": len(library), "failed": len(report.failed),
-                      "skipped": len(report.skipped), "categories": {k: len(v) for k, v in library.categories().items()}}))
+                      "skipped": len(report.skipped), "scene": scene,
+                      "categories": {k: len(v) for k, v in library.categories().items()}}))
     return 0
 
 

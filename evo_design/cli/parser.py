@@ -129,7 +129,7 @@ def method_options(p: argparse.ArgumentParser, *, brief: bool, test_clips: bool)
 
 def compute_options(p: argparse.ArgumentParser) -> None:
     """Where the frozen controller runs: --checkpoint, --jobs, --backend, --scheduler, and how
-    clips are looked up and scored: --library, --absolute-positions."""
+    clips are looked up and scored: --library, --absolute-positions, --include-scene."""
     p.add_argument("--checkpoint", default=str(SHIPPED), metavar="FILE",
                    help="the frozen controller")
     p.add_argument("--jobs", "--workers", dest="jobs", type=int, default=2,
@@ -144,6 +144,10 @@ def compute_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--absolute-positions", action="store_true",
                    help="position errors in metres on every body (default: in base-body "
                         "heights, so a small body gets no easier target)")
+    p.add_argument("--include-scene", action="store_true",
+                   help="keep scene clips (references that stand on something that is not "
+                        "the floor, `motion list`'s split 'scene') in categories, the test "
+                        "split and the keep clips (default: left out, with a warning)")
 
 
 def character_options(p: argparse.ArgumentParser) -> None:
@@ -227,6 +231,9 @@ def build_parser() -> argparse.ArgumentParser:
                                       "built-in DeepMimic clips).")
     lst.add_argument("dir", nargs="?", default=None, metavar="DIR")
     lst.add_argument("--mirror", action="store_true", help="include mirrored copies")
+    lst.add_argument("--include-scene", action="store_true",
+                     help="give scene clips their train/test split (default: split 'scene', "
+                          "kept out of training and testing)")
     lst.set_defaults(func=cmd_motion_list)
 
     prev = msub.add_parser("preview", formatter_class=Formatter, help="render a clip",
@@ -287,6 +294,8 @@ def build_parser() -> argparse.ArgumentParser:
     group.add_argument("--split", choices=("train", "test"), default="test",
                        help="a split of the library the checkpoint was trained on")
     ev.add_argument("--mirrored", action="store_true", help="with --split: include mirrored copies")
+    ev.add_argument("--include-scene", action="store_true",
+                    help="with --split: keep its scene clips (default: left out and listed)")
     ev.add_argument("--design", default=None, metavar="FILE", help="design JSON (default: base body)")
     ev.add_argument("--relative-positions", action="store_true",
                     help="position errors and the failure distance in base-body heights, as "

@@ -244,7 +244,8 @@ def _names(clips: Sequence, n: int) -> str:
 def choose_targets(args: argparse.Namespace, info: dict) -> list:
     """The target clips the options ``--clip``/``--clips``/``--category`` name."""
     return clip_choice.target_clips(info, specs=args.clip or args.clips, category=args.category,
-                                    library_dir=args.library, mirrored=args.mirrored)
+                                    library_dir=args.library, mirrored=args.mirrored,
+                                    include_scene=args.include_scene)
 
 
 def cmd_search(args: argparse.Namespace) -> int:
@@ -264,9 +265,9 @@ def cmd_search(args: argparse.Namespace) -> int:
         targets = choose_targets(args, info)
         if not targets:
             raise OptionError("no target clips")
-        tests = clip_choice.test_split(info, args.test_clips)
+        tests = clip_choice.test_split(info, args.test_clips, include_scene=args.include_scene)
         keep = clip_choice.keep_clips(info, keep_weight=args.keep_weight, count=args.keep_clips,
-                                      targets=targets)
+                                      targets=targets, include_scene=args.include_scene)
         print(f"searching ({title}) for a body for {len(targets)} clip(s): {_names(targets, 6)}; "
               f"budget {config.budget} control steps"
               + (f"; keeping {', '.join(c.name for c in keep)} (weight {config.keep_weight})"

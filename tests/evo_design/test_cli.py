@@ -90,6 +90,19 @@ def test_motion_import_list_and_preview(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["humanoid3d_walk.npz", "humanoid3d_walk_mirror.npz"]
     listing = run("motion", "list", str(out)).stdout
     assert "humanoid3d_walk_mirror" in listing and "walk" in listing
+    from dataclasses import replace
+    from controller.motion.clip import Clip
+    walked = Clip.load(out / "humanoid3d_walk.npz")
+    assert walked.meta["scene"] is False and walked.meta["format"] == "deepmimic"   # kept in the file
+    replace(walked, name="walk_on_a_box", root_pos=walked.root_pos + [0.0, 0.0, 0.5],
+            meta={}).save(out / "walk_on_a_box.npz")
+    listing = run("motion", "list", str(out)).stdout.splitlines()
+    assert re.fullmatch(r"walk_on_a_box\s+walk\s+38\s+1\.23\s+scene", listing[-3])
+    assert listing[-2].startswith("scene clips (they stand on something that is not the floor; "
+                                  "out of the splits") and listing[-2].endswith(": walk_on_a_box")
+    assert json.loads(listing[-1])["scene"] == ["walk_on_a_box"]
+    kept = run("motion", "list", str(out), "--include-scene").stdout.splitlines()
+    assert re.fullmatch(r"walk_on_a_box\s+walk\s+38\s+1\.23\s+(train|test)", kept[-3])
     png = tmp_path / "walk.png"
     proc = run("motion", "preview", "humanoid3d_walk", "--out", str(png))
     import imageio.v3 as iio

@@ -509,6 +509,43 @@ def test_keep_clips_are_the_shortest_of_each_training_category():
         keep_clips(info, keep_weight=1.0, count=0)
 
 
+def test_scene_clips_leave_categories_and_splits_and_a_named_one_is_searched_with_a_warning(tmp_path):
+    """A library folder with a walk and the same walk 0.5 m up (a scene clip, category walk):
+    ``--category walk`` leaves the raised one out with a warning (``--include-scene`` keeps
+    it); named, it is kept with a warning; a recorded test split loses it, and so do the
+    keep clips."""
+    from dataclasses import replace
+    from controller.motion.importing import import_clip
+    from controller.motion.library import builtin_motion_files
+    from evo_design.targets import TargetError, keep_clips, target_clips, test_split
+    walk = import_clip(next(p for p in builtin_motion_files() if p.stem == "humanoid3d_walk"))
+    lib = tmp_path / "lib"
+    lib.mkdir()
+    walk.save(lib / "walk.npz")
+    replace(walk, name="walk_on_a_box", root_pos=walk.root_pos + [0.0, 0.0, 0.5],
+            meta={}).save(lib / "walk_on_a_box.npz")
+    said = []
+    pick = dict(specs=None, library_dir=str(lib), mirrored=False, warn=said.append)
+    assert [c.name for c in target_clips({}, category="walk", **pick)] == ["humanoid3d_walk"]
+    assert "left out scene clip(s) of 'walk': walk_on_a_box" in said[-1]
+    assert sorted(c.name for c in target_clips({}, category="walk", include_scene=True, **pick)) \
+        == ["humanoid3d_walk", "walk_on_a_box"]
+    named = target_clips({}, specs=["walk_on_a_box"], category=None, library_dir=str(lib),
+                         mirrored=False, warn=said.append)
+    assert [c.name for c in named] == ["walk_on_a_box"]
+    assert said[-1].startswith("walk_on_a_box is a scene clip") and "for 1.3 s" in said[-1]   # 38 frames
+    (lib / "walk.npz").unlink()
+    with pytest.raises(TargetError, match="only scene clips"):
+        target_clips({}, category="walk", **pick)
+    info = {"motions": [str(lib)], "split": {"walk_on_a_box": "test"}}
+    assert test_split(info, None, warn=said.append) == []
+    assert [c.name for c in test_split(info, None, include_scene=True, warn=said.append)] == \
+        ["walk_on_a_box"]
+    info["split"] = {"walk_on_a_box": "train"}
+    with pytest.raises(ValueError, match="no training split"):
+        keep_clips(info, keep_weight=1.0, count=1, warn=said.append)
+
+
 def test_evaluate_on_a_dask_cluster_writes_the_loky_rows_and_resumes(tiny_controller, tmp_path):
     """``evaluate --backend dask``: the same rows as on loky workers; cut the output after its
     first pairs (as a kill leaves it, the last line half-written) and ``--resume`` on the

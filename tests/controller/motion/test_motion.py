@@ -160,6 +160,45 @@ def test_split_is_stratified_deterministic_and_keeps_mirrors_together(walk):
     assert assign_splits(list(reversed(clips))) == split
 
 
+def test_scene_clips_are_flagged_at_import_and_kept_out_of_the_splits(walk, tmp_path):
+    """The import stores the scene verdict in the clip (and its file); the library gives a
+    clip that stands 0.5 m up the split "scene" without moving any other clip between train
+    and test; ``include_scene`` gives it its train/test place back; a checkpoint's recorded
+    split is seen the same way."""
+    from dataclasses import replace
+    assert walk.meta["scene"] is False and walk.meta["high_stretch_s"] == 0.0
+    walk.save(tmp_path / "walk.npz")
+    again = Clip.load(tmp_path / "walk.npz")
+    assert again.meta == json.loads(json.dumps(walk.meta))       # meta round-trips
+    others = [replace(walk, name=f"w{k}", meta={}) for k in range(12)]
+    up = replace(walk, name="on_a_box", root_pos=walk.root_pos + [0.0, 0.0, 0.5], meta={})
+    assert walk.seconds > 1.0           # up for longer than SCENE_MIN_S
+    apart = MotionLibrary(others + [up], mirrored=True)
+    kept = MotionLibrary(others + [up], mirrored=True, include_scene=True)
+    assert apart.split["on_a_box"] == apart.split["on_a_box_mirror"] == "scene"
+    assert apart.names("scene") == ["on_a_box", "on_a_box_mirror"] == apart.scene_names()
+    assert kept.split["on_a_box"] in ("train", "test") and kept.names("scene") == []
+    assert kept.scene_names() == ["on_a_box", "on_a_box_mirror"]
+    assert {n: s for n, s in apart.split.items() if not n.startswith("on_a_box")} == \
+        {n: s for n, s in kept.split.items() if not n.startswith("on_a_box")}
+    recorded = {"on_a_box": "train", "w0": "test", "elsewhere": "train"}
+    assert apart.stored_split(recorded) == {"on_a_box": "scene", "w0": "test", "elsewhere": "train"}
+    assert kept.stored_split(recorded) == recorded
+    with pytest.raises(ValueError, match="'scene'"):
+        apart.names("validation")
+
+
+def test_a_clip_file_with_meta_that_is_not_json_names_the_file(walk, tmp_path):
+    path = tmp_path / "bad.npz"
+    walk.save(path)
+    with np.load(path) as z:
+        arrays = dict(z)
+    arrays["meta"] = np.array("{not json")
+    np.savez(path, **arrays)
+    with pytest.raises(ValueError, match=r"bad\.npz: meta is not JSON"):
+        Clip.load(path)
+
+
 def test_folder_import_reports_bad_files_and_skips_non_motion(tmp_path):
     folder = tmp_path / "mix"
     folder.mkdir()

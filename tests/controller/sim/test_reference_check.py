@@ -13,8 +13,8 @@ from controller.motion.clip import Clip
 from controller.motion.kinematics import global_matrices, joint_positions
 from controller.motion.library import builtin_motion_files, import_paths
 from controller.motion.retarget import default_body
-from controller.sim.reference_check import (SCENE_HEIGHT_M, SCENE_MIN_S, aggregate, check_reference,
-                                            scene_stretch)
+from controller.motion.scene import SCENE_HEIGHT_M, SCENE_MIN_S, scene_stretch
+from controller.sim.reference_check import aggregate, check_reference
 from shared_data import SHARED_MOTIONS, requires_shared
 
 BUILTIN = {p.stem: p for p in builtin_motion_files()}
@@ -149,3 +149,4 @@ def test_only_01_14_of_the_library_is_a_scene_clip(body):
     assert stretches.pop("01_14") > 3.0
     assert max(stretches.values()) < 0.5
     assert [c.name for c in report.clips if check_reference(c, body).scene] == ["01_14"]
+    assert [c.name for c in report.clips if c.meta["scene"]] == ["01_14"]     # flagged at import
