@@ -31,9 +31,15 @@ class ClipResult:
     accel: float          # mm/frame^2
     resets: int           # times the body was put back on the reference
     first_failure: int    # frame of the first failure, -1 if none
-    residual_bw: float    # mean total residual force magnitude per step, body weights
+    residual_bw: float    # mean over control steps of the residual external force's
+                          # magnitude (the net force the residual forces add), body weights
     ret: float = 0.0      # imitation return: the sum of the per-step rewards over the clip
     error: str = ""       # why the clip could not be run at all (then success is False)
+    success_max: bool = False        # UHC's rule: no frame's largest joint distance past the
+                                     # failure distance, and no reset
+    residual_action_bw: float = float("nan")  # mean over steps of the residual action's
+                                              # magnitudes summed (what the reward penalises)
+    residual_steps: float = float("nan")      # fraction of control steps with any residual force
 
     def row(self) -> dict:
         return asdict(self)
@@ -46,8 +52,10 @@ class Rollout:
     qpos: np.ndarray      # (T, nq) simulated MuJoCo positions
     ref_qpos: np.ndarray  # (T, nq)
     resets: list[int]     # frames where the body was put back on the reference
-    residual: np.ndarray  # (T-1,) total residual magnitude per step, body weights
+    residual: np.ndarray  # (T-1,) the residual action's magnitudes summed per step, body weights
     rewards: np.ndarray   # (T-1,) the environment's reward per step (0 on a diverged step)
+    force: np.ndarray | None = None  # (T-1,) the residual external force per step, body
+                                     # weights (``ResidualForces.force_bw``)
     threshold_m: float = FAIL_DISTANCE_M  # the failure distance on this body, m
     length_scale: float = 1.0  # errors x this = in base-body heights (1 without relative positions)
 
@@ -105,6 +113,7 @@ def rollouts(controller: Controller, clips: Sequence[Clip], *,
     qpos = {i: np.zeros((T[i], env.body.model.nq)) for i, env in envs.items()}
     resets: dict[int, list[int]] = {i: [] for i in envs}
     residual = {i: np.zeros(T[i] - 1) for i in envs}
+    force = {i: np.zeros(T[i] - 1) for i in envs}
     rewards = {i: np.zeros(T[i] - 1) for i in envs}
     try:
         for i, env in envs.items():
@@ -116,6 +125,7 @@ def rollouts(controller: Controller, clips: Sequence[Clip], *,
                 env = envs[i]
                 rewards[i][t - 1] = r
                 residual[i][t - 1] = float(np.abs(env.body.rfc.magnitudes).sum())
+                force[i][t - 1] = env.body.rfc.force_bw
                 if on_step is not None:
                     on_step(env)
                 if failed:
@@ -132,14 +142,14 @@ def rollouts(controller: Controller, clips: Sequence[Clip], *,
                 out[i] = err
         return out
     for i, env in envs.items():
-        out[i] = _finished(env, pred[i], qpos[i], resets[i], residual[i], rewards[i])
+        out[i] = _finished(env, pred[i], qpos[i], resets[i], residual[i], rewards[i], force[i])
     return out
 
 
 def _finished(env: ImitationEnv, pred: np.ndarray, qpos: np.ndarray, resets: list[int],
-              residual: np.ndarray, rewards: np.ndarray) -> Rollout:
+              residual: np.ndarray, rewards: np.ndarray, force: np.ndarray) -> Rollout:
     return Rollout(pred=pred, ref=env.ref.xpos.copy(), qpos=qpos, ref_qpos=env.ref.qpos.copy(),
-                   resets=resets, residual=residual, rewards=rewards,
+                   resets=resets, residual=residual, rewards=rewards, force=force,
                    threshold_m=env.config.fail_distance_m / env.body.length_scale,
                    length_scale=env.body.length_scale)
 
@@ -171,17 +181,18 @@ def rollout_reference(controller: Controller, clip: Clip, *, design: Design | No
     pred = np.zeros((T, 24, 3))
     qpos = np.zeros((T, env.body.model.nq))
     pred[0], qpos[0] = env.xpos, env.body.data.qpos
-    resets, residual, rewards = [], np.zeros(T - 1), np.zeros(T - 1)
+    resets, residual, rewards, force = [], np.zeros(T - 1), np.zeros(T - 1), np.zeros(T - 1)
     for t in range(1, T):
         obs, rewards[t - 1], failed, _trunc, _info = env.step(controller.act(obs))
         residual[t - 1] = float(np.abs(env.body.rfc.magnitudes).sum())
+        force[t - 1] = env.body.rfc.force_bw
         if on_step is not None:
             on_step(env)
         if failed:
             resets.append(t)
             obs = env.set_state_to_reference(t)
         pred[t], qpos[t] = env.xpos, env.body.data.qpos
-    return _finished(env, pred, qpos, resets, residual, rewards)
+    return _finished(env, pred, qpos, resets, residual, rewards, force)
 
 
 def evaluate_clip(controller: Controller, clip: Clip, *, design: Design | None = None,
@@ -209,9 +220,20 @@ def evaluate_clips(controller: Controller, clips: Sequence[Clip], *, design: Des
                               success=bool(m["success"]), mpjpe=m["mpjpe"], mpjpe_g=m["mpjpe_g"],
                               accel=m["accel"], resets=len(r.resets),
                               first_failure=r.resets[0] if r.resets else -1,
-                              residual_bw=float(r.residual.mean()) if r.residual.size else 0.0,
-                              ret=float(r.rewards.sum())))
+                              ret=float(r.rewards.sum()), success_max=bool(m["success_max"]),
+                              **residual_figures(r)))
     return out
+
+
+def residual_figures(r: Rollout) -> dict[str, float]:
+    """A rollout's residual help: ``residual_bw`` (mean over control steps of the residual
+    external force's magnitude), ``residual_action_bw`` (mean of the residual action's summed
+    magnitudes) and ``residual_steps`` (fraction of steps with any residual force), body
+    weights; 0 for a rollout of no steps."""
+    if not r.residual.size:
+        return {"residual_bw": 0.0, "residual_action_bw": 0.0, "residual_steps": 0.0}
+    return {"residual_bw": float(r.force.mean()), "residual_action_bw": float(r.residual.mean()),
+            "residual_steps": float((r.force > 0.0).mean())}
 
 
 def _evaluate_many(controller_path: str, clips: list[Clip], design: Design | None,
@@ -240,10 +262,21 @@ def evaluate(controller_path: str, clips: Sequence[Clip], *, design: Design | No
 
 
 def summarize(results: Sequence[ClipResult]) -> dict:
-    """Aggregate success rate and mean metrics (mm) over clips that ran, plus per clip rows."""
+    """Aggregate success rate (mean-distance rule; ``success_rate_max``: UHC's largest-distance
+    rule) and mean metrics (mm; residual figures in body weights, ``residual_figures``) over
+    clips that ran, per category the success rate and ``residual_bw``, plus per clip rows."""
     ran = [r for r in results if not r.error]
-    mean = lambda k: float(np.mean([getattr(r, k) for r in ran])) if ran else float("nan")
+    mean = lambda k, rows=ran: float(np.mean([getattr(r, k) for r in rows])) if rows else float("nan")
+    categories: dict[str, list[ClipResult]] = {}
+    for r in results:
+        categories.setdefault(r.category, []).append(r)
     return {"clips": len(results), "success_rate": success_rate(r.success for r in results),
+            "success_rate_max": success_rate(r.success_max for r in results),
             "mpjpe": mean("mpjpe"), "mpjpe_g": mean("mpjpe_g"), "accel": mean("accel"),
-            "residual_bw": mean("residual_bw"), "errors": len(results) - len(ran),
+            "residual_bw": mean("residual_bw"), "residual_action_bw": mean("residual_action_bw"),
+            "residual_steps": mean("residual_steps"), "errors": len(results) - len(ran),
+            "per_category": {
+                cat: {"clips": len(rows), "success_rate": success_rate(r.success for r in rows),
+                      "residual_bw": mean("residual_bw", [r for r in rows if not r.error])}
+                for cat, rows in sorted(categories.items())},
             "per_clip": [r.row() for r in results]}

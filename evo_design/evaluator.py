@@ -79,6 +79,9 @@ class PairResult:
     seconds: float = 0.0   # wall-clock of the rollout in its worker
     mpjpe_judged: float = math.nan  # mm, MPJPE as the search judges it: in base-body heights
                                     # with relative positions (mpjpe x length scale), else mpjpe
+    success_max: bool = False       # UHC's largest-joint-distance rule (``succeeded_max``)
+    residual_bw: float = math.nan   # mean residual external force per control step, body
+                                    # weights (``controller.rollouts.residual_figures``)
 
     def objective(self, kind: str = "episode") -> float:
         """The pair's score as a search sees it (``OBJECTIVES[kind]``); non-finite -> 0."""
@@ -238,7 +241,8 @@ def _pair_result(key: str, clip: Clip, r, seconds: float) -> PairResult:
                       first_failure=first, ret=float(rewards.sum()),
                       episode_return=float(rewards[:first].sum() if first > 0 else rewards.sum()),
                       diverged=bool(diverged), error=error, seconds=seconds,
-                      mpjpe_judged=m["mpjpe"] * r.length_scale)
+                      mpjpe_judged=m["mpjpe"] * r.length_scale, success_max=bool(m["success_max"]),
+                      residual_bw=float(np.nan_to_num(r.force).mean()) if r.force.size else 0.0)
 
 
 Task = list[tuple[str, DesignSpec, list[Clip]]]
@@ -489,14 +493,18 @@ class Evaluator:
 
 
 def summarize_pairs(results: Sequence[PairResult], *, objective: str = "episode") -> dict:
-    """Success rate over all pairs; mean MPJPE, MPJPE-g, acceleration error (mm) over the
-    pairs that ran; the summed imitation return until each first failure (``return``) and the
-    summed search score (``objective``: ``OBJECTIVES[objective]``); counts of errors and
-    divergences."""
+    """Success rate over all pairs (mean-distance rule; ``success_rate_max``: UHC's
+    largest-distance rule); mean MPJPE, MPJPE-g, acceleration error (mm) and residual force
+    (body weights; pairs stored before it was recorded left out) over the pairs that ran; the
+    summed imitation return until each first failure (``return``) and the summed search score
+    (``objective``: ``OBJECTIVES[objective]``); counts of errors and divergences."""
     ran = [r for r in results if math.isfinite(r.mpjpe)]
     mean = lambda k: float(np.mean([getattr(r, k) for r in ran])) if ran else float("nan")
+    forces = [r.residual_bw for r in ran if math.isfinite(r.residual_bw)]
     return {"clips": len(results), "success_rate": success_rate(r.success for r in results),
+            "success_rate_max": success_rate(r.success_max for r in results),
             "mpjpe": mean("mpjpe"), "mpjpe_g": mean("mpjpe_g"), "accel": mean("accel"),
+            "residual_bw": float(np.mean(forces)) if forces else float("nan"),
             "return": float(sum(r.objective("episode") for r in results)),
             "objective": float(sum(r.objective(objective) for r in results)),
             "errors": sum(1 for r in results if r.error and not r.diverged),

@@ -1,5 +1,5 @@
 """The motion library: clips from folders, file lists or index files, with categories, a
-deterministic train/test split (scene clips set apart), mirrored copies and a cache of
+deterministic train/validation/test split (scene clips set apart), mirrored copies and a cache of
 imported clips.
 
 A folder import reports each broken file and goes on with the rest; files that are not motion
@@ -26,6 +26,8 @@ from controller.motion.scene import is_scene
 from controller.motion.source import MotionFormatError, NotMotionFile
 
 TEST_FRACTION = 0.1
+VAL_FRACTION = 0.1
+SPLITS = ("train", "val", "test", "scene")
 INDEX_SUFFIXES = (".list", ".index")
 DEFAULT_CACHE = Path.home() / ".cache" / "evo-design" / "clips"
 
@@ -60,18 +62,25 @@ def _hash(text: str) -> str:
     return hashlib.sha1(text.encode()).hexdigest()
 
 
-def assign_splits(clips: Sequence[Clip], *, test_fraction: float = TEST_FRACTION) -> dict[str, str]:
-    """name -> "train" | "test": per category, round(fraction x n) originals go to test, chosen
-    by a hash of their names (deterministic, independent of order); a mirrored copy follows
-    its original."""
+def assign_splits(clips: Sequence[Clip], *, test_fraction: float = TEST_FRACTION,
+                  val_fraction: float = VAL_FRACTION) -> dict[str, str]:
+    """name -> "train" | "val" | "test": per category of n originals, ranked by a hash of their
+    names (deterministic, independent of order), the first round(test_fraction x n) go to test
+    and the next round(val_fraction x n) to val (the validation split every choice of what to
+    ship is made on; the test split is measured once per shipped model); a mirrored copy
+    follows its original. The test split is the one assigned before the validation split
+    existed: val comes out of the training clips."""
     by_cat: dict[str, set[str]] = {}
     for c in clips:
         by_cat.setdefault(c.category, set()).add(base_name(c.name))
-    test: set[str] = set()
+    side: dict[str, str] = {}
     for names in by_cat.values():
         ranked = sorted(names, key=lambda n: (_hash(n), n))
-        test.update(ranked[: int(np.floor(test_fraction * len(ranked) + 0.5))])
-    return {c.name: "test" if base_name(c.name) in test else "train" for c in clips}
+        n_test = int(np.floor(test_fraction * len(ranked) + 0.5))
+        n_val = int(np.floor(val_fraction * len(ranked) + 0.5))
+        side.update({n: "test" for n in ranked[:n_test]})
+        side.update({n: "val" for n in ranked[n_test:n_test + n_val]})
+    return {c.name: side.get(base_name(c.name), "train") for c in clips}
 
 
 def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
@@ -228,11 +237,11 @@ def import_paths(paths: Iterable[str | Path], *, options: ImportOptions = Import
 
 
 class MotionLibrary:
-    """Clips by name, with categories and the split: "train", "test", or "scene" for a clip
+    """Clips by name, with categories and the split: "train", "val", "test", or "scene" for a clip
     that stands on something that is not the floor (``controller.motion.scene``), kept out of
-    training and testing unless ``include_scene`` (then it takes its train/test place). The
-    train/test assignment is made over every clip, scene clips too, so keeping them out moves
-    no other clip between the splits."""
+    training and testing unless ``include_scene`` (then it takes its train/val/test place).
+    The assignment is made over every clip, scene clips too, so keeping them out moves no
+    other clip between the splits."""
 
     def __init__(self, clips: Iterable[Clip], *, mirrored: bool = False,
                  include_scene: bool = False) -> None:
@@ -293,7 +302,8 @@ class MotionLibrary:
         return [self.clips[n] for n in cats[name]]
 
     def names(self, split: str | None = None) -> list[str]:
-        """Clip names, sorted: all (``None``) or those of a split ("train", "test", "scene")."""
-        if split not in (None, "train", "test", "scene"):
-            raise ValueError(f"split must be 'train', 'test' or 'scene', got {split!r}")
+        """Clip names, sorted: all (``None``) or those of a split ("train", "val", "test",
+        "scene")."""
+        if split not in (None, *SPLITS):
+            raise ValueError(f"split must be one of {', '.join(map(repr, SPLITS))}, got {split!r}")
         return sorted(n for n in self.clips if split is None or self.split[n] == split)

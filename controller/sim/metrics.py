@@ -3,7 +3,8 @@
 pred, ref: (T, J, 3) joint positions of the simulated body and of the reference, joint 0 the
 root (pelvis). As in UHC: MPJPE is root-relative, MPJPE-g global, the acceleration error compares
 second differences per frame (mm/frame^2), and a clip succeeds when the mean joint distance
-never exceeds the termination threshold (0.5 m) and the body did not fall.
+never exceeds the termination threshold (0.5 m) and the body did not fall (``success_max``:
+when no joint's distance ever does, UHC's own rule).
 """
 from __future__ import annotations
 
@@ -47,6 +48,19 @@ def mean_joint_distance(pred: np.ndarray, ref: np.ndarray) -> np.ndarray:
     return np.linalg.norm(pred - ref, axis=-1).mean(axis=1)
 
 
+def max_joint_distance(pred: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """(T,) largest global joint distance per frame, metres (UHC's termination test)."""
+    pred, ref = _check(pred, ref)
+    return np.linalg.norm(pred - ref, axis=-1).max(axis=1)
+
+
+def succeeded_max(pred: np.ndarray, ref: np.ndarray, *, threshold_m: float = FAIL_DISTANCE_M,
+                  fell: bool = False) -> bool:
+    """UHC's success rule: no joint ever farther than ``threshold_m`` from its reference, and
+    no fall. Stricter than ``succeeded`` (a largest distance is at least the mean)."""
+    return (not fell) and bool(np.all(max_joint_distance(pred, ref) <= threshold_m))
+
+
 def succeeded(pred: np.ndarray, ref: np.ndarray, *, threshold_m: float = FAIL_DISTANCE_M,
               fell: bool = False) -> bool:
     """True when the body never strayed past ``threshold_m`` (mean joint distance) nor fell."""
@@ -61,6 +75,8 @@ def success_rate(outcomes) -> float:
 
 def imitation_metrics(pred: np.ndarray, ref: np.ndarray, *, fell: bool = False,
                       threshold_m: float = FAIL_DISTANCE_M) -> dict[str, float | bool]:
-    """All of the above for one clip: success, mpjpe, mpjpe_g, accel (mm)."""
+    """All of the above for one clip: success (mean rule), success_max (UHC's largest-distance
+    rule), mpjpe, mpjpe_g, accel (mm)."""
     return {"success": succeeded(pred, ref, threshold_m=threshold_m, fell=fell),
+            "success_max": succeeded_max(pred, ref, threshold_m=threshold_m, fell=fell),
             "mpjpe": mpjpe(pred, ref), "mpjpe_g": mpjpe_g(pred, ref), "accel": accel_error(pred, ref)}

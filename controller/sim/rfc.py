@@ -205,6 +205,11 @@ class ResidualForces:
         else:
             self._scale = np.ones((1, 6))
         self.magnitudes = np.zeros(0)
+        self.force_bw = 0.0
+        """The last control step's residual external force: the magnitude of the net force the
+        residual forces added (the assist in ``base`` aside), body weights, averaged over the
+        step's substeps (gated modes: 0 in a substep with no foot on the floor)."""
+        self._net_force_n = 0.0       # the current substep's |net residual force|, N
 
     def set_action(self, action: np.ndarray, data: mujoco.MjData, heading: np.ndarray) -> np.ndarray:
         """Take the RFC part of an action (``dim`` numbers in [-1, 1], as the environment
@@ -274,10 +279,13 @@ class ResidualForces:
             share = relay_shares(touching)
             xfrc[feet] = self.base[feet] + share[:, None] * self._relay_wrench
             np.add(self._ctrl_base, share @ self._relay_ctrl, out=self._ctrl)
+            self._net_force_n = float(np.linalg.norm(share @ self._relay_wrench[:, :3]))
         else:
             if self._last_touching is None:
                 xfrc[:] = self.base
-            xfrc[feet] = self.base[feet] + self._foot_wrench * np.array(touching)[:, None]
+            gated = self._foot_wrench * np.array(touching)[:, None]
+            xfrc[feet] = self.base[feet] + gated
+            self._net_force_n = float(np.linalg.norm(gated[:, :3].sum(axis=0)))
         self._last_touching = touching
 
     def _floor_geoms(self, data: mujoco.MjData) -> np.ndarray:
@@ -289,15 +297,20 @@ class ResidualForces:
     def step(self, data: mujoco.MjData, substeps: int) -> None:
         """Advance ``data`` one control step of ``substeps`` physics steps under these residual
         forces: the gated modes ``apply`` them before every substep, the others write them
-        once and step in one call."""
+        once and step in one call; ``force_bw`` is then the step's residual force."""
         m = self.model
         if self.mode not in GATED_MODES:
             data.xfrc_applied[:] = self._wrench
+            net = (self._wrench[:, :3] - self.base[:, :3]).sum(axis=0)
+            self.force_bw = float(np.linalg.norm(net)) / self.weight_n
             mujoco.mj_step(m, data, substeps)
             return
+        total = 0.0
         for _ in range(substeps):
             self.apply(data)
+            total += self._net_force_n
             mujoco.mj_step(m, data)
+        self.force_bw = total / (substeps * self.weight_n)
 
     def _bind(self, data: mujoco.MjData) -> None:
         self._bound = data

@@ -28,6 +28,12 @@ def eval_clips(args: argparse.Namespace, controller) -> list:
     motions = info.get("motions") or default_motion_paths()
     library, report = MotionLibrary.load(motions, mirrored=info.get("mirrored", True), jobs=args.jobs,
                                          include_scene=args.include_scene)
+    trained_on = [n for n, s in library.split.items() if s == "val" and split.get(n) == "train"]
+    if args.split == "val" and "val" not in split.values() and trained_on:
+        split = {**split, **{n: "val" for n in trained_on}}
+        print(f"warning: this checkpoint was trained before the validation split existed: the "
+              f"library's {len(trained_on)} validation clips were among its training clips",
+              file=sys.stderr)
     kept = library.stored_split(split)
     scene = [n for n in library.names() if split.get(n) == args.split and kept[n] == "scene"
              and (args.mirrored or not library[n].mirrored)]
@@ -53,15 +59,16 @@ def cmd_controller_eval(args: argparse.Namespace) -> int:
     results = evaluate(str(args.checkpoint), clips, design=design, rfc=args.rfc, jobs=args.jobs,
                        relative_positions=True if args.relative_positions else None)
     summary = summarize(results)
-    print(f"{'clip':44s} {'category':12s} {'frames':>6s} {'ok':>3s} {'mpjpe':>7s} {'mpjpe_g':>8s} "
-          f"{'accel':>6s} {'resets':>6s}")
+    print(f"{'clip':44s} {'category':12s} {'frames':>6s} {'ok':>3s} {'max':>3s} {'mpjpe':>7s} "
+          f"{'mpjpe_g':>8s} {'accel':>6s} {'resets':>6s} {'resid':>5s}")
     for r in results:
         print(f"{r.clip[:44]:44s} {r.category[:12]:12s} {r.frames:6d} {'yes' if r.success else 'no':>3s} "
-              f"{r.mpjpe:7.1f} {r.mpjpe_g:8.1f} {r.accel:6.1f} {r.resets:6d}"
-              + (f"  error: {r.error}" if r.error else ""))
-    print(f"success {summary['success_rate']:.3f} over {summary['clips']} clips, MPJPE "
-          f"{summary['mpjpe']:.1f} mm, MPJPE-g {summary['mpjpe_g']:.1f} mm, accel "
-          f"{summary['accel']:.1f} mm/frame^2")
+              f"{'yes' if r.success_max else 'no':>3s} {r.mpjpe:7.1f} {r.mpjpe_g:8.1f} {r.accel:6.1f} "
+              f"{r.resets:6d} {r.residual_bw:5.2f}" + (f"  error: {r.error}" if r.error else ""))
+    print(f"success {summary['success_rate']:.3f} over {summary['clips']} clips (largest-distance "
+          f"rule: {summary['success_rate_max']:.3f}), MPJPE {summary['mpjpe']:.1f} mm, MPJPE-g "
+          f"{summary['mpjpe_g']:.1f} mm, accel {summary['accel']:.1f} mm/frame^2, residual force "
+          f"{summary['residual_bw']:.3f} body weights ({100 * summary['residual_steps']:.0f}% of steps)")
     if args.json:
         print(json.dumps(summary))
     return 0

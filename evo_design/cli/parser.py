@@ -291,8 +291,10 @@ def build_parser() -> argparse.ArgumentParser:
     group = ev.add_mutually_exclusive_group()
     group.add_argument("--clips", nargs="+", metavar="PATH",
                        help="motion files, folders of them, or folders of imported clips")
-    group.add_argument("--split", choices=("train", "test"), default="test",
-                       help="a split of the library the checkpoint was trained on")
+    group.add_argument("--split", choices=("train", "val", "test"), default="test",
+                       help="a split of the library the checkpoint was trained on (val: the "
+                            "validation split, where what to ship is chosen; a checkpoint "
+                            "trained before it existed gets the library's, with a warning)")
     ev.add_argument("--mirrored", action="store_true", help="with --split: include mirrored copies")
     ev.add_argument("--include-scene", action="store_true",
                     help="with --split: keep its scene clips (default: left out and listed)")

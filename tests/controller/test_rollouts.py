@@ -9,7 +9,7 @@ import pytest
 from bodies import Design
 from controller.checkpoint import Controller
 from controller.motion.clip import Clip
-from controller.rollouts import evaluate_clips, rollout_reference, rollouts
+from controller.rollouts import evaluate_clips, rollout_reference, rollouts, summarize
 from controller.motion.library import MotionLibrary, builtin_motion_files
 
 CLIPS = ("humanoid3d_walk", "humanoid3d_run", "humanoid3d_roll", "humanoid3d_jump")
@@ -50,6 +50,26 @@ def test_a_clip_that_cannot_play_fails_in_its_place(clips):
     assert got[0].pred.shape[0] == clips[0].n_frames and got[2].pred.shape[0] == clips[1].n_frames
     rows = evaluate_clips(ctrl, [clips[0], one_frame])
     assert rows[1].error and not rows[1].success and rows[0].error == "" and np.isfinite(rows[0].mpjpe)
+
+
+def test_residual_figures_and_the_largest_distance_rule(clips):
+    """The shipped controller (rfc relay) on the walk and the run: the residual force it puts
+    on the body is at most the action's summed magnitudes (the force is 3 of the 6 numbers,
+    and nothing while no foot touches), on a fraction of the steps; the largest-distance rule
+    passes no clip the mean rule fails; the summary adds both and a row per category."""
+    ctrl = Controller.load()
+    rows = evaluate_clips(ctrl, clips[:2])
+    for r in rows:
+        assert 0.0 < r.residual_bw <= r.residual_action_bw and 0.0 < r.residual_steps <= 1.0
+        assert r.success_max <= r.success
+    played = rollouts(ctrl, clips[:1])[0]
+    assert rows[0].residual_bw == pytest.approx(played.force.mean())
+    assert rows[0].residual_steps == pytest.approx((played.force > 0).mean())
+    s = summarize(rows)
+    assert s["success_rate_max"] <= s["success_rate"]
+    assert s["residual_bw"] == pytest.approx(np.mean([r.residual_bw for r in rows]))
+    assert sorted(s["per_category"]) == ["run", "walk"]
+    assert s["per_category"]["walk"]["residual_bw"] == pytest.approx(rows[0].residual_bw)
 
 
 def test_a_pair_scores_the_same_alone_and_in_a_batch(clips):

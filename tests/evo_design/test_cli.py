@@ -102,7 +102,7 @@ def test_motion_import_list_and_preview(tmp_path):
                                   "out of the splits") and listing[-2].endswith(": walk_on_a_box")
     assert json.loads(listing[-1])["scene"] == ["walk_on_a_box"]
     kept = run("motion", "list", str(out), "--include-scene").stdout.splitlines()
-    assert re.fullmatch(r"walk_on_a_box\s+walk\s+38\s+1\.23\s+(train|test)", kept[-3])
+    assert re.fullmatch(r"walk_on_a_box\s+walk\s+38\s+1\.23\s+(train|val|test)", kept[-3])
     png = tmp_path / "walk.png"
     proc = run("motion", "preview", "humanoid3d_walk", "--out", str(png))
     import imageio.v3 as iio
@@ -231,6 +231,9 @@ def test_controller_eval_and_play(tiny_controller, tmp_path):
     proc = run("controller", "eval", "--checkpoint", str(tiny_controller), "--split", "train",
                "--json", "--jobs", "2", "--mirrored")
     assert json.loads(proc.stdout.strip().splitlines()[-1])["clips"] >= 1
+    proc = run("controller", "eval", "--checkpoint", str(tiny_controller), "--split", "val",
+               "--jobs", "1", check=False)           # one clip per category: no validation clip
+    assert proc.returncode == 2 and "no clips of the val split" in proc.stderr
     png = tmp_path / "walk.png"
     proc = run("controller", "play", "humanoid3d_walk", "--checkpoint", str(tiny_controller),
                "--out", str(png))

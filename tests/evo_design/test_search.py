@@ -349,7 +349,10 @@ def test_search_command_end_to_end(tiny_controller, tmp_path):
     result = json.loads((out / "result.json").read_text())
     for who in ("base", "best"):
         for part in ("target", "test_split"):
-            assert set(result[who][part]) >= {"success_rate", "mpjpe", "mpjpe_g", "accel"}
+            assert set(result[who][part]) >= {"success_rate", "success_rate_max", "mpjpe",
+                                              "mpjpe_g", "accel", "residual_bw"}
+            assert result[who][part]["success_rate_max"] <= result[who][part]["success_rate"]
+        assert result[who]["target"]["residual_bw"] >= 0.0      # the tiny controller: rfc foot
     assert result["best"]["target"]["objective"] == pytest.approx(result["search"]["best_objective"])
     assert result["best"]["target"]["objective"] >= result["base"]["target"]["objective"]
     checks = result["checks"]

@@ -154,8 +154,13 @@ def test_split_is_stratified_deterministic_and_keeps_mirrors_together(walk):
     clips += [mirror(c) for c in clips]
     split = assign_splits(clips)
     test = [n for n, s in split.items() if s == "test" and not n.endswith("_mirror")]
+    val = [n for n, s in split.items() if s == "val" and not n.endswith("_mirror")]
     assert sum(n.startswith("a") for n in test) == 3 and sum(n.startswith("b") for n in test) == 1
-    assert not any(n.startswith("c") for n in test)
+    assert sum(n.startswith("a") for n in val) == 3 and sum(n.startswith("b") for n in val) == 1
+    assert not any(n.startswith("c") for n in test + val) and not set(test) & set(val)
+    # the test split is the one assigned before the validation split existed
+    assert {n for n, s in assign_splits(clips, val_fraction=0.0).items() if s == "test"} == \
+        {n for n, s in split.items() if s == "test"}
     assert all(split[n + "_mirror"] == split[n] for n in split if not n.endswith("_mirror"))
     assert assign_splits(list(reversed(clips))) == split
 
@@ -177,7 +182,7 @@ def test_scene_clips_are_flagged_at_import_and_kept_out_of_the_splits(walk, tmp_
     kept = MotionLibrary(others + [up], mirrored=True, include_scene=True)
     assert apart.split["on_a_box"] == apart.split["on_a_box_mirror"] == "scene"
     assert apart.names("scene") == ["on_a_box", "on_a_box_mirror"] == apart.scene_names()
-    assert kept.split["on_a_box"] in ("train", "test") and kept.names("scene") == []
+    assert kept.split["on_a_box"] in ("train", "val", "test") and kept.names("scene") == []
     assert kept.scene_names() == ["on_a_box", "on_a_box_mirror"]
     assert {n: s for n, s in apart.split.items() if not n.startswith("on_a_box")} == \
         {n: s for n, s in kept.split.items() if not n.startswith("on_a_box")}

@@ -509,6 +509,54 @@ def test_relay_moves_the_body_as_the_root_wrench_with_forces_only_on_touching_fe
     assert np.all(d.xfrc_applied == 0.0) and np.all(d.ctrl == 0.1)
 
 
+def test_residual_force_is_the_net_external_force_the_step_applied(library):
+    """``ResidualForces.force_bw`` after a control step is the magnitude of the net force the
+    residual forces put in ``xfrc_applied``, averaged over the substeps, in body weights:
+    against the same step played substep by substep with the force read off the data. RFC-Root
+    gives its wrench's force; relay its force while a foot touches, nothing in the air."""
+    import copy
+    clip = library["humanoid3d_walk"]
+    rng = np.random.default_rng(0)
+    wrench = np.array([0.04, -0.03, 0.02, 0.03, -0.05, 0.02])     # body weights, heading frame
+    for mode in ("root", "relay", "foot", "all", "none"):
+        env = ImitationEnv([clip], config=EnvConfig(rfc=mode, random_start=False))
+        env.reset(options={"start": 6})             # the right heel on the floor
+        b, d = env.body, env.body.data
+        d.ctrl[:] = d.qpos[b.pd.qpos_adr]
+        mujoco.mj_forward(b.model, d)
+        action = {"root": wrench, "relay": wrench, "none": np.zeros(0),
+                  "foot": rng.uniform(-1.0, 1.0, b.rfc.dim),
+                  "all": rng.uniform(-0.1, 0.1, b.rfc.dim)}[mode]
+        slow = copy.copy(d)
+        b.rfc.set_action(action, d, env.heading)
+        b.rfc.step(d, env.config.substeps)
+        fast = b.rfc.force_bw
+        b.rfc.set_action(action, slow, env.heading)
+        forces = []
+        for _ in range(env.config.substeps):
+            if mode in ("foot", "relay"):
+                b.rfc.apply(slow)
+            else:
+                slow.xfrc_applied[:] = b.rfc._wrench
+            forces.append(np.linalg.norm((slow.xfrc_applied[:, :3] - b.rfc.base[:, :3]).sum(axis=0)))
+            mujoco.mj_step(b.model, slow)
+        assert fast == pytest.approx(np.mean(forces) / b.rfc.weight_n, rel=1e-9, abs=1e-12), mode
+        np.testing.assert_array_equal(slow.qpos, d.qpos)
+        if mode == "root":
+            assert fast == pytest.approx(np.linalg.norm(wrench[:3]), rel=1e-9)
+        if mode == "relay":
+            assert 0.0 < fast <= np.linalg.norm(wrench[:3]) * (1 + 1e-9)
+        if mode == "none":
+            assert fast == 0.0
+    env = ImitationEnv([clip], config=EnvConfig(rfc="relay", random_start=False))   # in the air
+    env.reset(options={"start": 6})
+    env.body.data.qpos[2] += 0.5
+    mujoco.mj_forward(env.body.model, env.body.data)
+    env.body.rfc.set_action(wrench, env.body.data, env.heading)
+    env.body.rfc.step(env.body.data, env.config.substeps)
+    assert env.body.rfc.force_bw == 0.0
+
+
 def test_relay_shares_go_through_the_ankle_unless_only_the_toe_is_down():
     from controller.sim.rfc import relay_shares
     np.testing.assert_array_equal(relay_shares((True, True, False, False)), [1, 0, 0, 0])

@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 
-from controller.sim.metrics import (accel_error, imitation_metrics, mean_joint_distance, mpjpe,
-                                mpjpe_g, succeeded, success_rate)
+from controller.sim.metrics import (accel_error, imitation_metrics, max_joint_distance,
+                                    mean_joint_distance, mpjpe, mpjpe_g, succeeded, succeeded_max,
+                                    success_rate)
 
 
 def _pair():
@@ -46,7 +47,20 @@ def test_success_threshold_and_rate():
     assert success_rate([True, False, True, True]) == 0.75
     assert success_rate([]) == 0.0
     m = imitation_metrics(ref, ref)
-    assert m == {"success": True, "mpjpe": 0.0, "mpjpe_g": 0.0, "accel": 0.0}
+    assert m == {"success": True, "success_max": True, "mpjpe": 0.0, "mpjpe_g": 0.0, "accel": 0.0}
+
+
+def test_the_largest_distance_rule_fails_a_clip_the_mean_rule_passes():
+    """UHC's rule: one joint of 24 0.6 m off (the mean 25 mm) fails it; at 0.5 m it holds."""
+    ref = np.zeros((4, 24, 3))
+    pred = ref.copy()
+    pred[2, 7] = [0.0, 0.6, 0.0]
+    np.testing.assert_allclose(max_joint_distance(pred, ref), [0, 0, 0.6, 0])
+    assert succeeded(pred, ref) and not succeeded_max(pred, ref)
+    assert imitation_metrics(pred, ref)["success_max"] is False
+    pred[2, 7] = [0.0, 0.3, 0.4]
+    assert succeeded_max(pred, ref) and not succeeded_max(pred, ref, fell=True)
+    assert not succeeded_max(pred, ref, threshold_m=0.4)
 
 
 def test_shapes_are_checked():
