@@ -68,16 +68,31 @@ PLAY_ERRORS = (ValueError, RuntimeError, FloatingPointError)
 def rollout_env(controller: Controller, clip: Clip, design: Design | None = None, rfc: str | None = None,
                 relative_positions: bool | None = None) -> ImitationEnv:
     """The environment an evaluation plays ``clip`` in: from its first frame to its end, the
-    controller's settings (failure judged on the mean joint distance, as in training)."""
+    controller's settings (failure judged on the mean joint distance, as in training). ``rfc``
+    may name another mode with the same action layout, or ``none`` for any controller: its
+    residual-force numbers are then dropped (``acts_for``), the body gets no help at all."""
     config = replace(controller.env, random_start=False, window=max(clip.n_frames, 2),
                      rfc=rfc or controller.env.rfc)
     if relative_positions is not None:
         config = replace(config, relative_positions=relative_positions)
     env = ImitationEnv([clip], design=design or Design.default(), config=config)
-    if env.action_dim != controller.net.act_dim:
+    if not fits_controller(controller.net.act_dim, config.rfc):
         raise ValueError(f"the controller acts for rfc {controller.rfc!r} ({controller.net.act_dim} "
                          f"numbers); rfc {config.rfc!r} needs {env.action_dim}")
     return env
+
+
+def fits_controller(act_dim: int, rfc: str) -> bool:
+    """Whether a controller of ``act_dim`` action numbers can act under ``rfc``: the mode's
+    own layout, or ``none`` (the residual-force numbers dropped) for any controller."""
+    from controller.sim.env import BASE_ACTION_DIM, action_dim
+    return act_dim == action_dim(rfc) or (rfc == "none" and act_dim >= BASE_ACTION_DIM)
+
+
+def acts_for(actions: np.ndarray, env: ImitationEnv) -> np.ndarray:
+    """The controller's actions as ``env`` takes them: the first ``env.action_dim`` numbers
+    (all of them, unless ``rfc`` none drops the residual forces)."""
+    return actions[..., :env.action_dim]
 
 
 def rollouts(controller: Controller, clips: Sequence[Clip], *,
@@ -120,7 +135,7 @@ def rollouts(controller: Controller, clips: Sequence[Clip], *,
             pred[i][0], qpos[i][0] = env.xpos, env.body.data.qpos
         for t in range(1, max(T.values(), default=0)):
             live = [i for i in envs if t < T[i]]
-            actions = controller.act(np.stack([obs[i] for i in live]))
+            actions = acts_for(controller.act(np.stack([obs[i] for i in live])), envs[live[0]])
             for i, (o, r, failed, _trunc, _info) in zip(live, step_all([envs[i] for i in live], actions)):
                 env = envs[i]
                 rewards[i][t - 1] = r
@@ -183,7 +198,7 @@ def rollout_reference(controller: Controller, clip: Clip, *, design: Design | No
     pred[0], qpos[0] = env.xpos, env.body.data.qpos
     resets, residual, rewards, force = [], np.zeros(T - 1), np.zeros(T - 1), np.zeros(T - 1)
     for t in range(1, T):
-        obs, rewards[t - 1], failed, _trunc, _info = env.step(controller.act(obs))
+        obs, rewards[t - 1], failed, _trunc, _info = env.step(acts_for(controller.act(obs), env))
         residual[t - 1] = float(np.abs(env.body.rfc.magnitudes).sum())
         force[t - 1] = env.body.rfc.force_bw
         if on_step is not None:

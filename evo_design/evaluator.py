@@ -331,10 +331,10 @@ class Evaluator:
         self._check_checkpoint()
 
     def _check_checkpoint(self) -> None:
-        from controller.sim.env import action_dim
+        from controller.rollouts import fits_controller
         controller = Controller.load(self.config.checkpoint)  # CheckpointError names the file
         rfc = self.config.rfc or controller.rfc
-        if action_dim(rfc) != controller.net.act_dim:
+        if not fits_controller(controller.net.act_dim, rfc):
             raise SettingError(f"{self.config.checkpoint}: the controller acts for rfc "
                              f"{controller.rfc!r}; rfc {rfc!r} needs another action size")
         self.rfc = rfc

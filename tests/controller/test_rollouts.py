@@ -72,6 +72,19 @@ def test_residual_figures_and_the_largest_distance_rule(clips):
     assert s["per_category"]["walk"]["residual_bw"] == pytest.approx(rows[0].residual_bw)
 
 
+def test_any_controller_plays_without_residual_forces(clips):
+    """``rfc="none"`` drops the shipped controller's six residual numbers: no force at all,
+    the same start, another motion; a layout that does not fit (foot: 140 numbers) is refused."""
+    ctrl = Controller.load()
+    bare, helped = rollouts(ctrl, clips[:1], rfc="none")[0], rollouts(ctrl, clips[:1])[0]
+    assert bare.force.max() == 0.0 and bare.residual.max() == 0.0 and helped.force.max() > 0.0
+    np.testing.assert_array_equal(bare.pred[0], helped.pred[0])
+    assert np.abs(bare.pred[1:] - helped.pred[1:]).max() > 1e-3
+    row = evaluate_clips(ctrl, clips[:1], rfc="none")[0]
+    assert row.error == "" and row.residual_bw == row.residual_action_bw == row.residual_steps == 0.0
+    assert "needs 255" in str(rollouts(ctrl, clips[:1], rfc="foot")[0])
+
+
 def test_a_pair_scores_the_same_alone_and_in_a_batch(clips):
     """``Controller.act`` and ``vec_env.step_all`` give each row what it gets alone, so a
     design-clip pair's result is bitwise the same whatever the evaluator batched it with
