@@ -9,7 +9,8 @@ control step the action, clipped to [-1, 1], sets
   [115:...)  residual forces of the RFC mode (``controller.sim.rfc``)
 
 and the servos (``controller.sim.pd``: stable PD, implicit in MuJoCo) drive the body. Episodes
-start on the reference (reference state initialisation, at a random frame when training) and
+start on the reference (reference state initialisation, at a random frame when training, or
+with ``takeoff_start`` shortly before one of the clip's take-offs: ``phases.py``) and
 end when the mean joint distance to the reference passes ``fail_distance_m`` (terminated,
 ``info["failed"]``), when the simulation diverges (terminated, ``info["diverged"]``), or at the
 end of the window (truncated).
@@ -33,6 +34,7 @@ from controller.motion.clip import CONTROL_FPS, Clip
 from controller.sim.features import N_HINGES, OBS_DIM, observation
 from controller.sim.metrics import FAIL_DISTANCE_M
 from controller.sim.per_clip import PerClip
+from controller.sim.phases import takeoff_start
 from controller.sim.pd import ACTUATED, PDServos
 from controller.sim.reference import Reference, fitted_root, heading_frames, make_reference
 from controller.sim.rewards import RewardWeights, get_reward
@@ -68,6 +70,8 @@ class EnvConfig:
     body_cache: int = 8                  # compiled bodies kept per environment
     velocity_feedforward: bool = False   # servos damp towards the reference's joint velocity
     relative_positions: bool = False     # position errors in base-body heights (see _Body)
+    takeoff_start: float = 0.0           # with random_start: episodes started before a take-off
+    takeoff_lead: int = 15               # ... at most this many frames before it (phases.py)
 
     def __post_init__(self) -> None:
         check_mode(self.rfc)
@@ -75,6 +79,10 @@ class EnvConfig:
             raise ValueError(f"substeps must be >= 1, got {self.substeps}")
         if self.window < 2:
             raise ValueError(f"window must be >= 2 frames, got {self.window}")
+        if not 0.0 <= self.takeoff_start <= 1.0:
+            raise ValueError(f"takeoff_start must be a probability in [0, 1], got {self.takeoff_start}")
+        if self.takeoff_lead < 0:
+            raise ValueError(f"takeoff_lead must be >= 0 frames, got {self.takeoff_lead}")
 
 
 class BodyCache:
@@ -213,7 +221,11 @@ class ImitationEnv(gym.Env):
                 raise ValueError(f"start frame must be in [0, {T - 2}] for "
                                  f"{self.clips[clip].name!r}, got {start}")
         elif self.config.random_start:
-            start = int(rng.integers(T - 1))
+            start = None
+            if self.config.takeoff_start > 0.0 and rng.random() < self.config.takeoff_start:
+                start = takeoff_start(self.clips[clip], rng, lead=self.config.takeoff_lead)
+            if start is None:                  # uniform, as always when takeoff_start is 0
+                start = int(rng.integers(T - 1))
         else:
             start = 0
         stop = min(T, start + self.config.window)

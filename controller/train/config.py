@@ -111,6 +111,8 @@ class TrainConfig:
     envs_per_worker: int = 16                 # environments stepped together per worker
     steps_per_env: int = 256                  # steps per environment per iteration
     window: int = 300                         # most frames per episode
+    takeoff_start: float = 0.0                # episodes started shortly before a take-off
+    takeoff_lead: int = 15                    # ... at most this many frames before it
     substeps: int = 6                         # physics steps per control step
     velocity_feedforward: bool = True         # servos damp towards the reference's joint velocity
     gamma: float = 0.95                       # discount
@@ -157,4 +159,5 @@ class TrainConfig:
 
     def env_config(self, rfc: str) -> EnvConfig:
         return EnvConfig(rfc=rfc, substeps=self.substeps, window=self.window,
-                         velocity_feedforward=self.velocity_feedforward)
+                         velocity_feedforward=self.velocity_feedforward,
+                         takeoff_start=self.takeoff_start, takeoff_lead=self.takeoff_lead)

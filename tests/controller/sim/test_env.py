@@ -598,3 +598,36 @@ def test_batched_relay_and_servos_equal_one_body_at_a_time(library):
                                    one.body.rfc.relay_torques((True,) * 4), rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(many.body.rfc.magnitudes, acts[k, BASE_ACTION_DIM:])
         assert np.abs(one.body.rfc.relay_torques((True,) * 4)).max() > 1.0   # the wrench is real
+
+
+def test_takeoff_starts_begin_shortly_before_a_takeoff(library):
+    """The backflip leaves the floor once (frame 20: the reference crouches, then flies), the
+    run at each stride's flight, the walk never. With ``takeoff_start`` 1 every episode of the
+    backflip starts at most ``takeoff_lead`` frames before it; the walk, having none, starts
+    anywhere; at 0 the starts are the uniform ones of before, draw for draw."""
+    from controller.sim.phases import takeoff_frames
+    flip, walk, run = (library[n] for n in ("humanoid3d_backflip", "humanoid3d_walk", "humanoid3d_run"))
+    assert takeoff_frames(flip).tolist() == [20] and takeoff_frames(walk).size == 0
+    assert takeoff_frames(run).size >= 2
+    starts = {}
+    for p in (0.0, 1.0):
+        config = EnvConfig(rfc="none", takeoff_start=p, takeoff_lead=6, window=8)
+        env = ImitationEnv([flip, walk], config=config)
+        env.reset(seed=3)
+        starts[p] = []
+        for _ in range(60):
+            env.reset()
+            starts[p].append((env.ref.name, env.start))
+    flips = [s for name, s in starts[1.0] if name == "humanoid3d_backflip"]
+    assert flips and all(14 <= s <= 20 for s in flips) and len(set(flips)) > 3
+    walks = [s for name, s in starts[1.0] if name == "humanoid3d_walk"]
+    assert walks and max(walks) - min(walks) > 10
+    from gymnasium.utils.seeding import np_random
+    rng, _ = np_random(3)                 # the uniform draws: a clip, then a frame, per reset
+    uniform = []
+    for _ in range(61):
+        c = (flip, walk)[int(rng.integers(2))]
+        uniform.append((c.name, int(rng.integers(c.n_frames - 1))))
+    assert starts[0.0] == uniform[1:]
+    with pytest.raises(ValueError, match="takeoff_start must be a probability"):
+        EnvConfig(takeoff_start=1.5)
