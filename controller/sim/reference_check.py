@@ -9,6 +9,9 @@ would meet it:
   the posed model: its exclude list, contype/conaffinity and parent-child filter are the ones
   the simulation uses); floor contacts are left out. Per clip: the maximum over frames, the
   95th percentile over frames (a frame with no penetration counts 0) and the worst pair.
+- **floor penetration**: how deep (mm) a segment other than the feet goes under the floor
+  (the lowest point of its hull), the maximum over frames, and which segment (a clip is
+  grounded on its feet, so they never do).
 - **joint-limit excess**: how far (deg) a hinge angle of the reference goes past the model's
   joint range (the angles ``clip_qpos`` sets), the maximum over frames and hinges and which
   hinge. The import projects every pose into the limits (``joint_limits.py``), so an imported
@@ -39,10 +42,10 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
-from bodies import Humanoid
+from bodies import JOINTS, Humanoid
 from controller.motion.clip import Clip
 from controller.motion.contacts import standing_frames
-from controller.motion.kinematics import clip_qpos, hinge_angles
+from controller.motion.kinematics import FOOT_SEGMENTS, clip_qpos, hinge_angles, lowest_points
 from controller.motion.scene import SCENE_MIN_S, scene_stretch
 
 LIMIT_FRAME_DEG = 1.0
@@ -107,6 +110,19 @@ def penetrations(qpos: np.ndarray, model: mujoco.MjModel) -> Penetration:
     return Penetration(depth_m=depth, pair=pair)
 
 
+def floor_penetration(clip: Clip, humanoid: Humanoid) -> tuple[float, str | None]:
+    """How deep (m) a segment other than the feet goes under the floor over the clip's frames
+    (the lowest point of its hull), and which segment (None when none does)."""
+    worst, segment = 0.0, None
+    for joint in JOINTS:
+        if joint in FOOT_SEGMENTS:
+            continue
+        depth = -float(lowest_points(clip, humanoid, segments=(joint,)).min())
+        if depth > worst:
+            worst, segment = depth, joint
+    return worst, segment
+
+
 def joint_limit_excess(clip: Clip, humanoid: Humanoid) -> tuple[float, str | None, np.ndarray]:
     """The largest excess (deg) of a hinge angle of ``clip`` past ``humanoid``'s joint range
     (over frames and hinges), that hinge (None when every angle is inside), and (T,) the
@@ -148,6 +164,8 @@ class ReferenceCheck:
     scene: bool
     before: dict = field(default_factory=dict)   # penetration of the clip as imported
     moved_max_mm: float = 0.0               # the frame cleaning moved most: its mean joint move
+    floor_penetration_mm: float = 0.0       # deepest a segment other than the feet goes under the floor
+    floor_segment: str | None = None        # ... which one (None: none does)
 
     def row(self) -> dict:
         return asdict(self)
@@ -172,13 +190,15 @@ def check_reference(clip: Clip, humanoid: Humanoid, *, before: Clip | None = Non
     """``clip`` measured on ``humanoid``; ``before``: the same clip before cleaning (same
     frames), whose penetration goes in ``before`` and its distance in ``moved_mm``."""
     pen = penetrations(clip_qpos(clip, humanoid), humanoid.model).summary()
+    floor, floor_segment = floor_penetration(clip, humanoid)
     if before is not None:
         if before.n_frames != clip.n_frames:
             raise ValueError(f"{clip.name}: {before.n_frames} frames before cleaning, {clip.n_frames} after")
         old = penetrations(clip_qpos(before, humanoid), humanoid.model).summary()
+        old["floor_penetration_mm"] = round(floor_penetration(before, humanoid)[0] * 1000.0, 2)
         moved = _moved(clip, before, humanoid) * 1000.0
     else:
-        old, moved = pen, np.zeros(1)
+        old, moved = {**pen, "floor_penetration_mm": round(floor * 1000.0, 2)}, np.zeros(1)
     excess, hinge, excess_per_frame = joint_limit_excess(clip, humanoid)
     standing, low = standing_frames(clip, humanoid)
     stance_mm = low[standing] * 1000.0
@@ -196,7 +216,9 @@ def check_reference(clip: Clip, humanoid: Humanoid, *, before: Clip | None = Non
         stance_foot_median_mm=round(float(np.median(stance_mm)), 1) if stance_mm.size else None,
         stance_foot_max_mm=round(float(stance_mm.max()), 1) if stance_mm.size else None,
         high_stretch_s=round(stretch_s, 3), scene=bool(stretch_s > SCENE_MIN_S),
-        before={k: old[k] for k in ("max_penetration_mm", "p95_penetration_mm", "worst_pair")},
+        before={k: old[k] for k in ("max_penetration_mm", "p95_penetration_mm", "worst_pair",
+                                    "floor_penetration_mm")},
+        floor_penetration_mm=round(floor * 1000.0, 2), floor_segment=floor_segment,
     )
 
 
@@ -218,6 +240,8 @@ def aggregate(checks: Sequence[ReferenceCheck], failed: Sequence[dict] = ()) -> 
         "worst": [{"clip": c.name, "max_penetration_mm": c.max_penetration_mm,
                    "pair": c.worst_pair, "frame": c.worst_frame} for c in worst],
         "scene": [c.name for c in checks if c.scene],
+        "floor_penetration_clips": sum(1 for c in checks if c.floor_penetration_mm > PENETRATING_MM),
+        "max_floor_penetration_mm": max((c.floor_penetration_mm for c in checks), default=None),
         "max_joint_limit_excess_deg": None if limit is None else limit.joint_limit_excess_deg,
         "joint_limit_excess_at": None if limit is None or limit.joint_limit_hinge is None
         else {"clip": limit.name, "hinge": limit.joint_limit_hinge},
@@ -229,8 +253,11 @@ def _cleaning_summary(checks: Sequence[ReferenceCheck]) -> dict:
     before = np.array([c.before["max_penetration_mm"] for c in checks], dtype=float)
     moved = np.array([c.moved_mm for c in checks], dtype=float)
     most = max(checks, key=lambda c: c.moved_mm)
+    floor = [c.before.get("floor_penetration_mm", 0.0) for c in checks]
     return {"before": {"median_max_penetration_mm": round(float(np.median(before)), 2),
-                       "p95_max_penetration_mm": round(float(np.percentile(before, 95)), 2)},
+                       "p95_max_penetration_mm": round(float(np.percentile(before, 95)), 2),
+                       "floor_penetration_clips": sum(1 for f in floor if f > PENETRATING_MM),
+                       "max_floor_penetration_mm": max(floor)},
             "median_moved_mm": round(float(np.median(moved)), 2),
             "worst_moved": {"clip": most.name, "moved_mm": most.moved_mm,
                             "moved_max_mm": most.moved_max_mm}}

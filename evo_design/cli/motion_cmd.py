@@ -141,12 +141,12 @@ def cmd_motion_check(args: argparse.Namespace) -> int:
         print(json.dumps([c.row() for c in checks]))
     else:
         print(f"{'clip':40s} {'frames':>6s} {'max mm':>7s} {'p95 mm':>7s} {'worst pair':22s} "
-              f"{'limit deg':>9s} {'stance mm':>9s}  scene")
+              f"{'floor mm':>8s} {'limit deg':>9s} {'stance mm':>9s}  scene")
         for c in checks:
             stance = "-" if c.stance_foot_median_mm is None else f"{c.stance_foot_median_mm:.1f}"
             print(f"{c.name:40s} {c.frames:6d} {c.max_penetration_mm:7.1f} {c.p95_penetration_mm:7.1f} "
-                  f"{c.worst_pair or '-':22s} {c.joint_limit_excess_deg:9.2f} {stance:>9s}  "
-                  f"{'yes' if c.scene else ''}")
+                  f"{c.worst_pair or '-':22s} {c.floor_penetration_mm:8.1f} "
+                  f"{c.joint_limit_excess_deg:9.2f} {stance:>9s}  {'yes' if c.scene else ''}")
     summary = aggregate(checks, failed)
     summary["seconds"] = round(time.perf_counter() - start, 1)
     print(json.dumps(summary))
