@@ -103,3 +103,28 @@ def test_a_standing_foot_stays_where_it_stands(body, walk):
     record = check_reference(cleaned, body, before=clip)
     assert record.cleaned and record.before["max_penetration_mm"] > 50.0
     assert record.max_penetration_mm < 2.0 and 0.0 < record.moved_mm < record.moved_max_mm
+
+
+def test_a_hand_under_the_floor_comes_out_by_the_arm(body):
+    """Lying on the back with the left arm swung 15 deg down: the hand ~94 mm under the floor.
+    Cleaning lifts it out by the left arm alone (the heavy torso and the other limbs stay);
+    with ``floor`` off the pose is left as it is (no segment overlaps another)."""
+    from controller.motion.self_contact import CleaningOptions
+    from controller.sim.reference_check import floor_penetration
+    rot = np.zeros((3, len(JOINTS), 4))
+    rot[..., 0] = 1.0
+    rot[:, 0] = Rotation.from_euler("x", -90, degrees=True).as_quat(scalar_first=True)
+    rot[:, JOINTS.index("L_Shoulder")] = Rotation.from_euler("z", 15, degrees=True).as_quat(scalar_first=True)
+    root = np.repeat(body.model.qpos0[None, :3], 3, 0)
+    root[:, 2] = 0.13                              # the back just above the floor
+    clip = Clip(name="lying", category="test", fps=30.0, root_pos=root, rot=rot)
+    depth, segment = floor_penetration(clip, body)
+    assert segment == "L_Hand" and 0.08 < depth < 0.11 and _depth_mm(clip, body).max() == 0.0
+    cleaned, report = clean_self_contact(clip, body)
+    assert floor_penetration(cleaned, body)[0] < 0.001 and report.frames_changed == 3
+    moved = np.linalg.norm(joint_positions(cleaned, body) - joint_positions(clip, body), axis=2)[0] * 1000
+    arm = [JOINTS.index(j) for j in ("L_Shoulder", "L_Elbow", "L_Wrist", "L_Hand")]
+    assert moved[arm].max() > 50.0
+    assert np.delete(moved, arm).max() < 5.0        # the collar and neck by 4 mm at most
+    kept, none = clean_self_contact(clip, body, options=CleaningOptions(floor=False))
+    assert kept is clip and none.frames_changed == 0
