@@ -31,8 +31,9 @@ def eval_clips(args: argparse.Namespace, controller) -> list:
     trained_on = [n for n, s in library.split.items() if s == "val" and split.get(n) == "train"]
     if args.split == "val" and "val" not in split.values() and trained_on:
         split = {**split, **{n: "val" for n in trained_on}}
+        shown = [n for n in trained_on if args.mirrored or not library[n].mirrored]
         print(f"warning: this checkpoint was trained before the validation split existed: the "
-              f"library's {len(trained_on)} validation clips were among its training clips",
+              f"library's {len(shown)} validation clips were among its training clips",
               file=sys.stderr)
     kept = library.stored_split(split)
     scene = [n for n in library.names() if split.get(n) == args.split and kept[n] == "scene"
