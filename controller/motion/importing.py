@@ -17,6 +17,7 @@ from controller.motion.categories import category_for, cmu_fps
 from controller.motion.clip import CONTROL_FPS, Clip, resample
 from controller.motion.contacts import plant_feet
 from controller.motion.foot_ik import restore_ankles
+from controller.motion.hinge_speed import HingeSpeedReport, limit_hinge_speed
 from controller.motion.joint_limits import project_to_limits
 from controller.motion.kinematics import ground
 from controller.motion.retarget import default_body, retarget
@@ -132,18 +133,24 @@ def import_clip(path: str | Path, *, options: ImportOptions = ImportOptions(),
     clip = plant_feet(ground(clip, body), body)
     meta = {**clip.meta, "format": motion.fmt}
     if options.clean_contacts:
-        clip, cleaning = clean_contacts(clip, body)
+        clip, cleaning, speed = clean_contacts(clip, body)
         meta["self_contact"] = asdict(cleaning)
+        meta["hinge_speed"] = asdict(speed)
     meta.update(scene_meta(clip, body))     # standing on something: kept out of the splits
     return replace(clip, source_fps=float(fps), meta=meta)
 
 
-def clean_contacts(clip: Clip, body: Humanoid) -> tuple[Clip, CleaningReport]:
-    """The import's last step under ``clean_contacts``: an imported clip moved out of
-    self-interpenetration on ``body`` (``self_contact.clean_self_contact``, standing feet
-    held), grounded and its standing feet planted again. ``motion check --clean-contacts``
-    applies the same step to the clips as imported."""
-    cleaned, report = clean_self_contact(clip, body)
-    if not report.frames_changed:
-        return clip, report
-    return plant_feet(ground(cleaned, body), body), report
+def clean_contacts(clip: Clip, body: Humanoid) -> tuple[Clip, CleaningReport, HingeSpeedReport]:
+    """The import's last step under ``clean_contacts``: an imported clip's hinges slowed to
+    what a joint can follow (``hinge_speed.limit_hinge_speed``), moved out of
+    self-interpenetration and the floor on ``body``, sliding feet lifted off it
+    (``self_contact.clean_self_contact``, standing feet held), grounded and its standing feet
+    planted again; planting lowers the frames between standing ones, so the contacts are
+    cleaned once more after it, standing feet held where planting put them. ``motion check
+    --clean-contacts`` applies the same step to the clips as imported."""
+    slowed, speed = limit_hinge_speed(clip, body)
+    cleaned, report = clean_self_contact(slowed, body)
+    if not (report.frames_changed or speed.frames_changed):
+        return clip, report, speed
+    again, last = clean_self_contact(plant_feet(ground(cleaned, body), body), body)
+    return again, replace(report, max_depth_after_m=last.max_depth_after_m), speed

@@ -66,7 +66,7 @@ against the squared Frobenius distance of the rotations (~2 rad^2 per rad^2 of e
 choosing between the fits started from the previous frame and from the clamped angles."""
 
 
-def _hinge_matrices(order: str, angles: np.ndarray) -> np.ndarray:
+def hinge_matrices(order: str, angles: np.ndarray) -> np.ndarray:
     """(3, 3) rotation of intrinsic hinge rotations ``angles`` (rad) about axes ``order``:
     scipy's ``Rotation.from_euler(order.upper(), angles).as_matrix()`` (tested against it),
     written out because the fit calls it thousands of times a clip, where scipy's per-call
@@ -100,7 +100,7 @@ def fit_in_range(local: Rotation, euler: np.ndarray, joint: str, lo: np.ndarray,
         prev = out[t - 1] if t > 0 else clamped[t]
 
         def residual(theta, t=t):
-            return (_hinge_matrices(order, theta) - target[t]).ravel()
+            return (hinge_matrices(order, theta) - target[t]).ravel()
 
         best, best_cost = None, np.inf
         for start in (np.clip(prev, lo, hi), clamped[t]):

@@ -14,16 +14,22 @@ found by ``mj_collision``):
 * every contact of depth d between bodies A and B asks for a relative motion of its two points
   along the contact normal of d + ``margin_m`` (``n . (J_B - J_A) dq = d + margin``; the
   floor is the world body, whose Jacobian is zero);
-* a foot that stands (``contacts.stance_masks``) is held where it is (``J_foot dq = 0``,
-  weighted by ``foot_weight``);
+* a foot that stands (``contacts.stance_masks``) is held where the reference has it
+  (``J_foot dq = x_ref - x``, weighted by ``foot_weight``);
+* a foot that slides along the floor (its ankle or toe joint faster than ``swing_speed_m_s``
+  horizontally) is swinging: where its hull comes closer to the floor than
+  ``swing_clearance_m`` it is lifted to it (a row like a contact's, normal up). A reference
+  foot that skims the floor at speed drags in the simulation, friction holding it while the
+  reference slides on (HDM05's deposits step forward with the toes 0-3 mm off the floor at
+  3.5 m/s: held on that reference the body lost the leg, 55 mm MPJPE; lifted, 26 mm);
 * the step is the one that meets both at the least kinetic cost: in the metric of the body's
   joint-space inertia (``mj_fullM``), so light segments move before heavy ones and a hand
   comes out of the belly by the elbow and wrist, not by a twist of the spine that swings the
   other arm (with the plain norm of the coordinates, the root's costing 10 hinges', the other
   hand moved 153 mm there and the joints 33 mm on average; in this metric 0 mm and 10 mm),
   damped (``damping``); a hinge the step would push past its range is held and the step
-  solved again without it; repeated until no contact is deeper than ``tolerance_m`` or
-  ``iterations`` run out.
+  solved again without it; repeated until no contact is deeper than ``tolerance_m`` and
+  every standing foot is within it of its place, or ``iterations`` run out.
 
 Frames are corrected one by one from the reference (never from the previous frame's answer, so
 a correction does not outlive its overlap); the corrections (in the model's velocity space)
@@ -49,7 +55,7 @@ from bodies import Humanoid
 from bodies.skeleton import HINGE_ORDER, JOINTS, hinge_names
 from controller.motion.clip import Clip, canonical_sign
 from controller.motion.contacts import stance_masks
-from controller.motion.kinematics import clip_qpos
+from controller.motion.kinematics import clip_qpos, joint_positions
 
 FOOT_BODIES = {"L": ("L_Ankle", "L_Toe"), "R": ("R_Ankle", "R_Toe")}
 
@@ -63,6 +69,8 @@ class CleaningOptions:
     foot_weight: float = 10.0      # weight of holding a standing foot over a contact row
     smooth_frames: float = 2.0     # std of the Gaussian the corrections are smoothed by, frames
     floor: bool = True             # segments other than the feet are moved out of the floor too
+    swing_clearance_m: float = 0.01  # a foot sliding faster than swing_speed is kept this far up
+    swing_speed_m_s: float = 1.0   # horizontal speed of a foot joint above which it is in the air
 
 
 @dataclass(frozen=True)
@@ -87,11 +95,18 @@ class _Poser:
         self.feet = {side: [m.body(n).id for n in names] for side, names in FOOT_BODIES.items()}
         self._foot_ids = {b for ids in self.feet.values() for b in ids}
         self._jp = np.zeros((3, m.nv))
+        self._floor = next(g for g in range(m.ngeom) if m.geom_bodyid[g] == 0
+                           and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE)
+        self._geoms = {b: range(m.body_geomadr[b], m.body_geomadr[b] + m.body_geomnum[b])
+                       for b in self._foot_ids}
+        self._fromto = np.zeros(6)
 
-    def contacts(self) -> list[tuple[int, int, np.ndarray, np.ndarray, float]]:
+    def contacts(self, lifted: tuple[int, ...] = ()) -> list[tuple[int, int, np.ndarray, np.ndarray, float]]:
         """(body A, body B, point, normal from A to B, depth m) of the current pose's
         segment-segment contacts, and (``floor``) contacts of a segment other than a foot with
-        the floor (the world body, 0), deeper than the tolerance."""
+        the floor (the world body, 0), deeper than the tolerance; and for each foot body in
+        ``lifted`` (a sliding foot, in the air) closer to the floor than the swing clearance,
+        a contact of depth clearance - distance, normal up."""
         m, d = self.m, self.d
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
@@ -103,11 +118,18 @@ class _Poser:
                 continue
             if a and b or (self.o.floor and (a or b) and (a or b) not in self._foot_ids):
                 out.append((a, b, c.pos.copy(), c.frame[:3].copy(), float(-c.dist)))
+        clearance = self.o.swing_clearance_m
+        for body in lifted:
+            for g in self._geoms[body]:
+                dist = mujoco.mj_geomDistance(m, d, g, self._floor, 2.0 * clearance + 0.1, self._fromto)
+                if clearance - dist > self.o.tolerance_m:
+                    out.append((0, body, self._fromto[:3].copy(), np.array([0.0, 0.0, 1.0]),
+                                float(clearance - dist)))
         return out
 
-    def depth(self, qpos: np.ndarray) -> float:
+    def depth(self, qpos: np.ndarray, lifted: tuple[int, ...] = ()) -> float:
         self.d.qpos[:] = qpos
-        return max((c[4] for c in self.contacts()), default=0.0)
+        return max((c[4] for c in self.contacts(lifted)), default=0.0)
 
     def _step(self, A: np.ndarray, b: np.ndarray, hinges: np.ndarray) -> np.ndarray:
         """The least-metric ``dq`` with ``A dq = b`` (damped); a hinge the step would push past
@@ -141,22 +163,26 @@ class _Poser:
         mujoco.mj_jac(self.m, self.d, self._jp, None, point, body)
         return self._jp.copy()
 
-    def clean(self, qpos: np.ndarray, held: list[int]) -> np.ndarray:
+    def clean(self, qpos: np.ndarray, held: list[int], lifted: tuple[int, ...] = (),
+              anchor: np.ndarray | None = None) -> np.ndarray:
         """``qpos`` moved out of every contact deeper than the tolerance, ``held`` bodies kept
-        where they are (see the module docstring)."""
+        where they are in the pose ``anchor`` (default ``qpos``), ``lifted`` foot bodies up to
+        the swing clearance (see the module docstring)."""
         m, d, o = self.m, self.d, self.o
-        d.qpos[:] = qpos
+        d.qpos[:] = qpos if anchor is None else anchor
         mujoco.mj_kinematics(m, d)
         anchors = {b: d.xpos[b].copy() for b in held}
+        d.qpos[:] = qpos
         for _ in range(o.iterations):
-            deep = self.contacts()
-            if not deep:
+            deep = self.contacts(lifted)
+            off = any(np.linalg.norm(d.xpos[b] - p) > o.tolerance_m for b, p in anchors.items())
+            if not deep and not off:
                 break
             rows = [n @ (self._jac(p, b) - self._jac(p, a)) for a, b, p, n, _ in deep]
             rhs = [depth + o.margin_m for *_, depth in deep]
-            for body, anchor in anchors.items():
+            for body, target in anchors.items():
                 rows += list(o.foot_weight * self._jac(d.xpos[body], body))
-                rhs += list(o.foot_weight * (anchor - d.xpos[body]))
+                rhs += list(o.foot_weight * (target - d.xpos[body]))
             dq = self._step(np.asarray(rows), np.asarray(rhs), d.qpos[7:])
             q = d.qpos.copy()
             mujoco.mj_integratePos(m, q, dq, 1.0)
@@ -204,6 +230,23 @@ def _clip_from_qpos(clip: Clip, qpos: np.ndarray, frames: np.ndarray, humanoid: 
     return replace(clip, root_pos=root_pos, rot=rot)
 
 
+def _sliding_feet(clip: Clip, humanoid: Humanoid, poser: _Poser, speed_m_s: float
+                  ) -> list[tuple[int, ...]]:
+    """Per frame, the foot bodies (ankle, toe) whose joint moves along the floor faster than
+    ``speed_m_s``: a foot that fast is swinging, and one that touches the floor in the reference
+    would drag on it in the simulation (friction holds it while the reference slides on)."""
+    if clip.n_frames < 2:
+        return [()] * clip.n_frames
+    pos = joint_positions(clip, humanoid)
+    out: list[tuple[int, ...]] = [()] * clip.n_frames
+    names = [n for side in FOOT_BODIES.values() for n in side]
+    speed = {n: np.linalg.norm(np.gradient(pos[:, JOINTS.index(n), :2], axis=0), axis=1) * clip.fps
+             for n in names}
+    for t in range(clip.n_frames):
+        out[t] = tuple(poser.m.body(n).id for n in names if speed[n][t] > speed_m_s)
+    return out
+
+
 def clean_self_contact(clip: Clip, humanoid: Humanoid, *,
                        options: CleaningOptions = CleaningOptions()) -> tuple[Clip, CleaningReport]:
     """The clip with every frame moved out of self-interpenetration (and, ``options.floor``,
@@ -211,21 +254,25 @@ def clean_self_contact(clip: Clip, humanoid: Humanoid, *,
     without an overlap are returned as they are (bit for bit when no frame has one)."""
     poser = _Poser(humanoid, options)
     ref = clip_qpos(clip, humanoid)
-    before = np.array([poser.depth(q) for q in ref])
+    lifted = _sliding_feet(clip, humanoid, poser, options.swing_speed_m_s)
+    before = np.array([poser.depth(q, lifted[t]) for t, q in enumerate(ref)])
     changed = before > 0.0
     if not changed.any():
         return clip, CleaningReport(clip.n_frames, 0, 0.0, 0.0, 0.0, 0.0)
     stance = stance_masks(clip, humanoid)
     held = [[b for side in FOOT_BODIES if stance[side][t] for b in poser.feet[side]]
             for t in range(clip.n_frames)]
-    first = np.array([poser.clean(q, held[t]) if changed[t] else q for t, q in enumerate(ref)])
+    first = np.array([poser.clean(q, held[t], lifted[t]) if changed[t] else q
+                      for t, q in enumerate(ref)])
     v = np.array([poser.offset(q0, q1) for q0, q1 in zip(ref, first)])
     if options.smooth_frames > 0:
         v = gaussian_filter1d(v, options.smooth_frames, axis=0, mode="nearest")
     moved = np.abs(v).max(axis=1) > 0.0
-    out = np.array([poser.clean(poser.shifted(q, v[t]), held[t]) if moved[t] else q
+    # a standing foot is held where the reference has it, not where the smoothed correction
+    # of a neighbouring frame moved it
+    out = np.array([poser.clean(poser.shifted(q, v[t]), held[t], lifted[t], anchor=q) if moved[t] else q
                     for t, q in enumerate(ref)])
-    after = np.array([poser.depth(q) for q in out])
+    after = np.array([poser.depth(q, lifted[t]) for t, q in enumerate(out)])
     disp = np.linalg.norm(poser.joints(out) - poser.joints(ref), axis=2).mean(axis=1)
     cleaned = _clip_from_qpos(clip, out, moved, humanoid)
     return cleaned, CleaningReport(frames=clip.n_frames, frames_changed=int(changed.sum()),

@@ -126,10 +126,10 @@ def test_imported_arm_motion_has_no_hinge_jump_past_90_degrees(name):
     assert steps[worst] < 90.0, (worst, steps[worst])
 
 
-def test_the_fits_hinge_matrices_equal_scipys_euler_rotations():
-    from controller.motion.joint_limits import _hinge_matrices
+def test_the_fitshinge_matrices_equal_scipys_euler_rotations():
+    from controller.motion.joint_limits import hinge_matrices
     angles = np.random.default_rng(5).uniform(-np.pi, np.pi, (20, 3))
     for order in ("xyz", "xzy", "yzx", "zyx"):
         for a in angles:
-            np.testing.assert_allclose(_hinge_matrices(order, a),
+            np.testing.assert_allclose(hinge_matrices(order, a),
                                        Rotation.from_euler(order.upper(), a).as_matrix(), atol=1e-14)

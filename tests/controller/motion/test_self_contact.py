@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from bodies import JOINTS
 from controller.motion.clip import Clip
+from controller.motion.contacts import stance_masks
 from controller.motion.importing import clean_contacts
 from controller.motion.kinematics import clip_qpos, joint_positions
 from controller.motion.library import builtin_motion_files, import_paths
@@ -94,12 +95,17 @@ def test_a_standing_foot_stays_where_it_stands(body, walk):
     for joint, r in BELLY.items():
         rot[10:20, JOINTS.index(joint)] = r.as_quat(scalar_first=True)
     clip = replace(walk, rot=rot)
-    cleaned, report = clean_contacts(clip, body)
+    cleaned, report, _ = clean_contacts(clip, body)
     assert report.frames_changed >= 10 and _depth_mm(cleaned, body).max() < 2.0
     ankles = [JOINTS.index(j) for j in ("L_Ankle", "R_Ankle")]
     shift = np.linalg.norm(joint_positions(cleaned, body)[:, ankles]
                            - joint_positions(clip, body)[:, ankles], axis=2)
-    assert shift.max() * 1000 < 10.0            # feet held (and planted again)
+    stance = stance_masks(clip, body)
+    standing = np.stack([stance["L"], stance["R"]], axis=1)
+    assert standing.sum() > 30
+    # standing feet held (and planted again); a swinging foot may be lifted off the floor, or
+    # moved where the hand's swing, slowed to a hinge speed a joint can follow, meets the thigh
+    assert shift[standing].max() * 1000 < 10.0
     record = check_reference(cleaned, body, before=clip)
     assert record.cleaned and record.before["max_penetration_mm"] > 50.0
     assert record.max_penetration_mm < 2.0 and 0.0 < record.moved_mm < record.moved_max_mm
@@ -128,3 +134,35 @@ def test_a_hand_under_the_floor_comes_out_by_the_arm(body):
     assert np.delete(moved, arm).max() < 5.0        # the collar and neck by 4 mm at most
     kept, none = clean_self_contact(clip, body, options=CleaningOptions(floor=False))
     assert kept is clip and none.frames_changed == 0
+
+
+def test_a_foot_sliding_on_the_floor_is_lifted_off_it_and_the_standing_one_stays(body, walk):
+    """A reference foot that skims the floor at speed drags in the simulation (friction holds
+    it while the reference slides on): the walk's swinging feet come out at the clearance."""
+    import mujoco
+    from controller.motion.self_contact import CleaningOptions, _Poser, _sliding_feet
+    options = CleaningOptions()
+    poser = _Poser(body, options)
+    sliding = _sliding_feet(walk, body, poser, options.swing_speed_m_s)
+    m, d = body.model, mujoco.MjData(body.model)
+
+    def gaps(clip):
+        out = {}
+        for t, (q, feet) in enumerate(zip(clip_qpos(clip, body), sliding)):
+            d.qpos[:] = q
+            mujoco.mj_kinematics(m, d)
+            for b in feet:
+                out[t, b] = mujoco.mj_geomDistance(m, d, m.body_geomadr[b], poser._floor, 1.0, None)
+        return out
+
+    before = gaps(walk)
+    assert len(before) > 20 and min(before.values()) < options.swing_clearance_m - 0.005
+    cleaned, report = clean_self_contact(walk, body)
+    assert report.frames_changed > 0
+    assert min(gaps(cleaned).values()) > options.swing_clearance_m - 0.001
+    stance = stance_masks(walk, body)
+    ankles = [JOINTS.index(j) for j in ("L_Ankle", "R_Ankle")]
+    shift = np.linalg.norm(joint_positions(cleaned, body)[:, ankles]
+                           - joint_positions(walk, body)[:, ankles], axis=2)
+    standing = np.stack([stance["L"], stance["R"]], axis=1)
+    assert shift[standing].max() * 1000 < 5.0
