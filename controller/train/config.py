@@ -105,6 +105,7 @@ class TrainConfig:
     motions: list[str] = field(default_factory=list)  # motion paths; empty: ../shared, else built-in
     mirrored: bool = True                     # add left-right mirrored copies of every clip
     include_scene: bool = False               # train on scene clips too (controller.motion.scene)
+    clean_contacts: bool = False              # train on the cleaned references (ImportOptions)
     stages: str = "all:1e6,foot:9e6"          # curriculum: RFC mode and samples per stage
     n_workers: int = 2                        # sampling processes (or Dask tasks)
     scheduler: str | None = None              # Dask scheduler address; None: local processes

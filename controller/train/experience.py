@@ -28,6 +28,7 @@ class LibrarySpec:
     paths: tuple[str, ...] = ()
     mirrored: bool = True
     names: tuple[str, ...] = ()          # empty: every clip of the library
+    clean_contacts: bool = False         # the references as the import's cleaning leaves them
 
 
 @dataclass
@@ -100,7 +101,9 @@ def _library_clips(spec: LibrarySpec):
     from controller.motion.library import MotionLibrary
     key = ("lib", spec)
     if key not in _CACHE:
-        lib, report = MotionLibrary.load(list(spec.paths) or None, mirrored=spec.mirrored)
+        from controller.motion.importing import ImportOptions
+        lib, report = MotionLibrary.load(list(spec.paths) or None, mirrored=spec.mirrored,
+                                         options=ImportOptions(clean_contacts=spec.clean_contacts))
         names = list(spec.names) or lib.names()
         missing = [n for n in names if n not in lib.clips]
         if missing:

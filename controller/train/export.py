@@ -20,6 +20,7 @@ def controller_record(st: dict, *, source: str = "training state") -> dict:
     stages = config.stage_list()
     stage = stages[min(st["stage"], len(stages) - 1)]
     info = {"motions": list(config.motions), "mirrored": config.mirrored,
+            "clean_contacts": config.clean_contacts,
             "split": st["split"], "train_clips": st["names"], "samples": st["samples"],
             "samples_per_stage": {f"{i}:{s.rfc}": n for i, (s, n) in
                                   enumerate(zip(stages, st["samples_per_stage"]))},

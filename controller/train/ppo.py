@@ -69,8 +69,10 @@ class HardNegatives:
 def _library(config: TrainConfig):
     from controller.motion.library import MotionLibrary, default_motion_paths
     paths = list(config.motions) or default_motion_paths()
+    from controller.motion.importing import ImportOptions
     lib, report = MotionLibrary.load(paths, mirrored=config.mirrored, jobs=config.n_workers,
-                                     include_scene=config.include_scene)
+                                     include_scene=config.include_scene,
+                                     options=ImportOptions(clean_contacts=config.clean_contacts))
     for _path, message in report.failed:
         print(f"skipping a clip that failed to import: {message}", flush=True)
     return lib, paths
@@ -90,7 +92,8 @@ class Trainer:
         lib, paths = _library(config)
         self.library = lib
         self.names = lib.names("train")
-        self.spec = LibrarySpec(paths=tuple(paths), mirrored=config.mirrored, names=tuple(self.names))
+        self.spec = LibrarySpec(paths=tuple(paths), mirrored=config.mirrored, names=tuple(self.names),
+                                clean_contacts=config.clean_contacts)
         self.categories = [lib.clips[n].category for n in self.names]
         if not config.boost > 0:
             raise ValueError(f"boost must be > 0 (a weight on the boosted categories), got {config.boost}")

@@ -26,8 +26,11 @@ def eval_clips(args: argparse.Namespace, controller) -> list:
         raise OptionError("this checkpoint records no train/test split; give --clips")
     from controller.motion.library import default_motion_paths
     motions = info.get("motions") or default_motion_paths()
+    # the references the controller trained on: cleaned ones if it recorded so
+    from controller.motion.importing import ImportOptions
     library, report = MotionLibrary.load(motions, mirrored=info.get("mirrored", True), jobs=args.jobs,
-                                         include_scene=args.include_scene)
+                                         include_scene=args.include_scene,
+                                         options=ImportOptions(clean_contacts=bool(info.get("clean_contacts", False))))
     trained_on = [n for n, s in library.split.items() if s == "val" and split.get(n) == "train"]
     if args.split == "val" and "val" not in split.values() and trained_on:
         split = {**split, **{n: "val" for n in trained_on}}

@@ -350,3 +350,17 @@ def test_shipped_checkpoint_round_trip_and_evaluation(tmp_path):
     bad.write_text("not a checkpoint")
     with pytest.raises(CheckpointError, match="bad.pt"):
         Controller.load(bad)
+
+
+def test_training_on_cleaned_references_records_it_and_its_workers_use_them(tmp_path):
+    from controller.train.experience import _library_clips
+    trainer = Trainer(_short_config(tmp_path, stages="foot:1e6", hidden=[32, 32], clean_contacts=True))
+    assert trainer.spec.clean_contacts
+    clips = _library_clips(trainer.spec)       # what a sampling worker trains on
+    assert all("self_contact" in c.meta and "hinge_speed" in c.meta for c in clips)
+    trainer.run(max_iterations=1)
+    ctrl = Controller.load(export_controller(trainer.ckpt_path, tmp_path / "controller.pt"))
+    assert ctrl.info["clean_contacts"] is True
+    # a state from before the option trained on the references as imported
+    old = {k: v for k, v in asdict(TrainConfig()).items() if k != "clean_contacts"}
+    assert TrainConfig.from_dict(old, source="run.pt").clean_contacts is False
