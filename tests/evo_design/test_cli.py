@@ -231,6 +231,19 @@ def test_controller_eval_and_play(tiny_controller, tmp_path):
     proc = run("controller", "eval", "--checkpoint", str(tiny_controller), "--split", "train",
                "--json", "--jobs", "2", "--mirrored")
     assert json.loads(proc.stdout.strip().splitlines()[-1])["clips"] >= 1
+    # a controller trained on the cleaned references is judged on them (the walk's swinging
+    # feet lifted off the floor: another reference, another score)
+    from controller.checkpoint import Controller as _C
+    cleaned = _C.load(tiny_controller)
+    cleaned.info["clean_contacts"] = True
+    cleaned.save(tmp_path / "cleaned.pt")
+    scores = {}
+    for ckpt in (tiny_controller, tmp_path / "cleaned.pt"):
+        proc = run("controller", "eval", "--checkpoint", str(ckpt), "--split", "train", "--json",
+                   "--jobs", "1")
+        scores[ckpt] = {c["clip"]: c["mpjpe"] for c in json.loads(proc.stdout.strip().splitlines()[-1])["per_clip"]}
+    assert scores[tiny_controller].keys() == scores[tmp_path / "cleaned.pt"].keys()
+    assert scores[tiny_controller] != scores[tmp_path / "cleaned.pt"]
     proc = run("controller", "eval", "--checkpoint", str(tiny_controller), "--split", "val",
                "--jobs", "1", check=False)           # one clip per category: no validation clip
     assert proc.returncode == 2 and "no clips of the val split" in proc.stderr
