@@ -138,10 +138,10 @@ def keep_clips(info: dict, *, keep_weight: float, count: int, targets: Sequence 
     return picked
 
 
-def clip_specs(specs: Sequence[str], library_getter: Callable[[], object], *,
+def clip_specs(specs: Sequence[str], lookup: Callable[[str], object], *,
                warn: Callable[[str], None] = _stderr) -> list:
-    """Clips from names (looked up in ``library_getter()``, called only when a name needs it)
-    and paths (files or folders, imported); the first clip of each name, in order."""
+    """Clips from names (``lookup(name)``, called only for a name) and paths (files or
+    folders, imported); the first clip of each name, in order."""
     from controller.motion.library import import_paths
     from controller.motion.source import MotionFormatError
     clips = []
@@ -155,7 +155,7 @@ def clip_specs(specs: Sequence[str], library_getter: Callable[[], object], *,
         elif "/" in spec or Path(spec).suffix in MOTION_SUFFIXES:
             raise MotionFormatError(spec, "no such file or folder (and not a clip name)")
         else:
-            clips.append(library_getter()[spec])
+            clips.append(lookup(spec))
     seen: dict[str, object] = {}
     for c in clips:
         seen.setdefault(c.name, c)
@@ -163,15 +163,17 @@ def clip_specs(specs: Sequence[str], library_getter: Callable[[], object], *,
 
 
 def named_clip(info: dict, spec: str, *, library_dir: str | None = None,
-               warn: Callable[[str], None] = _stderr):
+               warn: Callable[[str], None] = _stderr,
+               library: Callable[[], object] | None = None):
     """One clip, as a search names it: a motion file, or a name (``NAME_mirror``: the mirrored
     copy) in ``library_dir``, else in the checkpoint's training library. Only the files named
     like the clip are imported when they hold it (a clip is named after its file's stem), so
-    one clip does not cost the whole library's import; else the whole library is searched."""
+    one clip does not cost the whole library's import (cold, 450 s on two cores); else the
+    whole library is searched (``library()``, default :func:`lazy_library`'s)."""
     from controller.motion.clip import mirror
     from controller.motion.library import MotionLibrary, base_name, default_motion_paths, expand_paths
     if Path(spec).exists() or "/" in spec or Path(spec).suffix in MOTION_SUFFIXES:
-        return clip_specs([spec], lambda: None, warn=warn)[0]
+        return clip_specs([spec], lambda name: None, warn=warn)[0]
     stem = base_name(spec)
     paths = [library_dir] if library_dir is not None else (info.get("motions") or default_motion_paths())
     files = [f for f in expand_paths(paths) if f.stem == stem]
@@ -180,7 +182,7 @@ def named_clip(info: dict, spec: str, *, library_dir: str | None = None,
         _report_failed(report, warn)
         if stem in library.clips:
             return mirror(library[stem]) if spec != stem else library[stem]
-    return lazy_library(info, library_dir, warn=warn)()[spec]
+    return (library or lazy_library(info, library_dir, warn=warn))()[spec]
 
 
 def lazy_library(info: dict, library_dir: str | None, *, include_scene: bool = False,
@@ -218,7 +220,8 @@ def target_clips(info: dict, *, specs: Sequence[str] | None, category: str | Non
                 raise TargetError(f"category {category!r} has only scene clips ({', '.join(scene)}); "
                                   "--include-scene searches them")
         return clips
-    clips = clip_specs(specs or (), library, warn=warn)
+    clips = clip_specs(specs or (), lambda name: named_clip(info, name, library_dir=library_dir,
+                                                            warn=warn, library=library), warn=warn)
     for c in clips:
         if is_scene(c):
             warn(f"{c.name} is a scene clip: it stands on something that is not the floor "

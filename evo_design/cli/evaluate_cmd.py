@@ -146,8 +146,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     with Evaluator(evaluator_config(args)) as ev:
         info = ev.controller_info
         if args.clips:
-            clips = clip_choice.clip_specs(args.clips, clip_choice.lazy_library(
-                info, args.library, include_scene=args.include_scene))
+            library = clip_choice.lazy_library(info, args.library, include_scene=args.include_scene)
+            clips = clip_choice.clip_specs(args.clips, lambda name: clip_choice.named_clip(
+                info, name, library_dir=args.library, library=library))
         else:
             clips = clip_choice.test_split(info, None, include_scene=args.include_scene)
         if not clips:

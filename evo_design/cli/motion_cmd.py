@@ -105,7 +105,7 @@ def check_clips(specs: list[str], *, library_dir: str | None = None) -> tuple[li
             _errors.append(message.removeprefix("failed: "))
 
         try:
-            found = clip_specs([spec], get_library, warn=warn)
+            found = clip_specs([spec], lambda name: get_library()[name], warn=warn)
         except InputError as err:           # a bad path, an unknown name: this spec only
             found = []
             if not errors:               # (a folder whose files all failed: those are listed)
