@@ -31,7 +31,7 @@ from scipy.spatial.transform import Rotation
 from bodies import Humanoid
 from bodies.skeleton import HINGE_ORDER, JOINTS
 from controller.motion.clip import Clip, canonical_sign
-from controller.motion.joint_limits import LIMIT_MARGIN_RAD, hinge_matrices, joint_bounds
+from controller.motion.joint_limits import LIMIT_MARGIN_RAD, axis_rotation, hinge_matrices, joint_bounds
 from controller.motion.kinematics import euler_in_limits
 
 MAX_HINGE_SPEED = 15.0
@@ -53,20 +53,10 @@ class HingeSpeedReport:
     max_rotation_change_rad: float   # the largest change of a joint's local rotation
 
 
-_SKEW = np.array([[[0, 0, 0], [0, 0, -1], [0, 1, 0]],
-                  [[0, 0, 1], [0, 0, 0], [-1, 0, 0]],
-                  [[0, -1, 0], [1, 0, 0], [0, 0, 0]]], dtype=float)
+_SKEW = {"x": np.array([[0, 0, 0], [0, 0, -1], [0, 1, 0]], dtype=float),
+         "y": np.array([[0, 0, 1], [0, 0, 0], [-1, 0, 0]], dtype=float),
+         "z": np.array([[0, -1, 0], [1, 0, 0], [0, 0, 0]], dtype=float)}
 """The cross-product matrices of x, y and z: d/da R_axis(a) = R_axis(a) @ _SKEW[axis]."""
-
-
-def _axis_rotation(axis: int, angle: float) -> np.ndarray:
-    """(3, 3) rotation by ``angle`` (rad) about coordinate axis ``axis`` (0, 1, 2 = x, y, z)."""
-    c, s = np.cos(angle), np.sin(angle)
-    r = np.eye(3)
-    i, j = ((1, 2), (2, 0), (0, 1))[axis]
-    r[i, i] = r[j, j] = c
-    r[i, j], r[j, i] = -s, s
-    return r
 
 
 def _stretches(steps: np.ndarray, limit: float) -> list[tuple[int, int]]:
@@ -101,7 +91,6 @@ def _refit(target: np.ndarray, angles: np.ndarray, order: str, lo: np.ndarray, h
         out[free] = x.reshape(-1, 3)
         return out
 
-    axes = ["xyz".index(a) for a in order]
     w_rows = 9 * len(free)
 
     def residual(x: np.ndarray) -> np.ndarray:
@@ -116,11 +105,11 @@ def _refit(target: np.ndarray, angles: np.ndarray, order: str, lo: np.ndarray, h
         jac = np.zeros((w_rows + 3 * (n - 1), 3 * len(free)))
         fast = np.abs(np.diff(th, axis=0)) > limit            # (n-1, 3): steps in excess
         for j, k in enumerate(free):
-            factors = [_axis_rotation(ax, a) for ax, a in zip(axes, th[k])]
+            factors = [axis_rotation(ax, a) for ax, a in zip(order, th[k])]
             for a in range(3):
                 # d/d theta_a of R0 R1 R2: the a-th factor R_a replaced by R_a K_a
                 f = list(factors)
-                f[a] = f[a] @ _SKEW[axes[a]]
+                f[a] = f[a] @ _SKEW[order[a]]
                 jac[9 * j: 9 * j + 9, 3 * j + a] = (f[0] @ f[1] @ f[2]).ravel()
                 if k > 0 and fast[k - 1, a]:
                     jac[w_rows + 3 * (k - 1) + a, 3 * j + a] = weight

@@ -66,6 +66,16 @@ against the squared Frobenius distance of the rotations (~2 rad^2 per rad^2 of e
 choosing between the fits started from the previous frame and from the clamped angles."""
 
 
+def axis_rotation(axis: str, angle: float) -> np.ndarray:
+    """(3, 3) rotation by ``angle`` (rad) about coordinate axis ``axis`` ("x", "y" or "z")."""
+    c, s = np.cos(angle), np.sin(angle)
+    i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
+    r = np.eye(3)
+    r[i, i] = r[j, j] = c
+    r[i, j], r[j, i] = -s, s
+    return r
+
+
 def hinge_matrices(order: str, angles: np.ndarray) -> np.ndarray:
     """(3, 3) rotation of intrinsic hinge rotations ``angles`` (rad) about axes ``order``:
     scipy's ``Rotation.from_euler(order.upper(), angles).as_matrix()`` (tested against it),
@@ -73,12 +83,7 @@ def hinge_matrices(order: str, angles: np.ndarray) -> np.ndarray:
     overhead dominates."""
     out = np.eye(3)
     for axis, a in zip(order, angles):
-        c, s = np.cos(a), np.sin(a)
-        i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
-        r = np.eye(3)
-        r[i, i] = r[j, j] = c
-        r[i, j], r[j, i] = -s, s
-        out = out @ r
+        out = out @ axis_rotation(axis, a)
     return out
 
 
