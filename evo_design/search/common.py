@@ -69,6 +69,8 @@ class Evaluation:
     keep_success: float = math.nan     # success rate on the keep clips (none: NaN)
     ret: float = math.nan              # the imitation return summed over the targets (a state
                                        # saved before this field: NaN)
+    values: list[float] | None = None  # the design's field values (``Design.array()``) as
+                                       # resolved when scored; None: not kept (older states)
 
 
 @dataclass
@@ -454,9 +456,10 @@ class SearchRun:
         rows = iter(self.evaluator.evaluate(feasible, self.scored, on_result=self.on_result)
                     if feasible else [])
         grid = [next(rows) if not why else self._infeasible(d, why) for d, why in resolved]
-        for x, row in zip(xs, grid):
-            self.history.append(self.score(len(self.history), generation, self.spent + self.cost,
-                                           x, row))
+        for x, (design, _), row in zip(xs, resolved, grid):
+            e = self.score(len(self.history), generation, self.spent + self.cost, x, row)
+            e.values = [float(v) for v in design.array()]
+            self.history.append(e)
         return self.history[len(self.history) - len(xs):]
 
     def _infeasible(self, design: Design, why: str) -> list[PairResult]:
@@ -497,6 +500,15 @@ def best_evaluation(history: Sequence[Evaluation]) -> Evaluation:
     return max(feasible, key=lambda e: (e.objective, -e.index))
 
 
+def evaluation_values(e: Evaluation, space: SearchSpace | bool) -> list[float]:
+    """The field values of ``e``'s design: kept from when it was scored, else resolved from
+    its ``x`` once and kept (resolving projects onto the constraints, which measures the
+    body: ~40 ms, too slow to repeat for a whole history every generation)."""
+    if e.values is None:
+        e.values = [float(v) for v in design_from_x(np.array(e.x), space).array()]
+    return e.values
+
+
 def write_history_csv(path: str | Path, history: Sequence[Evaluation], *,
                       space: SearchSpace | bool) -> None:
     """One row per evaluated design: its scores, the best objective so far, and every design
@@ -511,7 +523,7 @@ def write_history_csv(path: str | Path, history: Sequence[Evaluation], *,
                    + [f.key for f in FIELDS])
         for e in history:
             best = max(best, e.objective)
-            values = design_from_x(np.array(e.x), space).array()
+            values = evaluation_values(e, space)
             w.writerow([e.index, e.generation, e.steps, f"{e.objective:.6g}", f"{best:.6g}",
                         f"{e.success_rate:.4g}", f"{e.mpjpe:.4g}", f"{e.mpjpe_g:.4g}",
                         f"{e.accel:.4g}", e.errors, e.error, f"{e.keep_return:.6g}",

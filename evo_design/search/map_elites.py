@@ -53,7 +53,8 @@ from controller.motion.clip import Clip
 from evo_design.errors import SettingError
 from evo_design.evaluator import Evaluator, PairResult
 from evo_design.search.common import (DEFAULT_BUDGET, Evaluation, INFEASIBLE, SearchResult,
-                                      SearchRun, SearchSpace, check_shared_settings)
+                                      SearchRun, SearchSpace, check_shared_settings,
+                                      evaluation_values)
 
 __all__ = ["DESCRIPTORS", "EMITTERS", "Elite", "MapElitesConfig", "MapElitesResult",
            "STATE_FORMAT", "descriptor_ranges", "map_elites_search", "shown_elites",
@@ -338,7 +339,7 @@ def write_archive_csv(path: str | Path, result: MapElitesResult, *, space: Searc
                     "cell_height", "cell_mass", "index"] + [f.key for f in FIELDS])
         for e in result.elites:
             ev = e.evaluation
-            values = space.design(np.array(ev.x)).array()
+            values = evaluation_values(ev, space)
             w.writerow([f"{e.height_m:.6g}", f"{e.mass_kg:.6g}", f"{ev.success_rate:.4g}",
                         f"{ev.mpjpe:.4g}", f"{ev.ret:.6g}", f"{ev.objective:.6g}", e.cell[0],
                         e.cell[1], ev.index] + [f"{v:.6g}" for v in values])
