@@ -33,7 +33,7 @@ import time
 import warnings
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Callable, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -402,6 +402,23 @@ class Evaluator:
             tasks[k].append(item)
             load[k] += size(item)
         return tasks
+
+    def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
+        """``[fn(item) for item in items]`` in the evaluator's workers (in this process with
+        one job and no scheduler): for the work a search does per design before scoring it
+        (projecting onto the constraints measures the body, ~50 ms each), which would otherwise
+        leave the workers idle. ``fn`` and the items must pickle."""
+        items = list(items)
+        c = self.config
+        if len(items) <= 1 or (not c.scheduler and c.jobs <= 1):
+            return [fn(item) for item in items]
+        import contextlib
+        import joblib
+        context, _, _ = self._parallel()
+        parallel = (joblib.Parallel() if c.scheduler else
+                    joblib.Parallel(n_jobs=c.jobs, backend="loky"))
+        with context if context is not None else contextlib.nullcontext():
+            return list(parallel(joblib.delayed(fn)(item) for item in items))
 
     def evaluate(self, designs: Sequence[DesignSpec], clips: Sequence[Clip], *,
                  on_result: Callable[[PairResult], None] | None = None) -> list[list[PairResult]]:

@@ -451,7 +451,10 @@ class SearchRun:
         """Score the designs at ``xs`` (one evaluator call), append them to the history, each
         charged ``cost`` control steps, and return their Evaluations."""
         space = SearchSpace.of(self.config)
-        resolved = [space.resolve(x) for x in xs]
+        xs = [np.asarray(x, dtype=float) for x in xs]
+        run = getattr(self.evaluator, "map", None)
+        resolved = (run(space.resolve, xs) if run is not None and space.constraints
+                    else [space.resolve(x) for x in xs])
         feasible = [d for d, why in resolved if not why]
         rows = iter(self.evaluator.evaluate(feasible, self.scored, on_result=self.on_result)
                     if feasible else [])

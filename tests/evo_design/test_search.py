@@ -279,6 +279,34 @@ def test_search_keeps_every_design_inside_the_constraints(tiny_controller, tmp_p
     assert lines and all(l["error"].startswith("infeasible: no weight scale") for l in lines)
 
 
+def test_designs_resolved_in_the_workers_are_those_resolved_in_process(tiny_controller, tmp_path):
+    """The human preset's projection (it measures each body) runs in the evaluator's workers:
+    the same history as in one process; every evaluation keeps its resolved values, and a
+    history saved without them (older states) writes the same history.csv."""
+    import pickle
+    from evo_design.search.common import SearchSpace, design_from_x, write_history_csv
+    outs = {}
+    for jobs in ("1", "2"):
+        outs[jobs] = tmp_path / f"jobs{jobs}"
+        run("search", "--clip", "humanoid3d_walk", "--budget", str(WALK_STEPS * 7), "--popsize",
+            "6", "--sigma0", "0.6", "--checkpoint", str(tiny_controller), "--jobs", jobs,
+            "--test-clips", "0", "--no-progress", "--parsimony-steps", "0", "--out",
+            str(outs[jobs]))
+    csv1 = (outs["1"] / "history.csv").read_text()
+    assert csv1 == (outs["2"] / "history.csv").read_text() and len(csv1.splitlines()) == 8
+    with open(outs["2"] / "cma_state.pkl", "rb") as fh:
+        state = pickle.load(fh)
+    from evo_design.search.cma import CmaConfig
+    space = SearchSpace.of(CmaConfig(**state["config"]))
+    history = state["history"]
+    for e in history:
+        assert e.values == design_from_x(np.array(e.x), space).array().tolist()
+    for e in history:
+        e.values = None
+    write_history_csv(tmp_path / "old.csv", history, space=space)
+    assert (tmp_path / "old.csv").read_text() == csv1
+
+
 def test_search_under_the_human_preset_scores_only_human_bodies(tiny_controller, tmp_path):
     from evo_design.constraints import Constraint, satisfied
     from evo_design.presets import PRESETS
