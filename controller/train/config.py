@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 from controller.checkpoint import CheckpointError, drop_removed
 from controller.sim.env import EnvConfig
+from controller.sim.rewards import RewardWeights
 from controller.sim.rfc import check_mode
 
 
@@ -28,6 +29,8 @@ class Stage:
     log_std_end: float | None = None    # ... and at its end, linear in between
     lr_start: float | None = None       # the policy's Adam step at the stage's start; None: TrainConfig.policy_lr
     lr_end: float | None = None         # ... and at its end, linear in between
+    rfck_start: float | None = None     # the residual term's sharpness k_rfc at the stage's start; None: TrainConfig.k_rfc
+    rfck_end: float | None = None       # ... and at its end, linear in between
 
     def __post_init__(self) -> None:
         check_mode(self.rfc)
@@ -41,6 +44,8 @@ class Stage:
         _check_optional_ramp("learning rate", self.lr_start, self.lr_end,
                              lambda a: 0.0 <= a <= 1e-2,
                              "policy learning rates are in [0, 1e-2] (0: only the value function learns)")
+        _check_optional_ramp("residual sharpness", self.rfck_start, self.rfck_end,
+                             lambda a: 0.0 <= a <= 1e3, "residual sharpnesses k_rfc are in [0, 1000]")
 
     def _at(self, done: int, start: float, end: float) -> float:
         f = min(max(done / self.samples, 0.0), 1.0)
@@ -61,6 +66,13 @@ class Stage:
         policy whose updates stop at the KL limit after one epoch."""
         return self._optional_at(done, self.lr_start, self.lr_end, default)
 
+    def k_rfc(self, done: int, default: float) -> float:
+        """The sharpness of the reward's residual-force term, exp(-k_rfc ||e||^2) with e the
+        residual magnitudes in body weights, after ``done`` of the stage's samples
+        (``default``, the run's ``k_rfc``, where the stage sets none): raising it over a stage
+        charges the help the controller takes more and more (a residual penalty schedule)."""
+        return self._optional_at(done, self.rfck_start, self.rfck_end, default)
+
     def _optional_at(self, done: int, start: float | None, end: float | None, default):
         """A ramp the stage may leave unset (``default`` then)."""
         return default if start is None else self._at(done, start, end)
@@ -80,22 +92,25 @@ def parse_stages(text: str) -> list[Stage]:
     ``"relay:2e6:logstd=-2.3>-2.9"``: the policy's fixed action log-std lowered from -2.3 to
     -2.9 over the stage; ``lr=1e-4>2e-5``: the policy's Adam step lowered over the stage;
     ``lr=0``: the policy holds still while the value function learns (a warm-up for ``--init``,
-    whose value function starts afresh) (a field is ``assist=``, ``logstd=``, ``lr=`` or a bare
-    assist)."""
+    whose value function starts afresh); ``rfck=1>10``: the reward's residual-force term
+    sharpened from k_rfc 1 to 10 over the stage (a field is ``assist=``, ``logstd=``, ``lr=``,
+    ``rfck=`` or a bare assist)."""
     out = []
     for part in text.split(","):
         fields = part.strip().split(":")
         if len(fields) < 2:
             raise ValueError(f"a stage is MODE:SAMPLES[:ASSIST[>END]][:logstd=|lr=A[>B]], got {part!r}")
-        ramps = {"assist": (0.0, 0.0), "logstd": (None, None), "lr": (None, None)}
+        ramps = {"assist": (0.0, 0.0), "logstd": (None, None), "lr": (None, None),
+                 "rfck": (None, None)}
         for extra in fields[2:]:
             key, eq, value = extra.partition("=")
             key, value = (key, value) if eq else ("assist", extra)
             if key not in ramps:
-                raise ValueError(f"unknown stage field {key!r} in {part!r} (expected assist=, logstd= or lr=)")
+                raise ValueError(f"unknown stage field {key!r} in {part!r} "
+                                 "(expected assist=, logstd=, lr= or rfck=)")
             ramps[key] = _ramp(value, part)
         out.append(Stage(fields[0], int(float(fields[1])), *ramps["assist"], *ramps["logstd"],
-                         *ramps["lr"]))
+                         *ramps["lr"], *ramps["rfck"]))
     return out
 
 
@@ -114,6 +129,8 @@ class TrainConfig:
     window: int = 300                         # most frames per episode
     takeoff_start: float = 0.0                # episodes started shortly before a take-off
     takeoff_lead: int = 15                    # ... at most this many frames before it
+    w_rfc: float = 0.1                        # weight of the reward's residual-force term
+    k_rfc: float = 1.0                        # its sharpness: exp(-k_rfc ||e||^2), e in body weights
     substeps: int = 6                         # physics steps per control step
     velocity_feedforward: bool = True         # servos damp towards the reference's joint velocity
     gamma: float = 0.95                       # discount
@@ -158,7 +175,11 @@ class TrainConfig:
     def stage_list(self) -> list[Stage]:
         return parse_stages(self.stages)
 
-    def env_config(self, rfc: str) -> EnvConfig:
+    def env_config(self, rfc: str, *, k_rfc: float | None = None) -> EnvConfig:
+        """The training environment of an ``rfc`` stage; ``k_rfc``: the stage's residual
+        sharpness now (default the run's)."""
+        weights = RewardWeights(w_rfc=self.w_rfc, k_rfc=self.k_rfc if k_rfc is None else k_rfc)
         return EnvConfig(rfc=rfc, substeps=self.substeps, window=self.window,
                          velocity_feedforward=self.velocity_feedforward,
-                         takeoff_start=self.takeoff_start, takeoff_lead=self.takeoff_lead)
+                         takeoff_start=self.takeoff_start, takeoff_lead=self.takeoff_lead,
+                         weights=weights)

@@ -9,6 +9,7 @@ from pathlib import Path
 from controller.checkpoint import (SHIPPED, Controller, from_training_state, is_training_state,
                                    lineage_info, read_checkpoint)
 from controller.policy import swap_rfc_head
+from controller.sim.rewards import RewardWeights
 from controller.train.config import TrainConfig
 
 
@@ -19,16 +20,22 @@ def controller_record(st: dict, *, source: str = "training state") -> dict:
     config = TrainConfig.from_dict(st["config"], source=source)
     stages = config.stage_list()
     stage = stages[min(st["stage"], len(stages) - 1)]
+    done = st["stage_samples"] if st["stage"] < len(stages) else stage.samples  # a finished run: its last stage's end
     info = {"motions": list(config.motions), "mirrored": config.mirrored,
             "clean_contacts": config.clean_contacts,
             "split": st["split"], "train_clips": st["names"], "samples": st["samples"],
             "samples_per_stage": {f"{i}:{s.rfc}": n for i, (s, n) in
                                   enumerate(zip(stages, st["samples_per_stage"]))},
             "hours": st["wall_seconds"] / 3600.0, "iteration": st["iteration"],
-            "stage": st["stage"], "assist_at_export": stage.assist(st["stage_samples"]),
+            "stage": st["stage"], "assist_at_export": stage.assist(done),
             "config": st["config"]}
+    info["train_reward"] = {"w_rfc": config.w_rfc,
+                            "k_rfc": stage.k_rfc(done, config.k_rfc)}
     info.update(lineage_info(st.get("lineage", []), st["samples"], info["hours"]))
-    return {"env": asdict(config.env_config(stage.rfc)), "info": info}
+    # the controller is judged (controller eval, the design search's returns) by the paper's
+    # reward whatever residual penalty it trained under: returns stay comparable
+    env = replace(config.env_config(stage.rfc), weights=RewardWeights())
+    return {"env": asdict(env), "info": info}
 
 
 def load_training_state(path: str | Path) -> Controller:

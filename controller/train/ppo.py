@@ -211,11 +211,11 @@ class Trainer:
         tmp.replace(self.ckpt_path)
 
     # ---- one iteration --------------------------------------------------------------------
-    def _tasks(self, rfc: str, assist: float = 0.0) -> list[CollectTask]:
+    def _tasks(self, rfc: str, assist: float = 0.0, k_rfc: float | None = None) -> list[CollectTask]:
         c = self.config
         weights = {k: v.detach().numpy().copy() for k, v in self.net.state_dict().items()}
         probs = self.hard.probs()
-        return [CollectTask(library=self.spec, env=c.env_config(rfc), policy=self.net.describe(),
+        return [CollectTask(library=self.spec, env=c.env_config(rfc, k_rfc=k_rfc), policy=self.net.describe(),
                             weights=weights, obs_norm=self.norm.state_dict(), clip_probs=probs,
                             designs=DesignDistribution(*c.design_mix), n_envs=c.envs_per_worker,
                             n_steps=c.steps_per_env, gamma=c.gamma, lam=c.lam,
@@ -307,7 +307,8 @@ class Trainer:
             lr = stage.policy_lr(self.stage_samples, c.policy_lr)
             for group in self.opt_pi.param_groups:   # a loaded optimiser state carries its own
                 group["lr"] = lr
-            batches = collect_parallel(self._tasks(stage.rfc, assist), n_jobs=c.n_workers,
+            k_rfc = stage.k_rfc(self.stage_samples, c.k_rfc)
+            batches = collect_parallel(self._tasks(stage.rfc, assist, k_rfc), n_jobs=c.n_workers,
                                        scheduler=c.scheduler)
             self.design_pools = [list(b.recent_designs) for b in batches]
             batch = Batch.concat(batches)
@@ -327,6 +328,7 @@ class Trainer:
             stats["assist"] = assist
             stats["log_std"] = float(self.net.log_std.mean())
             stats["policy_lr"] = lr
+            stats["k_rfc"] = k_rfc
             self._log(batch, stats, n / dt, n / max(t_collect, 1e-9), stage.rfc)
             done_iters += 1
             if time.time() - last_ckpt > 60 * c.checkpoint_minutes:
@@ -368,6 +370,8 @@ class Trainer:
                 "s_mean": round(float(self.hard.s.mean()), 3), "collect_s": round(stats["collect_s"], 1),
                 "update_s": round(stats["update_s"], 1), "assist": round(stats["assist"], 3),
                 "log_std": round(stats["log_std"], 3), "policy_lr": stats["policy_lr"],
+                "k_rfc": stats["k_rfc"],
+                "r_rfc": round(float(batch.terms["rfc"].mean()), 4) if "rfc" in batch.terms else None,
                 "hours": round(self.wall / 3600, 3)}
         print(json.dumps(line), flush=True)
         with open(self.out / "progress.jsonl", "a") as fh:

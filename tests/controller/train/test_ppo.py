@@ -302,6 +302,37 @@ def test_a_stage_may_lower_the_policy_learning_rate(tmp_path):
     assert later.opt_pi.param_groups[0]["lr"] == 7e-5
 
 
+def test_a_stage_may_sharpen_the_residual_penalty(tmp_path):
+    """``rfck=A>B`` ramps k_rfc of the reward's residual term exp(-k_rfc ||e||^2) over a stage:
+    the workers' rewards charge the same residual forces more (the term falls, the other terms
+    stay); the exported controller is judged by the paper's reward and records what it trained
+    under."""
+    from controller.sim.rewards import RewardWeights
+    from controller.train.export import controller_record
+    st = parse_stages("relay:100:rfck=1>9, relay:50")
+    assert [st[0].k_rfc(k, 1.0) for k in (0, 50, 100)] == pytest.approx([1.0, 5.0, 9.0])
+    assert st[1].k_rfc(10, 2.5) == 2.5
+    with pytest.raises(ValueError, match="residual sharpness"):
+        parse_stages("relay:100:rfck=-1>2")
+    with pytest.raises(ValueError, match="rfck="):
+        parse_stages("relay:100:rfk=1")
+    trainer = Trainer(_short_config(tmp_path, stages="relay:512,relay:1024:rfck=4>12",
+                                    w_rfc=0.2))
+    trainer.run()
+    rows = [json.loads(line) for line in open(tmp_path / "progress.jsonl")]
+    assert [r["k_rfc"] for r in rows] == pytest.approx([1.0, 4.0, 8.0])
+    assert all(0.0 < r["r_rfc"] <= 1.0 for r in rows)
+    task = trainer._tasks("relay", 0.0, 8.0)[0]
+    assert task.env.weights == RewardWeights(w_rfc=0.2, k_rfc=8.0)
+    loose, sharp = collect(trainer._tasks("relay", 0.0, 1.0)[0]), collect(task)
+    np.testing.assert_array_equal(loose.actions, sharp.actions)      # the same rollout ...
+    assert sharp.terms["rfc"].mean() < loose.terms["rfc"].mean()     # ... charged more
+    np.testing.assert_array_equal(sharp.terms["pos"], loose.terms["pos"])
+    record = controller_record(trainer.state_dict())
+    assert record["env"]["weights"] == asdict(RewardWeights())
+    assert record["info"]["train_reward"] == {"w_rfc": 0.2, "k_rfc": 12.0}
+
+
 def test_a_stage_with_no_policy_step_trains_the_value_function_alone(tmp_path):
     """``lr=0`` (a warm-up after ``--init``): the actor's weights stay bit-identical while the
     value function's move and its loss falls."""
