@@ -31,12 +31,16 @@ FORBIDDEN_LIBRARIES = {
     "controller.motion": ("torch", "gymnasium"),
     "controller.sim": ("torch",),
 }
-# inside evo_design: the CLI sits on top; the two search methods share evo_design.search.common
+# inside evo_design: the CLI sits on top; the two search methods share evo_design.search.common;
+# the amortised design model uses the search's space, never the other way
 EVO_RULES = (
     # nothing outside the CLI package (evo_design.cli and evo_design.cli.*) imports any of it
     ("evo_design.cli", None),
     ("evo_design.search.cma", "evo_design.search.ppo"),
     ("evo_design.search.ppo", "evo_design.search.cma"),
+    # the design model sits on the search's space, never under a search method
+    *(("evo_design.amortised", f"evo_design.search.{m}")
+      for m in ("common", "cma", "ppo", "map_elites", "parsimony")),
 )
 
 

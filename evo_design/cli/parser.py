@@ -12,6 +12,7 @@ from controller.sim.rfc import RFC_MODES
 from evo_design.cli.compare_cmd import cmd_compare
 from evo_design.cli.controller_cmd import cmd_controller_eval, cmd_controller_play
 from evo_design.cli.design_cmd import cmd_body, cmd_design
+from evo_design.cli.design_for_cmd import DEFAULT_MODEL, cmd_design_for
 from evo_design.cli.evaluate_cmd import cmd_categories, cmd_evaluate
 from evo_design.cli.export_cmd import cmd_export, cmd_report
 from evo_design.cli.motion_cmd import (cmd_motion_check, cmd_motion_import, cmd_motion_list,
@@ -360,6 +361,37 @@ def build_parser() -> argparse.ArgumentParser:
     method_options(search, brief=False, test_clips=True)
     compute_options(search)
     search.set_defaults(func=cmd_search)
+
+    dfor = sub.add_parser(
+        "design-for", formatter_class=Formatter,
+        help="bodies for clips from the design model, without a search",
+        description="Ask the amortised design model (trained over the library with the frozen "
+                    "controller as the judge) for bodies for the target clips: --samples K "
+                    "designs (the mixture's component means first, then draws), each scored on "
+                    "the targets by the controller (K evaluations, no training). Writes "
+                    "DIR/designs.csv (all K with their scores and body figures), "
+                    "DIR/best_design.json, DIR/humanoid.xml (+ meshes), DIR/result.json (base "
+                    "and best on the targets and on the test split, the bodies' figures) and "
+                    "DIR/bodies.png. `search --init DIR` starts a search from the answer.")
+    target_options(dfor, paths=True)
+    dfor.add_argument("--model", default=str(DEFAULT_MODEL), metavar="FILE",
+                      help="the design model (scripts/train_design_model.py writes one)")
+    dfor.add_argument("--samples", type=int, default=16, metavar="K",
+                      help="designs taken from the model and scored")
+    dfor.add_argument("--seed", type=int, default=0, help="seed of the draws")
+    dfor.add_argument("--out", default="out/design_for", metavar="DIR")
+    dfor.add_argument("--fix", action="append", default=[], metavar="KEY=VALUE",
+                      help="set a design field to VALUE in every design (repeatable)")
+    dfor.add_argument("--constrain", action="append", default=[], metavar="PROP=LO:HI",
+                      help="bound height_m, mass_kg or bmi to [LO, HI] (repeatable; over the "
+                           "model's preset's ranges): each design is projected onto them")
+    dfor.add_argument("--objective", choices=tuple(OBJECTIVES), default="episode",
+                      help="a clip's score (as search --objective)")
+    dfor.add_argument("--test-clips", type=int, default=None, metavar="N",
+                      help="evaluate base and best body on only the first N test-split clips "
+                           "(unset: all; 0: none)")
+    compute_options(dfor)
+    dfor.set_defaults(func=cmd_design_for)
 
     cmp = sub.add_parser(
         "compare", formatter_class=Formatter, help="PPO against CMA-ES at equal budgets",
