@@ -161,6 +161,20 @@ def test_search_method_ppo_writes_the_search_outputs(tiny_controller, tmp_path, 
     assert set(result["policy_mean_design"]) == set(Design.default().as_flat())
     with open(out / "history.csv") as fh:
         assert len(list(csv.DictReader(fh))) == 9
+    # Table 1's row shows the policy's own final mean design beside the best sample: the last
+    # evaluation of the budget, read back from the store
+    import importlib.util
+    from pathlib import Path
+    spec = importlib.util.spec_from_file_location(
+        "design_tables", Path(__file__).resolve().parents[2] / "scripts" / "design_tables.py")
+    tables = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tables)
+    row = tables.row(out)
+    with open(out / "history.csv") as fh:
+        last = list(csv.DictReader(fh))[-1]
+    assert row["policy_mean"]["success_rate"] == float(last["success_rate"])
+    assert row["policy_mean"]["mpjpe"] == pytest.approx(float(last["mpjpe"]), rel=1e-3)
+    assert "PPO mean design" in tables.markdown([row])
     code, _, err = _main(capsys, *args)
     assert code == 2 and "--resume" in err
     code, _, err = _main(capsys, *[a if a != "ppo" else "cma" for a in args])
