@@ -36,8 +36,6 @@ def cmd_compare(args: argparse.Namespace) -> int:
         keep = clip_choice.keep_clips(ev.controller_info, keep_weight=args.keep_weight,
                                       count=args.keep_clips, targets=targets,
                                       include_scene=args.include_scene)
-    if not targets:
-        raise OptionError("no target clips")
     print(f"comparing {', '.join(compare.COMPARED)} on {len(targets)} clip(s): "
           f"{', '.join(c.name for c in targets[:6])}{' ...' if len(targets) > 6 else ''}; "
           f"{args.seeds} seed(s), budget {args.budget} control steps each", file=sys.stderr)

@@ -19,9 +19,8 @@ import numpy as np
 
 from bodies import FIELDS, Design, build_humanoid
 from evo_design import report as reports
-from evo_design import targets as clip_choice
 from evo_design.errors import OptionError
-from evo_design.cli.search_cmd import choose_targets, evaluator_config
+from evo_design.cli.search_cmd import check_test_clips, evaluator_config, targets_and_tests
 
 DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "data" / "design_model" / "model.pt"
 """The shipped design model."""
@@ -75,8 +74,7 @@ def cmd_design_for(args: argparse.Namespace) -> int:
 
     if args.samples < 1:
         raise OptionError(f"--samples must be >= 1, got {args.samples}")
-    if args.test_clips is not None and args.test_clips < 0:
-        raise OptionError(f"--test-clips must be >= 0, got {args.test_clips}")
+    check_test_clips(args)
     check_objective(args.objective)
     t0 = time.perf_counter()
     model, info = load_model(args.model)
@@ -84,11 +82,7 @@ def cmd_design_for(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     with Evaluator(evaluator_config(args), store=ResultStore(out / "evaluations.jsonl")) as ev:
-        ctrl_info = ev.controller_info
-        targets = choose_targets(args, ctrl_info)
-        if not targets:
-            raise OptionError("no target clips")
-        tests = clip_choice.test_split(ctrl_info, args.test_clips, include_scene=args.include_scene)
+        targets, tests = targets_and_tests(args, ev.controller_info)
         features = clips_features(targets)
         xs, comps = model.sample(features, args.samples, seed=args.seed, means_first=True)
         resolved = ev.map(space.resolve, [x[index] for x in xs])

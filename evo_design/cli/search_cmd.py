@@ -242,17 +242,32 @@ def _names(clips: Sequence, n: int) -> str:
 
 
 def choose_targets(args: argparse.Namespace, info: dict) -> list:
-    """The target clips the options ``--clip``/``--clips``/``--category`` name."""
-    return clip_choice.target_clips(info, specs=args.clip or args.clips, category=args.category,
-                                    library_dir=args.library, mirrored=args.mirrored,
-                                    include_scene=args.include_scene)
+    """The target clips the options ``--clip``/``--clips``/``--category`` name
+    (``OptionError`` when they name none)."""
+    targets = clip_choice.target_clips(info, specs=args.clip or args.clips, category=args.category,
+                                       library_dir=args.library, mirrored=args.mirrored,
+                                       include_scene=args.include_scene)
+    if not targets:
+        raise OptionError("no target clips")
+    return targets
+
+
+def check_test_clips(args: argparse.Namespace) -> None:
+    """``--test-clips`` is unset or >= 0."""
+    if args.test_clips is not None and args.test_clips < 0:
+        raise OptionError(f"--test-clips must be >= 0, got {args.test_clips}")
+
+
+def targets_and_tests(args: argparse.Namespace, info: dict) -> tuple[list, list]:
+    """(the target clips, the first ``--test-clips`` of the checkpoint's test split)."""
+    return (choose_targets(args, info),
+            clip_choice.test_split(info, args.test_clips, include_scene=args.include_scene))
 
 
 def cmd_search(args: argparse.Namespace) -> int:
     from evo_design.evaluator import Evaluator, ResultStore
 
-    if args.test_clips is not None and args.test_clips < 0:
-        raise OptionError(f"--test-clips must be >= 0, got {args.test_clips}")
+    check_test_clips(args)
     method = args.method
     title = METHODS[method].title
     config = method_config(args, method, args.seed)
@@ -262,10 +277,7 @@ def cmd_search(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     with Evaluator(evaluator_config(args), store=ResultStore(out / "evaluations.jsonl")) as ev:
         info = ev.controller_info
-        targets = choose_targets(args, info)
-        if not targets:
-            raise OptionError("no target clips")
-        tests = clip_choice.test_split(info, args.test_clips, include_scene=args.include_scene)
+        targets, tests = targets_and_tests(args, info)
         keep = clip_choice.keep_clips(info, keep_weight=args.keep_weight, count=args.keep_clips,
                                       targets=targets, include_scene=args.include_scene)
         print(f"searching ({title}) for a body for {len(targets)} clip(s): {_names(targets, 6)}; "
