@@ -137,6 +137,7 @@ class ModelTrainer:
             self.opt = torch.optim.Adam(self.model.parameters(), lr=config.lr)
             self.update = 0
             self.pairs = 0
+            self.steps = 0                # control steps simulated (the base body's too)
             self.seconds = 0.0
             self.base: dict[str, float] = {}
         self._started = time.perf_counter()
@@ -148,6 +149,7 @@ class ModelTrainer:
         if not todo:
             return
         rows = self.evaluator.evaluate([Design.default()], todo)[0]
+        self.steps += sum(r.steps for r in rows)
         for r in rows:
             self.base[r.clip] = (float(r.objective(self.config.objective)), bool(r.success))
 
@@ -181,6 +183,8 @@ class ModelTrainer:
             advs.append(_advantages(returns))
             rows_all.append((self.played[i].name, rows, returns))
         self.pairs += sum(len(r[1]) for r in rows_all)
+        self.steps += sum(r.steps for _, rows, _ in rows_all for r in rows
+                          if not r.error.startswith(INFEASIBLE))
         f = torch.as_tensor(np.concatenate(feats), dtype=torch.float32)
         x = torch.as_tensor(np.concatenate(points), dtype=torch.float32)
         a = torch.as_tensor(np.concatenate(advs), dtype=torch.float32)
@@ -213,7 +217,7 @@ class ModelTrainer:
             frames = max(rows[0].steps, 1)
             gain += [(ret - base_ret) / frames for ret in returns]
         weights, _, stds = self.model.mixture(self.features[0])
-        return {"update": self.update, "pairs": self.pairs, "success": round(float(np.mean(success)), 4),
+        return {"update": self.update, "pairs": self.pairs, "steps": self.steps, "success": round(float(np.mean(success)), 4),
                 "beat_base": round(float(np.mean(beat)), 4),
                 "gain_per_step": round(float(np.mean(gain)), 5), "kl": round(kl, 5),
                 "adam_steps": steps, "mixture_max": round(float(weights.max()), 3),
@@ -231,7 +235,7 @@ class ModelTrainer:
 
     def model_info(self) -> dict:
         return {**self.info, "config": asdict(self.config), "trained_on": [c.name for c in self.clips],
-                "updates": self.update, "pairs": self.pairs,
+                "updates": self.update, "pairs": self.pairs, "steps": self.steps,
                 "hours": (self.seconds + time.perf_counter() - self._started) / 3600,
                 "features": list(FEATURES)}
 
@@ -242,7 +246,8 @@ class ModelTrainer:
         state = {"format": STATE_FORMAT, "config": asdict(self.config),
                  "clips": [c.name for c in self.clips], "spec": asdict(self.model.spec),
                  "model": self.model.state_dict(), "opt": self.opt.state_dict(),
-                 "update": self.update, "pairs": self.pairs, "seconds": seconds,
+                 "update": self.update, "pairs": self.pairs, "steps": self.steps,
+                 "seconds": seconds,
                  "base": self.base}
         tmp = self.out / "state.pt.tmp"
         torch.save(state, tmp)
@@ -265,5 +270,6 @@ class ModelTrainer:
         self.opt = torch.optim.Adam(self.model.parameters(), lr=self.config.lr)
         self.opt.load_state_dict(st["opt"])
         self.update, self.pairs, self.seconds = st["update"], st["pairs"], st["seconds"]
+        self.steps = st["steps"]
         self.base = {k: tuple(v) for k, v in st["base"].items()}
 

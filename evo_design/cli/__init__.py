@@ -7,7 +7,8 @@ a message naming the file or field; a usage error is argparse's status 2. Anythi
 bug and propagates with its traceback.
 
 The parser lives in ``parser.py``; each command group in its own module (``design_cmd``,
-``motion_cmd``, ``controller_cmd``, ``search_cmd``, ``compare_cmd``, ``evaluate_cmd``).
+``motion_cmd``, ``controller_cmd``, ``search_cmd``, ``design_for_cmd``, ``compare_cmd``,
+``evaluate_cmd``, ``export_cmd``).
 """
 from __future__ import annotations
 

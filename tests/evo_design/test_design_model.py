@@ -158,6 +158,8 @@ def test_training_with_the_controller_resumes_exactly(tiny_controller, builtin, 
     model, info = load_model(tmp_path / "b" / "model.pt")
     assert info["updates"] == 3 and info["trained_on"] == ["humanoid3d_walk", "humanoid3d_run"]
     assert info["pairs"] == 3 * 2 * 3
+    walk, run_ = (c.n_frames - 1 for c in clips)                      # every pair simulated once
+    assert info["steps"] == (walk + run_) * (1 + 3 * 3)
     with pytest.raises(Exception, match="other settings"):
         ModelTrainer(clips, evaluator=ev, config=DesignModelConfig(updates=4, seed=1),
                      out=tmp_path / "b", resume=True, log=lambda s: None)
