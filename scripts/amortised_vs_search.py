@@ -96,8 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.plot and n:
         from evo_design.plots import save_curves
         per = max(max(h[-1][0] for h in (cma[c]["history"] for c in clips)), 1)
-        xs = np.array([per * k / 100 for k in range(1, 101)])
-        ys = np.array([sum(any(ok for st, ok in cma[c]["history"] if st <= x) for c in clips) / n
+        xs = np.array([per * k / 100 for k in range(0, 101)])   # 0: nothing spent, nothing found
+        ys = np.array([sum(any(ok for st, ok in cma[c]["history"] if 0 < st <= x) for c in clips) / n
                        for x in xs])
         save_curves(args.plot, [("CMA-ES, one search per clip", xs * n, ys),
                                 ("design model: training + design-for", np.array([model_steps]),
