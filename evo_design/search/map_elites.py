@@ -47,7 +47,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from bodies import FIELDS
+from bodies import FIELDS, Design
 from bodies.measures import measure
 from controller.motion.clip import Clip
 from evo_design.errors import SettingError
@@ -187,12 +187,15 @@ def _emitters(config: MapElitesConfig, archive, x0: np.ndarray, seeds) -> list:
 
 
 def _describe(space: SearchSpace, xs: Sequence[np.ndarray], scored: Sequence[Evaluation],
-              ranges) -> tuple[np.ndarray, np.ndarray]:
+              ranges, *, mapper=None) -> tuple[np.ndarray, np.ndarray]:
     """(measures, admitted): each design's (height m, mass kg) and whether it may enter the
-    archive (feasible and inside the grid)."""
+    archive (feasible and inside the grid). The designs are the ones scored (their kept
+    values); ``mapper`` (the evaluator's ``map``) measures them in its workers."""
+    designs = [Design.from_array(np.array(e.values)) if e.values is not None else space.design(x)
+               for x, e in zip(xs, scored)]
+    bodies = mapper(measure, designs) if mapper is not None else [measure(d) for d in designs]
     measures, admitted = [], []
-    for x, e in zip(xs, scored):
-        m = measure(space.design(x))
+    for m, e in zip(bodies, scored):
         point = (m.height_m, m.mass_kg)
         measures.append(point)
         admitted.append(not e.error.startswith(INFEASIBLE)
@@ -243,6 +246,7 @@ def map_elites_search(clips: Sequence[Clip], *, evaluator: Evaluator,
     finishes (a resumed batch's stored pairs too), ``on_generation`` the history after a
     batch. ``keep_clips``: general motion whose return counts with ``config.keep_weight``."""
     config = config or MapElitesConfig()
+    mapper = getattr(evaluator, "map", None)
     run = SearchRun(clips, evaluator=evaluator, config=config, state_path=state_path,
                     keep_clips=keep_clips, on_result=on_result)
     space = SearchSpace.of(config)
@@ -269,7 +273,7 @@ def map_elites_search(clips: Sequence[Clip], *, evaluator: Evaluator,
     if not run.history:                                  # the start design, evaluated first
         x0 = state["x0"]
         scored = run.evaluate([x0], -1)
-        measures, admitted = _describe(space, [x0], scored, ranges)
+        measures, admitted = _describe(space, [x0], scored, ranges, mapper=mapper)
         if not admitted[0]:
             raise SettingError(f"the start design ({measures[0][0]:.3f} m, {measures[0][1]:.1f} kg"
                                f"{', ' + scored[0].error if scored[0].error else ''}) is outside "
@@ -288,7 +292,7 @@ def map_elites_search(clips: Sequence[Clip], *, evaluator: Evaluator,
             run.save(pending=pending)
         pending = state["pending"]
         scored = run.evaluate(pending, state["generation"])
-        measures, admitted = _describe(space, pending, scored, ranges)
+        measures, admitted = _describe(space, pending, scored, ranges, mapper=mapper)
         _tell(archive, emitters, pending, scored, measures, admitted)
         run.save(pending=None, generation=state["generation"] + 1)
         if on_generation:
