@@ -10,7 +10,8 @@ steps on the mixture's likelihood of the points. The advantage of a point is its
 against the other points of its clip (minus their mean, over their spread), so clips whose
 returns differ in scale weigh alike and no value function is needed: the design is a one-step
 episode whose reward is the whole return (as in ``evo_design.search.ppo``). ``target_kl``
-bounds each update by the sample estimate of KL(old || new) on the batch's points.
+bounds each update by a sample estimate of KL(old || new) on the batch's points (mean of
+r - 1 - log r, r the likelihood ratio: unbiased and never negative).
 
 Everything is seeded by (``seed``, update): the same run gives the same model. The state
 (model, optimiser, updates done, the log) is saved after every update and the evaluator's
@@ -193,7 +194,8 @@ class ModelTrainer:
         kl, steps = 0.0, 0
         for _ in range(c.epochs):
             new = self.model.log_prob(f, x)
-            kl = float((old - new).detach().mean())
+            log_ratio = (new - old).detach()          # KL(old || new), the k3 estimate: >= 0
+            kl = float((torch.exp(log_ratio) - 1 - log_ratio).mean())
             if steps and kl > c.target_kl:
                 break
             ratio = torch.exp(new - old)
