@@ -35,7 +35,7 @@ from evo_design.amortised.encoding import FEATURES, clip_features
 from evo_design.amortised.model import DesignModel, ModelSpec
 from evo_design.errors import SettingError
 from evo_design.evaluator import Evaluator, design_key, failed_result
-from evo_design.search.common import INFEASIBLE, SearchSpace, check_constraints
+from evo_design.search.common import INFEASIBLE, SearchSpace, check_constraints, resolve_all
 
 __all__ = ["DesignModelConfig", "ModelTrainer", "window_clip"]
 
@@ -171,8 +171,7 @@ class ModelTrainer:
         for j, i in enumerate(chosen.tolist()):
             xs, _ = self.model.sample(self.features[i], c.designs_per_clip,
                                       seed=c.seed * 1_000_003 + self.update * 101 + j)
-            resolved = self.evaluator.map(self.space.resolve, list(xs)) if hasattr(
-                self.evaluator, "map") else [self.space.resolve(x) for x in xs]
+            resolved = resolve_all(self.space, list(xs), self.evaluator)
             feasible = [d for d, why in resolved if not why]
             scored = iter(self.evaluator.evaluate(feasible, [self.played[i]]) if feasible else [])
             rows = [next(scored)[0] if not why else failed_result(design_key(d), self.played[i], why)

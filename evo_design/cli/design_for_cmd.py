@@ -71,6 +71,7 @@ def cmd_design_for(args: argparse.Namespace) -> int:
     from evo_design.amortised.model import load_model
     from evo_design.evaluator import Evaluator, ResultStore, summarize_pairs
     from evo_design.objectives import check_objective
+    from evo_design.search.common import resolve_all
 
     if args.samples < 1:
         raise OptionError(f"--samples must be >= 1, got {args.samples}")
@@ -85,7 +86,7 @@ def cmd_design_for(args: argparse.Namespace) -> int:
         targets, tests = targets_and_tests(args, ev.controller_info)
         features = clips_features(targets)
         xs, comps = model.sample(features, args.samples, seed=args.seed, means_first=True)
-        resolved = ev.map(space.resolve, [x[index] for x in xs])
+        resolved = resolve_all(space, [x[index] for x in xs], ev)
         feasible = [d for d, why in resolved if not why]
         print(f"design-for: {len(xs)} designs from {args.model} for {len(targets)} clip(s): "
               f"{', '.join(c.name for c in targets[:6])}{' ...' if len(targets) > 6 else ''}"

@@ -380,6 +380,15 @@ def check_frozen(checkpoint: str | Path, state: dict) -> None:
                            "frozen")
 
 
+def resolve_all(space: SearchSpace, xs: Sequence[np.ndarray], evaluator: Any) -> list[tuple[Design, str]]:
+    """``space.resolve`` of every point: in the evaluator's workers (``Evaluator.map``) when
+    the space has constraints to project onto (each measures the body, ~50 ms), else here."""
+    run = getattr(evaluator, "map", None)
+    if run is not None and space.constraints:
+        return run(space.resolve, list(xs))
+    return [space.resolve(x) for x in xs]
+
+
 # ---- the loop's bookkeeping -----------------------------------------------------------------
 class SearchRun:
     """One session of a search: its clips and cost per design, the state (new or resumed),
@@ -452,9 +461,7 @@ class SearchRun:
         charged ``cost`` control steps, and return their Evaluations."""
         space = SearchSpace.of(self.config)
         xs = [np.asarray(x, dtype=float) for x in xs]
-        run = getattr(self.evaluator, "map", None)
-        resolved = (run(space.resolve, xs) if run is not None and space.constraints
-                    else [space.resolve(x) for x in xs])
+        resolved = resolve_all(space, xs, self.evaluator)
         feasible = [d for d, why in resolved if not why]
         rows = iter(self.evaluator.evaluate(feasible, self.scored, on_result=self.on_result)
                     if feasible else [])
