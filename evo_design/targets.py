@@ -38,19 +38,21 @@ def _report_failed(report, warn: Callable[[str], None]) -> None:
         warn(f"failed: {message}")
 
 
-def resolve_clip(spec: str, *, library_dir: str | None = None):
+def resolve_clip(spec: str, *, library_dir: str | None = None, options=None):
     """A clip from a motion or clip file path, or a name in a library (default: built-in);
-    ``NAME_mirror`` is the mirrored copy of clip ``NAME``."""
-    from controller.motion.importing import import_clip
+    ``NAME_mirror`` is the mirrored copy of clip ``NAME``; imported with ``options`` (an
+    ``ImportOptions``; default: as imported)."""
+    from controller.motion.importing import ImportOptions, import_clip
     from controller.motion.library import MotionLibrary, base_name
     from controller.motion.clip import mirror
 
+    options = options or ImportOptions()
     if Path(spec).is_file():
-        return import_clip(spec)
+        return import_clip(spec, options=options)
     if "/" in spec or Path(spec).suffix:
         from controller.motion.source import MotionFormatError
         raise MotionFormatError(spec, "no such file (and not a clip name)")
-    library, _ = MotionLibrary.load(None if library_dir is None else [library_dir])
+    library, _ = MotionLibrary.load(None if library_dir is None else [library_dir], options=options)
     if spec.endswith("_mirror"):
         return mirror(library[base_name(spec)])
     return library[spec]
@@ -61,14 +63,17 @@ def search_library(info: dict, library_dir: str | None, *, include_scene: bool =
     """The library clip names and categories are looked up in: ``library_dir``, else the one
     the checkpoint was trained on (``info["motions"]``; ``../shared/motions`` when it records
     none), else the built-in clips; mirrored copies included (``NAME_mirror``); its scene clips
-    out of its splits unless ``include_scene``."""
+    out of its splits unless ``include_scene``; imported as the controller's references were
+    (cleaned when it trained on cleaned ones: ``reference_options``)."""
+    from controller.motion.importing import reference_options
     from controller.motion.library import MotionLibrary
     if library_dir is not None:
         paths = [library_dir]
     else:
         from controller.motion.library import default_motion_paths
         paths = info.get("motions") or default_motion_paths()
-    library, report = MotionLibrary.load(paths, mirrored=True, jobs=2, include_scene=include_scene)
+    library, report = MotionLibrary.load(paths, mirrored=True, jobs=2, include_scene=include_scene,
+                                         options=reference_options(info))
     _report_failed(report, warn)
     return library
 
@@ -91,13 +96,15 @@ def _test_library(info: dict, split: dict, warn: Callable[[str], None], include_
     """Only the files of the training library that hold test-split clips (a file's clip is
     named after its stem), so a search does not import the whole library for its check; None
     when they do not hold every test clip (then the caller loads the whole library)."""
+    from controller.motion.importing import reference_options
     from controller.motion.library import MotionLibrary, default_motion_paths, expand_paths
     wanted = {n for n, s in split.items() if s == "test" and not n.endswith("_mirror")}
     files = [f for f in expand_paths(info.get("motions") or default_motion_paths())
              if f.stem in wanted]
     if not files:
         return None
-    library, report = MotionLibrary.load(files, jobs=2, include_scene=include_scene)
+    library, report = MotionLibrary.load(files, jobs=2, include_scene=include_scene,
+                                         options=reference_options(info))
     if not wanted <= set(library.clips):
         return None
     _report_failed(report, warn)
@@ -139,15 +146,17 @@ def keep_clips(info: dict, *, keep_weight: float, count: int, targets: Sequence 
 
 
 def clip_specs(specs: Sequence[str], lookup: Callable[[str], object], *,
-               warn: Callable[[str], None] = _stderr) -> list:
+               warn: Callable[[str], None] = _stderr, options=None) -> list:
     """Clips from names (``lookup(name)``, called only for a name) and paths (files or
-    folders, imported); the first clip of each name, in order."""
+    folders, imported with ``options``, an ``ImportOptions``; default: as imported); the first
+    clip of each name, in order."""
+    from controller.motion.importing import ImportOptions
     from controller.motion.library import import_paths
     from controller.motion.source import MotionFormatError
     clips = []
     for spec in specs:
         if Path(spec).exists():
-            report = import_paths([spec], jobs=2)
+            report = import_paths([spec], jobs=2, options=options or ImportOptions())
             _report_failed(report, warn)
             if not report.clips:
                 raise MotionFormatError(spec, "no motion clips found there")
@@ -169,16 +178,18 @@ def named_clip(info: dict, spec: str, *, library_dir: str | None = None,
     copy) in ``library_dir``, else in the checkpoint's training library. Only the files named
     like the clip are imported when they hold it (a clip is named after its file's stem), so
     one clip does not cost the whole library's import (cold, 450 s on two cores); else the
-    whole library is searched (``library()``, default :func:`lazy_library`'s)."""
+    whole library is searched (``library()``, default :func:`lazy_library`'s). Imported as the
+    controller's references were (``reference_options``)."""
     from controller.motion.clip import mirror
+    from controller.motion.importing import reference_options
     from controller.motion.library import MotionLibrary, base_name, default_motion_paths, expand_paths
     if Path(spec).exists() or "/" in spec or Path(spec).suffix in MOTION_SUFFIXES:
-        return clip_specs([spec], lambda name: None, warn=warn)[0]
+        return clip_specs([spec], lambda name: None, warn=warn, options=reference_options(info))[0]
     stem = base_name(spec)
     paths = [library_dir] if library_dir is not None else (info.get("motions") or default_motion_paths())
     files = [f for f in expand_paths(paths) if f.stem == stem]
     if files:
-        library, report = MotionLibrary.load(files, mirrored=False)
+        library, report = MotionLibrary.load(files, mirrored=False, options=reference_options(info))
         _report_failed(report, warn)
         if stem in library.clips:
             return mirror(library[stem]) if spec != stem else library[stem]
@@ -220,8 +231,10 @@ def target_clips(info: dict, *, specs: Sequence[str] | None, category: str | Non
                 raise TargetError(f"category {category!r} has only scene clips ({', '.join(scene)}); "
                                   "--include-scene searches them")
         return clips
+    from controller.motion.importing import reference_options
     clips = clip_specs(specs or (), lambda name: named_clip(info, name, library_dir=library_dir,
-                                                            warn=warn, library=library), warn=warn)
+                                                            warn=warn, library=library), warn=warn,
+                       options=reference_options(info))
     for c in clips:
         if is_scene(c):
             warn(f"{c.name} is a scene clip: it stands on something that is not the floor "

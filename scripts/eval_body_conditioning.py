@@ -25,6 +25,7 @@ from bodies import build_humanoid  # noqa: E402
 from controller.checkpoint import SHIPPED, Controller  # noqa: E402
 from controller.train.design_distribution import DesignDistribution  # noqa: E402
 from controller.rollouts import evaluate, summarize  # noqa: E402
+from controller.motion.importing import reference_options  # noqa: E402
 from controller.motion.library import MotionLibrary, default_motion_paths  # noqa: E402
 
 LOCOMOTION = ("walk", "jog", "run")
@@ -70,7 +71,8 @@ def main() -> None:
     args = p.parse_args()
     ctrl = Controller.load(args.checkpoint)
     motions = ctrl.info.get("motions") or default_motion_paths()
-    lib, _ = MotionLibrary.load(motions, mirrored=False, jobs=args.jobs)
+    lib, _ = MotionLibrary.load(motions, mirrored=False, jobs=args.jobs,
+                                options=reference_options(ctrl.info))   # as it trained on them
     clips = [c for cat in LOCOMOTION if cat in lib.categories() for c in lib.category(cat)]
     clips = clips[:args.max_clips] if args.max_clips else clips
     rows, outcomes = [], []

@@ -21,6 +21,7 @@ sys.path.insert(0, str(ROOT))
 from controller.checkpoint import SHIPPED, Controller  # noqa: E402
 from controller.sim.env import action_dim  # noqa: E402
 from controller.rollouts import rollout  # noqa: E402
+from controller.motion.importing import reference_options  # noqa: E402
 from controller.motion.library import MotionLibrary, default_motion_paths  # noqa: E402
 
 
@@ -53,7 +54,8 @@ def main() -> None:
     ctrl = Controller.load(args.checkpoint)
     if ctrl.net.act_dim != action_dim("relay"):
         raise SystemExit(f"{args.checkpoint}: rfc {ctrl.rfc!r}; relay needs a 6-number wrench head")
-    lib, _ = MotionLibrary.load(ctrl.info.get("motions") or default_motion_paths(), mirrored=False)
+    lib, _ = MotionLibrary.load(ctrl.info.get("motions") or default_motion_paths(), mirrored=False,
+                                options=reference_options(ctrl.info))   # as it trained on them
     split = lib.stored_split(ctrl.info.get("split") or lib.split)  # the checkpoint's, as controller eval
     clips = [lib[n] for n in lib.names() if split.get(n) == args.split][:args.max_clips]
     total: dict[str, list] = {}

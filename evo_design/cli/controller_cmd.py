@@ -13,24 +13,26 @@ from evo_design.targets import resolve_clip
 def eval_clips(args: argparse.Namespace, controller) -> list:
     """The clips ``controller eval`` runs: ``--clips`` paths, or a split of the checkpoint's
     library (its mirrored copies only with ``--mirrored``; its scene clips, listed on stderr,
-    only with ``--include-scene``)."""
+    only with ``--include-scene``), imported as the references it trained on (cleaned or not)
+    unless ``--references`` says which."""
+    from controller.motion.importing import ImportOptions, reference_options
     from controller.motion.library import MotionLibrary, import_paths
+    info = controller.info
+    references = getattr(args, "references", None)
+    options = (ImportOptions(clean_contacts=references == "cleaned") if references
+               else reference_options(info))
     if args.clips:
-        report = import_paths(args.clips, jobs=args.jobs)
+        report = import_paths(args.clips, jobs=args.jobs, options=options)
         for _path, message in report.failed:
             print(f"failed: {message}", file=sys.stderr)
         return report.clips
-    info = controller.info
     split = info.get("split")
     if not split:
         raise OptionError("this checkpoint records no train/test split; give --clips")
     from controller.motion.library import default_motion_paths
     motions = info.get("motions") or default_motion_paths()
-    # the references the controller trained on: cleaned ones if it recorded so
-    from controller.motion.importing import ImportOptions
     library, report = MotionLibrary.load(motions, mirrored=info.get("mirrored", True), jobs=args.jobs,
-                                         include_scene=args.include_scene,
-                                         options=ImportOptions(clean_contacts=bool(info.get("clean_contacts", False))))
+                                         include_scene=args.include_scene, options=options)
     trained_on = [n for n, s in library.split.items() if s == "val" and split.get(n) == "train"]
     if args.split == "val" and "val" not in split.values() and trained_on:
         split = {**split, **{n: "val" for n in trained_on}}
@@ -85,7 +87,9 @@ def cmd_controller_play(args: argparse.Namespace) -> int:
     from controller.motion.render import save_side_by_side
 
     controller = Controller.load(args.checkpoint)
-    clip = resolve_clip(args.clip, library_dir=args.library)
+    from controller.motion.importing import reference_options
+    clip = resolve_clip(args.clip, library_dir=args.library,
+                        options=reference_options(controller.info))   # as it trained on them
     design = Design.load(args.design) if args.design else Design.default()
     r = rollout(controller, clip, design=design, rfc=args.rfc)
     model = build_humanoid(design).model

@@ -306,6 +306,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "the same on the base body")
     ev.add_argument("--rfc", default=None, choices=RFC_MODES,
                     help="residual forces (default: the checkpoint's)")
+    ev.add_argument("--references", default=None, choices=("imported", "cleaned"),
+                    help="the references as imported, or cleaned (`motion import "
+                         "--clean-contacts`) (default: as the checkpoint trained on them), to "
+                         "judge controllers on the same references")
     ev.add_argument("--checkpoint", default=str(SHIPPED), metavar="FILE")
     ev.add_argument("--jobs", type=int, default=2, help="processes")
     ev.add_argument("--json", action="store_true", help="end with one JSON line of the results")

@@ -244,6 +244,20 @@ def test_controller_eval_and_play(tiny_controller, tmp_path):
         scores[ckpt] = {c["clip"]: c["mpjpe"] for c in json.loads(proc.stdout.strip().splitlines()[-1])["per_clip"]}
     assert scores[tiny_controller].keys() == scores[tmp_path / "cleaned.pt"].keys()
     assert scores[tiny_controller] != scores[tmp_path / "cleaned.pt"]
+    # --references judges a controller on the other references: the same scores as the other's
+    for ckpt, refs, same in ((tiny_controller, "cleaned", tmp_path / "cleaned.pt"),
+                             (tmp_path / "cleaned.pt", "imported", tiny_controller)):
+        proc = run("controller", "eval", "--checkpoint", str(ckpt), "--split", "train", "--json",
+                   "--jobs", "1", "--references", refs)
+        got = {c["clip"]: c["mpjpe"] for c in json.loads(proc.stdout.strip().splitlines()[-1])["per_clip"]}
+        assert got == pytest.approx(scores[same], rel=1e-9)
+    walk_mpjpe = {}                        # files too are imported as it trained on them
+    for ckpt, flag in ((tmp_path / "cleaned.pt", []), (tiny_controller, ["--references", "cleaned"])):
+        proc = run("controller", "eval", "--checkpoint", str(ckpt), "--clips", str(walk), "--json",
+                   "--jobs", "1", *flag)
+        walk_mpjpe[ckpt] = json.loads(proc.stdout.strip().splitlines()[-1])["mpjpe"]
+    assert walk_mpjpe[tiny_controller] == pytest.approx(walk_mpjpe[tmp_path / "cleaned.pt"], rel=1e-9)
+    assert walk_mpjpe[tiny_controller] != pytest.approx(summary["mpjpe"], rel=1e-6)
     proc = run("controller", "eval", "--checkpoint", str(tiny_controller), "--split", "val",
                "--jobs", "1", check=False)           # one clip per category: no validation clip
     assert proc.returncode == 2 and "no clips of the val split" in proc.stderr

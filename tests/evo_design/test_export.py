@@ -45,9 +45,12 @@ def search_dir(tmp_path_factory):
 @pytest.fixture(scope="module")
 def simulated(search_dir):
     """The found body's simulated motion, computed here as the export computes it."""
+    from controller.motion.importing import reference_options
     from evo_design.targets import resolve_clip
     design = Design.load(search_dir / "best_design.json")
-    return design, simulate(Controller.load(SHIPPED), resolve_clip(CLIP), design)
+    controller = Controller.load(SHIPPED)
+    return design, simulate(controller, resolve_clip(CLIP, options=reference_options(controller.info)),
+                            design)
 
 
 @pytest.fixture(scope="module")

@@ -577,6 +577,23 @@ def test_scene_clips_leave_categories_and_splits_and_a_named_one_is_searched_wit
         keep_clips(info, keep_weight=1.0, count=1, warn=said.append)
 
 
+def test_a_controller_trained_on_cleaned_references_is_searched_on_cleaned_ones():
+    """Targets (by name, by file) and the test split are imported as the checkpoint's
+    references were: cleaned when ``info["clean_contacts"]``, else as imported."""
+    from controller.motion.library import builtin_motion_files
+    from evo_design.targets import target_clips, test_split
+    walk = next(p for p in builtin_motion_files() if p.stem == "humanoid3d_walk")
+    for cleaned in (False, True):
+        info = {"motions": [str(walk)], "split": {"humanoid3d_walk": "test"},
+                "clean_contacts": cleaned}
+        for specs in (["humanoid3d_walk"], [str(walk)]):
+            (clip,) = target_clips(info, specs=specs, category=None, library_dir=None,
+                                   mirrored=False)
+            assert ("self_contact" in clip.meta) == cleaned, (specs, cleaned)
+        (clip,) = test_split(info, None)
+        assert ("self_contact" in clip.meta) == cleaned
+
+
 def test_evaluate_on_a_dask_cluster_writes_the_loky_rows_and_resumes(tiny_controller, tmp_path):
     """``evaluate --backend dask``: the same rows as on loky workers; cut the output after its
     first pairs (as a kill leaves it, the last line half-written) and ``--resume`` on the
