@@ -21,6 +21,15 @@ SHIPPED = Path(__file__).resolve().parents[1] / "data" / "controller" / "control
 """The checkpoint the project ships (see ``docs/results.md`` for how it was trained)."""
 
 
+def reference_options(info: dict):
+    """The import options (``controller.motion.importing.ImportOptions``) of the references a
+    controller was trained on, read off its checkpoint's ``info`` (``clean_contacts``; a
+    checkpoint that records none trained on the references as imported). A controller is
+    judged, and a body searched for, on references prepared as the controller learned them."""
+    from controller.motion.importing import ImportOptions
+    return ImportOptions(clean_contacts=bool(info.get("clean_contacts", False)))
+
+
 ACT_BLOCK = 8
 """Rows per product in ``actor_blocks``. One 8-row product costs about as much as two one-row
 products, and 16 rows in two of them less than half of 16 one-row products

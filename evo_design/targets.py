@@ -65,7 +65,7 @@ def search_library(info: dict, library_dir: str | None, *, include_scene: bool =
     none), else the built-in clips; mirrored copies included (``NAME_mirror``); its scene clips
     out of its splits unless ``include_scene``; imported as the controller's references were
     (cleaned when it trained on cleaned ones: ``reference_options``)."""
-    from controller.motion.importing import reference_options
+    from controller.checkpoint import reference_options
     from controller.motion.library import MotionLibrary
     if library_dir is not None:
         paths = [library_dir]
@@ -96,7 +96,7 @@ def _test_library(info: dict, split: dict, warn: Callable[[str], None], include_
     """Only the files of the training library that hold test-split clips (a file's clip is
     named after its stem), so a search does not import the whole library for its check; None
     when they do not hold every test clip (then the caller loads the whole library)."""
-    from controller.motion.importing import reference_options
+    from controller.checkpoint import reference_options
     from controller.motion.library import MotionLibrary, default_motion_paths, expand_paths
     wanted = {n for n, s in split.items() if s == "test" and not n.endswith("_mirror")}
     files = [f for f in expand_paths(info.get("motions") or default_motion_paths())
@@ -181,7 +181,7 @@ def named_clip(info: dict, spec: str, *, library_dir: str | None = None,
     whole library is searched (``library()``, default :func:`lazy_library`'s). Imported as the
     controller's references were (``reference_options``)."""
     from controller.motion.clip import mirror
-    from controller.motion.importing import reference_options
+    from controller.checkpoint import reference_options
     from controller.motion.library import MotionLibrary, base_name, default_motion_paths, expand_paths
     if Path(spec).exists() or "/" in spec or Path(spec).suffix in MOTION_SUFFIXES:
         return clip_specs([spec], lambda name: None, warn=warn, options=reference_options(info))[0]
@@ -231,7 +231,7 @@ def target_clips(info: dict, *, specs: Sequence[str] | None, category: str | Non
                 raise TargetError(f"category {category!r} has only scene clips ({', '.join(scene)}); "
                                   "--include-scene searches them")
         return clips
-    from controller.motion.importing import reference_options
+    from controller.checkpoint import reference_options
     clips = clip_specs(specs or (), lambda name: named_clip(info, name, library_dir=library_dir,
                                                             warn=warn, library=library), warn=warn,
                        options=reference_options(info))

@@ -25,7 +25,7 @@ from bodies import build_humanoid  # noqa: E402
 from controller.checkpoint import SHIPPED, Controller  # noqa: E402
 from controller.train.design_distribution import DesignDistribution  # noqa: E402
 from controller.rollouts import evaluate, summarize  # noqa: E402
-from controller.motion.importing import reference_options  # noqa: E402
+from controller.checkpoint import reference_options  # noqa: E402
 from controller.motion.library import MotionLibrary, default_motion_paths  # noqa: E402
 
 LOCOMOTION = ("walk", "jog", "run")

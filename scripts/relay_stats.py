@@ -21,7 +21,7 @@ sys.path.insert(0, str(ROOT))
 from controller.checkpoint import SHIPPED, Controller  # noqa: E402
 from controller.sim.env import action_dim  # noqa: E402
 from controller.rollouts import rollout  # noqa: E402
-from controller.motion.importing import reference_options  # noqa: E402
+from controller.checkpoint import reference_options  # noqa: E402
 from controller.motion.library import MotionLibrary, default_motion_paths  # noqa: E402
 
 

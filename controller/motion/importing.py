@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 
@@ -51,14 +50,6 @@ class ImportOptions:
     asf: str | None = None
     project_limits: bool = True
     clean_contacts: bool = False
-
-
-def reference_options(info: Mapping) -> ImportOptions:
-    """The import options of the references a controller was trained on, read off its
-    checkpoint's ``info`` (``clean_contacts``; a checkpoint that records none trained on the
-    references as imported). A controller is judged, and a body searched for, on references
-    prepared as the controller learned them."""
-    return ImportOptions(clean_contacts=bool(info.get("clean_contacts", False)))
 
 
 def not_motion_reason(path: Path) -> str | None:

@@ -15,7 +15,8 @@ def eval_clips(args: argparse.Namespace, controller) -> list:
     library (its mirrored copies only with ``--mirrored``; its scene clips, listed on stderr,
     only with ``--include-scene``), imported as the references it trained on (cleaned or not)
     unless ``--references`` says which."""
-    from controller.motion.importing import ImportOptions, reference_options
+    from controller.checkpoint import reference_options
+    from controller.motion.importing import ImportOptions
     from controller.motion.library import MotionLibrary, import_paths
     info = controller.info
     references = getattr(args, "references", None)
@@ -81,13 +82,12 @@ def cmd_controller_eval(args: argparse.Namespace) -> int:
 
 
 def cmd_controller_play(args: argparse.Namespace) -> int:
-    from controller.checkpoint import Controller
+    from controller.checkpoint import Controller, reference_options
     from controller.rollouts import rollout
     from controller.sim.metrics import imitation_metrics
     from controller.motion.render import save_side_by_side
 
     controller = Controller.load(args.checkpoint)
-    from controller.motion.importing import reference_options
     clip = resolve_clip(args.clip, library_dir=args.library,
                         options=reference_options(controller.info))   # as it trained on them
     design = Design.load(args.design) if args.design else Design.default()

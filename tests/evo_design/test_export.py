@@ -45,7 +45,7 @@ def search_dir(tmp_path_factory):
 @pytest.fixture(scope="module")
 def simulated(search_dir):
     """The found body's simulated motion, computed here as the export computes it."""
-    from controller.motion.importing import reference_options
+    from controller.checkpoint import reference_options
     from evo_design.targets import resolve_clip
     design = Design.load(search_dir / "best_design.json")
     controller = Controller.load(SHIPPED)
