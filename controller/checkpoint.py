@@ -21,13 +21,15 @@ SHIPPED = Path(__file__).resolve().parents[1] / "data" / "controller" / "control
 """The checkpoint the project ships (see ``docs/results.md`` for how it was trained)."""
 
 
-def reference_options(info: dict):
+def reference_options(info: dict, references: str | None = None):
     """The import options (``controller.motion.importing.ImportOptions``) of the references a
     controller was trained on, read off its checkpoint's ``info`` (``clean_contacts``; a
-    checkpoint that records none trained on the references as imported). A controller is
-    judged, and a body searched for, on references prepared as the controller learned them."""
+    checkpoint that records none trained on the references as imported), unless
+    ``references`` names them (``"imported"`` or ``"cleaned"``). A controller is judged, and a
+    body searched for, on references prepared as the controller learned them."""
     from controller.motion.importing import ImportOptions
-    return ImportOptions(clean_contacts=bool(info.get("clean_contacts", False)))
+    cleaned = (references == "cleaned") if references else bool(info.get("clean_contacts", False))
+    return ImportOptions(clean_contacts=cleaned)
 
 
 ACT_BLOCK = 8

@@ -53,15 +53,16 @@ def read_eval(path: str | Path) -> list[ClipResult]:
 
 def read_row(label: str, checkpoint: str, specs: list[str]) -> Row:
     from controller.checkpoint import Controller
-    info = Controller.load(checkpoint)
+    controller = Controller.load(checkpoint)
     evals = {}
     for spec in specs:
         split, sep, path = spec.partition("=")
         if not sep or not split or not path:
             raise ValueError(f"--row {label}: {spec!r} is not SPLIT=FILE")
         evals[split] = read_eval(path)
-    samples = int(info.info.get("samples", 0))
-    return Row(label, info.rfc, samples, int(info.info.get("samples_total", samples)), evals)
+    samples = int(controller.info.get("samples", 0))
+    return Row(label, controller.rfc, samples, int(controller.info.get("samples_total", samples)),
+               evals)
 
 
 def common_clips(rows: list[Row], split: str) -> set[str] | None:

@@ -16,12 +16,9 @@ def eval_clips(args: argparse.Namespace, controller) -> list:
     only with ``--include-scene``), imported as the references it trained on (cleaned or not)
     unless ``--references`` says which."""
     from controller.checkpoint import reference_options
-    from controller.motion.importing import ImportOptions
     from controller.motion.library import MotionLibrary, import_paths
     info = controller.info
-    references = getattr(args, "references", None)
-    options = (ImportOptions(clean_contacts=references == "cleaned") if references
-               else reference_options(info))
+    options = reference_options(info, args.references)
     if args.clips:
         report = import_paths(args.clips, jobs=args.jobs, options=options)
         for _path, message in report.failed:
