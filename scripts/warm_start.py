@@ -13,88 +13,55 @@ per-clip table and the median ratio warm / cold over the clips both reach (the i
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 import statistics
 import sys
 from pathlib import Path
 
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
-def clip_of(folder: Path) -> str:
-    """The (single) target clip a search or design-for folder was run on."""
-    doc = json.loads((folder / "result.json").read_text())
-    clips = (doc.get("search") or doc.get("design_for"))["clips"]
-    if len(clips) != 1:
-        raise ValueError(f"{folder}: {len(clips)} target clips; one per folder expected")
-    return clips[0]
-
-
-def search_first_success(folder: Path) -> tuple[int, bool]:
-    """(control steps at the first design that succeeds on every target, found) from
-    ``history.csv``; (the steps spent, False) when none does."""
-    with open(folder / "history.csv") as fh:
-        rows = list(csv.DictReader(fh))
-    for r in rows:
-        if float(r["success_rate"]) >= 1.0:
-            return int(r["steps"]), True
-    return (int(rows[-1]["steps"]) if rows else 0), False
-
-
-def design_for_first_success(folder: Path) -> tuple[int, bool, int]:
-    """(steps to the first succeeding design, found, steps of all K) of a design-for folder;
-    a design costs the target's frames - 1 steps (read off its result store)."""
-    clip = clip_of(folder)
-    cost = None
-    with open(folder / "evaluations.jsonl") as fh:
-        for line in fh:
-            row = json.loads(line)
-            if row["clip"] == clip:
-                cost = int(row["steps"])
-                break
-    if cost is None:
-        raise ValueError(f"{folder}: no evaluation of {clip} in evaluations.jsonl")
-    with open(folder / "designs.csv") as fh:
-        rows = list(csv.DictReader(fh))
-    ran = 0                                   # infeasible designs are not simulated: free
-    for r in rows:
-        if r["error"]:
-            continue
-        ran += 1
-        if float(r["success_rate"]) >= 1.0:
-            return ran * cost, True, sum(1 for q in rows if not q["error"]) * cost
-    return ran * cost, False, ran * cost
+from evo_design.amortised.folders import read_design_for, read_search  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--cold", nargs="+", type=Path, required=True)
-    p.add_argument("--warm", nargs="+", type=Path, required=True)
+    p.add_argument("--warm", nargs="*", type=Path, default=[],
+                   help="warm searches (none needed for a clip whose design-for already succeeds)")
     p.add_argument("--design-for", nargs="+", type=Path, required=True, dest="design_for")
     args = p.parse_args(argv)
-    cold = {clip_of(f): f for f in args.cold}
-    warm = {clip_of(f): f for f in args.warm}
-    dfor = {clip_of(f): f for f in args.design_for}
-    print("| clip | cold: steps to first success | design-for: first success | warm (design-for + search) | warm / cold |")
+    try:
+        cold = {a.clip: a for a in map(read_search, args.cold)}
+        warm = {a.clip: a for a in map(read_search, args.warm)}
+        dfor = {a.clip: a for a in map(read_design_for, args.design_for)}
+    except (OSError, ValueError, KeyError) as err:
+        print(f"warm_start: {err}", file=sys.stderr)
+        return 2
+    print("| clip | cold: steps to first success | design-for: first success (of K) | "
+          "warm (design-for + search) | warm / cold |")
     print("|---|---|---|---|---|")
     ratios = []
     for clip in sorted(cold):
         if clip not in dfor:
             print(f"skipping {clip}: no design-for folder", file=sys.stderr)
             continue
-        c, c_ok = search_first_success(cold[clip])
-        d, d_ok, d_all = design_for_first_success(dfor[clip])
-        if d_ok:
-            w, w_ok = d, True
-        elif clip in warm:
-            s, w_ok = search_first_success(warm[clip])
-            w = d_all + s
+        c = cold[clip].first_success_steps
+        d = dfor[clip]
+        if d.first_success_steps is not None:
+            w = d.first_success_steps
+        elif clip in warm and warm[clip].first_success_steps is not None:
+            w = d.steps + warm[clip].first_success_steps
         else:
-            w, w_ok = d_all, False
-        ratio = w / c if c_ok and w_ok else None
+            w = None
+        spent_w = d.steps + (warm[clip].steps if clip in warm else 0)
+        ratio = w / c if c is not None and w is not None else None
         if ratio is not None:
             ratios.append(ratio)
-        print(f"| {clip} | {c}{'' if c_ok else ' (none)'} | {'yes' if d_ok else 'no'} | "
-              f"{w}{'' if w_ok else ' (none)'} | {'-' if ratio is None else f'{ratio:.2f}'} |")
+        found = "-" if d.first_success_steps is None else f"{d.first_success_steps} steps"
+        print(f"| {clip} | {cold[clip].steps if c is None else c}{' (none)' if c is None else ''} "
+              f"| {found} ({d.succeeding} of {d.samples}) | "
+              f"{spent_w if w is None else w}{' (none)' if w is None else ''} | "
+              f"{'-' if ratio is None else f'{ratio:.2f}'} |")
     if ratios:
         print(f"\nmedian warm / cold over {len(ratios)} clips both reach: "
               f"{statistics.median(ratios):.3f}")

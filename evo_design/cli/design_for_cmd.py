@@ -130,6 +130,8 @@ def cmd_design_for(args: argparse.Namespace) -> int:
     seconds = time.perf_counter() - t0
     document = {**report,
                 "design_for": {"model": str(args.model), "model_trained_on": len(info.get("trained_on", [])),
+                               "targets_trained_on": [c.name for c in targets
+                                                      if c.name in set(info.get("trained_on", []))],
                                "model_updates": info.get("updates"), "clips": [c.name for c in targets],
                                "samples": len(xs), "feasible": len(feasible),
                                "succeeding": sum(1 for r in scored if r["success_rate"] >= 1.0),

@@ -191,6 +191,8 @@ def test_design_for_scores_the_models_designs_and_writes_a_search_like_folder(ti
         assert float(best[k]) == pytest.approx(v, rel=1e-5, abs=1e-6)
     assert result["bodies"]["best"]["outside_preset"] == ""        # a human-preset body
     assert (out / "humanoid.xml").exists() and result["base"]["target"]["clips"] == 1
+    assert result["design_for"]["targets_trained_on"] == ["humanoid3d_walk"]   # not zero-shot
+    _check_zero_shot_reads(out, rows, result, tmp_path)
     # --fix and --constrain hold in every design
     run(*common, "--samples", "4", "--out", str(tmp_path / "fixed"), "--fix", "beta.gender=1",
         "--constrain", "height_m=1.65:1.7")
@@ -201,3 +203,46 @@ def test_design_for_scores_the_models_designs_and_writes_a_search_like_folder(ti
     bad = run(*common, "--model", str(tmp_path / "nothing.pt"), "--out", str(tmp_path / "x"),
               check=False)
     assert bad.returncode == 2 and "nothing.pt: no design model there" in bad.stderr
+
+
+def _zero_shot_script():
+    import importlib.util
+    import sys
+    from pathlib import Path
+    spec = importlib.util.spec_from_file_location(
+        "zero_shot", Path(__file__).resolve().parents[2] / "scripts" / "zero_shot.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def _check_zero_shot_reads(out, rows, result, tmp_path):
+    """scripts/zero_shot.py and the folder reader on a real design-for folder: the figures are
+    the folder's own, a clip the model trained on is left out of the bars, and an unseen one
+    (the same folder with the record edited) counts."""
+    import shutil
+    from evo_design.amortised.folders import design_cost, read_design_for
+    a = read_design_for(out)
+    cost = design_cost(out, "humanoid3d_walk")
+    ran = [r for r in rows if not r["error"]]
+    assert a.clip == "humanoid3d_walk" and a.samples == 5 and a.ran == len(ran) and a.seen is True
+    assert a.steps == len(ran) * cost and cost > 0
+    ok = [i for i, r in enumerate(ran) if float(r["success_rate"]) >= 1.0]
+    assert a.succeeding == len(ok)
+    assert a.first_success_steps == (None if not ok else (ok[0] + 1) * cost)
+    assert a.success == result["best"]["target"]["success_rate"]
+    assert a.base_mpjpe == pytest.approx(result["base"]["target"]["mpjpe"])
+    zs = _zero_shot_script()
+    assert zs.bars([a])["unseen"] == 0 and zs.bars([a])["turned_fraction"] is None
+    unseen = tmp_path / "unseen"
+    shutil.copytree(out, unseen)
+    doc = json.loads((unseen / "result.json").read_text())
+    doc["design_for"]["targets_trained_on"] = []
+    doc["base"]["target"]["success_rate"] = 0.0              # as if the base body failed it
+    (unseen / "result.json").write_text(json.dumps(doc))
+    f = zs.bars([read_design_for(unseen)])
+    assert f["unseen"] == 1 and f["base_failed"] == 1
+    assert f["turned"] == int(a.success >= 1.0) and f["turned_fraction"] == float(a.success >= 1.0)
+    assert zs.main([str(out), str(unseen)]) == 2             # one clip twice: refused
+    assert zs.main([str(tmp_path / "nowhere")]) == 2
