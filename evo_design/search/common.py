@@ -166,10 +166,12 @@ class SearchSpace:
 
     def x0(self) -> np.ndarray:
         """The start: ``init`` (default the base design), with the fixed fields' values, its
-        free coordinates."""
+        free coordinates, in [-1, 1]: a start on a bound of the space comes back from the
+        normalisation up to 2e-16 past it (a design-for answer at the preset's smallest elbow),
+        and cma refuses a mean outside its bounds."""
         a, c = self._affine
         full = self._start.normalized(symmetric=self.symmetric)
-        return ((full - c) / a)[self._free]
+        return np.clip(((full - c) / a)[self._free], -1.0, 1.0)
 
     def resolve(self, x: np.ndarray | Sequence[float]) -> tuple[Design, str]:
         """(the design at ``x``, values past [-1, 1] clamped to the bounds and projected onto

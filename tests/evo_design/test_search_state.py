@@ -193,3 +193,25 @@ def test_a_search_starts_from_its_init_design():
     assert np.all(np.abs(human.x0()) <= 1.0)
     with pytest.raises(DesignError, match="height"):
         CmaConfig(init=(("height", 9.0),))
+
+
+def test_a_start_on_a_bound_of_the_space_is_a_start_cma_takes():
+    """Every field of an init design on its preset bound (low or high): the normalised start
+    comes back on [-1, 1] (the round trip alone lands up to 2e-16 past it), and CMA-ES builds
+    from it (cma refuses a mean outside its bounds)."""
+    import warnings
+    from evo_design.presets import preset_named
+    from evo_design.search.cma import CmaConfig
+    from evo_design.search.common import SearchSpace
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import cma
+    preset = preset_named("human")
+    from bodies import FIELDS
+    for side in (0, 1):
+        values = {f.key: preset.field_range(f.key)[side] for f in FIELDS}
+        init = tuple(Design.default().with_values(values).as_flat().items())
+        space = SearchSpace.of(CmaConfig(symmetric=True, preset="human", init=init))
+        x0 = space.x0()
+        assert np.all(np.abs(x0) <= 1.0) and np.abs(x0).max() == pytest.approx(1.0)
+        cma.CMAEvolutionStrategy(x0, 0.3, {"bounds": [-1.0, 1.0], "seed": 1, "verbose": -9})
