@@ -51,7 +51,7 @@ class DesignModelConfig:
     window: int = 300                  # most frames of a clip played per design
     objective: str = "episode"         # the search objective a design is scored by
     epochs: int = 10                   # Adam steps per update (full batch)
-    lr: float = 1e-4                   # Adam step (1e-3 moved the mixture KL 0.4-0.8 in one step)
+    lr: float = 1e-4                   # Adam step (1e-3: KL 0.4-92, median 0.9, in one step)
     clip: float = 0.2                  # PPO ratio clip
     target_kl: float = 0.05            # stop an update's steps past this KL estimate
     components: int = 4                # mixture components

@@ -246,3 +246,35 @@ def _check_zero_shot_reads(out, rows, result, tmp_path):
     assert f["turned"] == int(a.success >= 1.0) and f["turned_fraction"] == float(a.success >= 1.0)
     assert zs.main([str(out), str(unseen)]) == 2             # one clip twice: refused
     assert zs.main([str(tmp_path / "nowhere")]) == 2
+
+
+def test_the_shipped_design_model_is_for_the_shipped_controller(builtin):
+    """data/design_model/model.pt: judged by the controller that ships (its SHA-256), on this
+    code's clip features, in the human preset, trained on training-split clips only, and its
+    answer depends on the clip (the most probable bodies of the built-in clips span more than
+    10 cm of height)."""
+    import torch
+    from bodies.measures import measure
+    from controller.checkpoint import SHIPPED
+    from evo_design.amortised.encoding import FEATURES, clip_features
+    from evo_design.amortised.model import load_model
+    from evo_design.cli.design_for_cmd import DEFAULT_MODEL, model_space
+    from evo_design.search.common import checkpoint_digest
+    model, info = load_model(DEFAULT_MODEL)
+    assert info["checkpoint_sha256"] == checkpoint_digest(SHIPPED), \
+        "the controller changed: retrain the design model against it (scripts/train_design_model.py)"
+    assert info["features"] == list(FEATURES) and model.spec.n_features == len(FEATURES)
+    assert model.spec.space["preset"] == "human" and info["updates"] >= 100
+    split = torch.load(SHIPPED, map_location="cpu", weights_only=False)["info"]["split"]
+    assert len(info["trained_on"]) >= 200
+    assert not [n for n in info["trained_on"] if split.get(n, "train") != "train"]
+    _, space, index = model_space(model, fix=[], constrain=[])
+    heights = []
+    for name in builtin.names():
+        if name.endswith("_mirror"):
+            continue
+        weights, means, _ = model.mixture(clip_features(builtin[name]))
+        design, why = space.resolve(means[int(np.argmax(weights))][index])
+        assert not why
+        heights.append(measure(design).height_m)
+    assert max(heights) - min(heights) > 0.10
