@@ -8,7 +8,8 @@ the number of clips (``--budget`` of ``evo-design search``) and a ``design-for``
 prints, per clip, success and MPJPE of the design-for answer and of the search's best, the
 totals, and writes a plot: the fraction of the clips succeeding against the total control
 steps spent, for the searches (each search's best-so-far, all of them spending alike) and for
-the model (one point: training + design-for).
+the model (one point: training + design-for); and beside it (``PLOT_mpjpe.png``) the mean MPJPE
+of the answers the same way (a search's best-so-far by its own score).
 
     python scripts/amortised_vs_search.py --model data/design_model/model.pt \
         --design-for out/df_* --search out/cma_* --plot out/amortised_vs_search.png
@@ -58,8 +59,11 @@ def main(argv: list[str] | None = None) -> int:
     search_steps = sum(cma[c].steps for c in clips)
     ok_model = sum(dfor[c].success >= 1.0 for c in clips)
     ok_search = sum(cma[c].success >= 1.0 for c in clips)
+    mean = lambda xs: float(np.mean(xs)) if xs else float("nan")
     print(f"\n{n} clips: design model {ok_model}/{n} succeed for {model_steps} control steps "
           f"({train_steps} of training); CMA-ES {ok_search}/{n} for {search_steps}")
+    print(f"mean MPJPE (mm): base {mean([dfor[c].base_mpjpe for c in clips]):.1f}, design model "
+          f"{mean([dfor[c].mpjpe for c in clips]):.1f}, CMA-ES {mean([cma[c].mpjpe for c in clips]):.1f}")
     if args.plot and n:
         from evo_design.plots import save_curves
         per = max(max(h[-1][0] for h in (cma[c].history for c in clips)), 1)
@@ -72,6 +76,19 @@ def main(argv: list[str] | None = None) -> int:
                     title=f"{n} clips: one design model against one search per clip",
                     xlabel="total control steps", ylabel="fraction of the clips succeeding")
         print(f"wrote {args.plot}")
+        # the same spending, judged by tracking: each search's best-so-far MPJPE, clips averaged
+        # (a clip counts from its first scored design on)
+        first = max(c_[0][0] for c_ in (cma[c].best_mpjpe for c in clips) if c_)
+        xs_m = xs[xs >= first]
+        ys_m = np.array([mean([next(m for st, m in reversed(cma[c].best_mpjpe) if st <= x)
+                               for c in clips if cma[c].best_mpjpe]) for x in xs_m])
+        mpjpe_plot = args.plot.with_name(args.plot.stem + "_mpjpe" + args.plot.suffix)
+        save_curves(mpjpe_plot, [("CMA-ES, one search per clip", xs_m * n, ys_m),
+                                 ("design model: training + design-for", np.array([model_steps]),
+                                  np.array([mean([dfor[c].mpjpe for c in clips])]))],
+                    title=f"{n} clips: mean MPJPE of the answers against the total steps spent",
+                    xlabel="total control steps", ylabel="mean MPJPE (mm), best so far")
+        print(f"wrote {mpjpe_plot}")
     return 0
 
 

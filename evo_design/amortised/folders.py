@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -108,6 +109,8 @@ class SearchAnswer:
     mpjpe: float                # mm
     steps: int                  # the search's spent control steps
     history: tuple              # (steps after the design, it succeeds on the clip), in order
+    best_mpjpe: tuple = ()      # (steps after the design, MPJPE in mm of the best so far by
+                                #  the search's score), in order; failed designs never best
 
     @property
     def first_success_steps(self) -> int | None:
@@ -121,9 +124,15 @@ def read_search(folder: Path) -> SearchAnswer:
     if "search" not in doc:
         raise ValueError(f"{folder}/result.json: not a search result")
     with open(folder / "history.csv") as fh:
-        history = tuple((int(r["steps"]), float(r["success_rate"]) >= 1.0)
-                        for r in csv.DictReader(fh))
+        rows = list(csv.DictReader(fh))
+    history = tuple((int(r["steps"]), float(r["success_rate"]) >= 1.0) for r in rows)
+    best, track = -math.inf, []
+    for r in rows:
+        score, mpjpe = float(r["objective"]), float(r["mpjpe"])
+        if not r["error"] and math.isfinite(score) and math.isfinite(mpjpe) and score > best:
+            best, current = score, mpjpe
+            track.append((int(r["steps"]), current))
     return SearchAnswer(folder=folder, clip=target_clip(folder, doc),
                         success=doc["best"]["target"]["success_rate"],
                         mpjpe=doc["best"]["target"]["mpjpe"], steps=int(doc["search"]["steps"]),
-                        history=history)
+                        history=history, best_mpjpe=tuple(track))
