@@ -14,7 +14,9 @@ A design that is invalid (``DesignError``) or does not compile (``BodyBuildError
 a failure with zero return and its reason in ``error``; one whose simulation diverges too
 (``diverged``); the batch goes on. With a ``ResultStore`` every result is appended to a JSONL
 file as it comes, keyed by the design's JSON and the clip's name, so a killed run resumes
-without redoing a finished pair.
+without redoing a finished pair; every line records the judge that scored it
+(``evo_design.judge``), and a store holding another judge's pairs (or pairs that record none)
+is refused when an evaluator opens it.
 
 A worker process that dies under a task (a crash in the simulator, the out-of-memory killer,
 a kill) breaks joblib's pool: the unfinished tasks run again, and a task that takes its worker
@@ -39,10 +41,11 @@ import numpy as np
 
 from bodies import BodyBuildError, Design, DesignError
 from bodies.errors import InputError
-from controller.checkpoint import SHIPPED, Controller
+from controller.checkpoint import SHIPPED, Controller, reference_options
 from controller.motion.clip import Clip
 from controller.sim.metrics import imitation_metrics, success_rate
 from evo_design.errors import SettingError
+from evo_design.judge import Judge, JudgeError, judge_mismatch, unjudged
 from evo_design.objectives import OBJECTIVES, check_objective
 
 DesignSpec = Design | Mapping[str, float]
@@ -57,6 +60,9 @@ class EvaluatorConfig:
     scheduler: str | None = None     # Dask scheduler address: run on that cluster instead
     task_steps: int = 600            # about this many control steps per task (its pairs play in lockstep)
     relative_positions: bool = True  # errors in base-body heights: no bias towards small bodies
+    references: str | None = None    # the clips "imported" or "cleaned" (default: as the controller
+                                     # trained on them); recorded in the judge, and the clips the
+                                     # callers import through ``controller_info`` are prepared so
 
 
 @dataclass
@@ -268,17 +274,22 @@ def run_task(checkpoint: str | CheckpointBlob, rfc: str | None, task: Task,
 
 # ---- the store ------------------------------------------------------------------------------
 class ResultStoreError(InputError):
-    """A result store file (``evaluations.jsonl``) with a line that is not a pair result; the
-    message names the file and line."""
+    """A result store file (``evaluations.jsonl``) with a line that is not a pair result, or
+    pairs another judge scored; the message names the file and line, or what differs."""
 
 
 class ResultStore:
-    """Pair results in a JSONL file, one line each, appended (and flushed) as they come.
-    Opening an existing file reads its finished pairs; a line cut short by a kill is dropped."""
+    """Pair results in a JSONL file, one line each, appended (and flushed) as they come, each
+    with the judge that scored it (``judge``: ``Judge.record()``). Opening an existing file
+    reads its finished pairs; a line cut short by a kill is dropped. ``bind`` (the evaluator
+    does it) checks that every stored pair was scored by the evaluator's judge."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.results: dict[tuple[str, str], PairResult] = {}
+        self.judge: Judge | None = None
+        self._judges: dict[Judge, int] = {}      # each stored judge -> the first line with it
+        self._unjudged = 0                       # the first line that records none (0: none)
         if self.path.exists():
             self._read()
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -290,14 +301,37 @@ class ResultStore:
             if not line.endswith(b"\n"):
                 break                       # the last line, cut short: drop it
             try:
-                r = PairResult.from_row(json.loads(line))
-            except (json.JSONDecodeError, TypeError, AttributeError, UnicodeDecodeError) as err:
+                row = json.loads(line)
+                r = PairResult.from_row(row)
+                judge = row.get("judge")
+                if judge is not None:
+                    judge = Judge.from_record(judge, source=f"{self.path}, line {number}")
+            except (json.JSONDecodeError, TypeError, AttributeError, UnicodeDecodeError,
+                    JudgeError) as err:
                 raise ResultStoreError(f"{self.path}, line {number}: not a pair result ({err})") from None
+            if judge is None:
+                self._unjudged = self._unjudged or number
+            else:
+                self._judges.setdefault(judge, number)
             self.results[(r.design, r.clip)] = r
             good_until += len(line)
         if good_until < len(raw):
             with open(self.path, "r+b") as fh:
                 fh.truncate(good_until)
+
+    def bind(self, judge: Judge) -> None:
+        """Score with ``judge`` from now on: ``ResultStoreError`` naming the line and each
+        field that differs when a stored pair was scored by another judge, or the first line
+        when a pair records none (a store written before pairs recorded it)."""
+        if self._unjudged:
+            raise ResultStoreError(unjudged(f"{self.path}, line {self._unjudged}"))
+        for stored, number in sorted(self._judges.items(), key=lambda kv: kv[1]):
+            message = judge_mismatch(f"{self.path}, line {number}", stored, judge)
+            if message:
+                raise ResultStoreError(message)
+        if self.judge is not None and self.judge != judge:
+            raise ResultStoreError(judge_mismatch(f"{self.path} (open)", self.judge, judge))
+        self.judge = judge
 
     def __contains__(self, pair: tuple[str, str]) -> bool:
         return pair in self.results
@@ -309,9 +343,12 @@ class ResultStore:
         return self.results.get((key, clip))
 
     def add(self, result: PairResult) -> None:
+        if self.judge is None:
+            raise RuntimeError(f"{self.path}: bind the store to its judge before adding pairs")
         self.results[(result.design, result.clip)] = result
         with open(self.path, "a") as fh:
-            fh.write(json.dumps(result.row(), allow_nan=True) + "\n")
+            fh.write(json.dumps({**result.row(), "judge": self.judge.record()}, allow_nan=True)
+                     + "\n")
 
 
 # ---- the evaluator --------------------------------------------------------------------------
@@ -329,6 +366,8 @@ class Evaluator:
         self.worker_deaths = 0    # times a worker process died under a task (see ``_run``)
         self._client = None
         self._check_checkpoint()
+        if store is not None:
+            store.bind(self.judge)
 
     def _check_checkpoint(self) -> None:
         from controller.rollouts import fits_controller
@@ -338,7 +377,14 @@ class Evaluator:
             raise SettingError(f"{self.config.checkpoint}: the controller acts for rfc "
                              f"{controller.rfc!r}; rfc {rfc!r} needs another action size")
         self.rfc = rfc
-        self.controller_info = controller.info
+        if self.config.references not in (None, "imported", "cleaned"):
+            raise SettingError(f"references must be 'imported' or 'cleaned', got "
+                               f"{self.config.references!r}")
+        cleaned = reference_options(controller.info, self.config.references).clean_contacts
+        # the targets' functions import clips as ``reference_options(info)`` says: as judged
+        self.controller_info = {**controller.info, "clean_contacts": cleaned}
+        self.judge = Judge.of(checkpoint=self.config.checkpoint, rfc=rfc, clean_contacts=cleaned,
+                              relative_positions=self.config.relative_positions)
 
     def __enter__(self) -> "Evaluator":
         return self

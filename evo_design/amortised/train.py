@@ -235,7 +235,13 @@ class ModelTrainer:
             done += 1
 
     def model_info(self) -> dict:
-        return {**self.info, "config": asdict(self.config), "trained_on": [c.name for c in self.clips],
+        """What the model file records: the run's ``info``, the controller it was trained
+        against (``checkpoint_sha256``, ``judge``: the evaluator's, ``evo_design.judge``; what
+        ``design-for`` checks), the settings, the clips and the cost."""
+        judge = getattr(self.evaluator, "judge", None)
+        own = ({"checkpoint_sha256": judge.controller_sha256, "judge": judge.record()}
+               if judge is not None else {})
+        return {**own, **self.info, "config": asdict(self.config), "trained_on": [c.name for c in self.clips],
                 "updates": self.update, "pairs": self.pairs, "steps": self.steps,
                 "hours": (self.seconds + time.perf_counter() - self._started) / 3600,
                 "features": list(FEATURES)}

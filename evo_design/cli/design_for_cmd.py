@@ -5,6 +5,9 @@ search space; ``--samples K`` designs are taken from it (the components' means f
 probable first, then draws, seeded by ``--seed``), projected onto the preset's and the user's
 constraints as a search would (``--fix`` fields set), scored by the frozen controller on the
 targets (K evaluations, nothing trained), and the best is written like a search's answer.
+Scores stored in the folder (``evaluations.jsonl``) are reused only under the same judge
+(``evo_design.judge``; ``--rescore`` sets the old folder aside), and a model trained against
+another controller than ``--checkpoint`` is refused unless ``--allow-other-controller``.
 """
 from __future__ import annotations
 
@@ -20,7 +23,8 @@ import numpy as np
 from bodies import FIELDS, Design, build_humanoid
 from evo_design import report as reports
 from evo_design.errors import OptionError
-from evo_design.cli.search_cmd import check_test_clips, evaluator_config, targets_and_tests
+from evo_design.cli.search_cmd import (check_test_clips, evaluator_config, start_over,
+                                       targets_and_tests)
 
 DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "data" / "design_model" / "model.pt"
 """The shipped design model."""
@@ -45,6 +49,32 @@ def model_space(model, *, fix, constrain):
                        constraints=constraints)
     index = np.array([own.keys.index(k) for k in used.keys], dtype=int)
     return own, used, index
+
+
+def check_model_controller(model_path: str, info: dict, checkpoint: str, *,
+                           allow: bool) -> str | None:
+    """The SHA-256 of the controller the design model was trained against (its ``info``),
+    checked against ``checkpoint``'s: another controller is an ``OptionError`` naming both
+    unless ``allow`` (then a warning); a model that records none is a warning (None)."""
+    from evo_design.judge import file_digest
+    trained = info.get("checkpoint_sha256")
+    if trained is None:
+        print(f"warning: {model_path} records no controller it was trained against; its "
+              f"designs are scored by {checkpoint} unchecked", file=sys.stderr)
+        return None
+    if not Path(checkpoint).is_file():
+        return trained                 # the evaluator names the missing checkpoint
+    now = file_digest(checkpoint)
+    if trained != now:
+        what = (f"{model_path} was trained against controller sha256 {trained[:16]}... "
+                f"({info.get('checkpoint', 'path not recorded')}), this run scores with "
+                f"{now[:16]}... ({checkpoint})")
+        if not allow:
+            raise OptionError(f"{what}: its designs were chosen for another judge; retrain it "
+                              "(scripts/train_design_model.py) or pass --allow-other-controller "
+                              "to go on")
+        print(f"warning: {what}; going on (--allow-other-controller)", file=sys.stderr)
+    return trained
 
 
 def write_designs_csv(path: Path, rows: list[dict]) -> None:
@@ -80,7 +110,10 @@ def cmd_design_for(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     model, info = load_model(args.model)
     own, space, index = model_space(model, fix=args.fix, constrain=args.constrain)
+    trained = check_model_controller(args.model, info, args.checkpoint,
+                                     allow=args.allow_other_controller)
     out = Path(args.out)
+    start_over(out, args.rescore)
     out.mkdir(parents=True, exist_ok=True)
     with Evaluator(evaluator_config(args), store=ResultStore(out / "evaluations.jsonl")) as ev:
         targets, tests = targets_and_tests(args, ev.controller_info)
@@ -112,6 +145,7 @@ def cmd_design_for(args: argparse.Namespace) -> int:
         best = best_row["design"]
         base = Design.default()
         report = reports.before_after(ev, base, best, targets, tests, objective=args.objective)
+        judge = ev.judge.record()
     write_designs_csv(out / "designs.csv", rows)
     best.save(out / "best_design.json")
     humanoid = build_humanoid(best)
@@ -139,7 +173,8 @@ def cmd_design_for(args: argparse.Namespace) -> int:
                                "seed": args.seed, "objective": args.objective,
                                "preset": own.preset, "fixed": dict(space.fixed),
                                "constraints": {p: [lo, hi] for p, lo, hi in space.constraints},
-                               "checkpoint": str(args.checkpoint), "seconds": seconds,
+                               "checkpoint": str(args.checkpoint), "judge": judge,
+                               "model_checkpoint_sha256": trained, "seconds": seconds,
                                "test_clips": [c.name for c in tests]},
                 "checks": reports.search_checks(report), "bodies": bodies,
                 "best_design": best.as_flat()}

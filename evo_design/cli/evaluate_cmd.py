@@ -6,6 +6,14 @@ pair's result is appended to ``--out`` (and flushed) as it finishes, and a row's
 printed once all its clips are done, so memory stays flat for any number of rows and a killed
 run loses only the pairs in flight. ``--resume`` reads ``--out`` back (a last line cut short by
 the kill is dropped), skips every finished (row, clip) pair and appends the rest.
+
+Every row records the judge that scored it (``evo_design.judge``: the controller's SHA-256, the
+rfc mode, the references, the position units), the SHA-256 of the designs file and its design's
+id (``design_id``: the start of the SHA-256 of ``design_key``). ``--resume`` goes on only
+under the same judge and from the same designs file (the message names what differs, and the
+first line whose design changed); an output written before rows recorded them is refused.
+``--rescore`` sets an existing ``--out`` aside (``NAME.rescored-<UTC time>.csv``) and starts
+over; without ``--resume`` or ``--rescore`` an existing one is refused, never overwritten.
 """
 from __future__ import annotations
 
@@ -26,15 +34,26 @@ BODY_COLUMNS = ("height_m", "mass_kg", "bmi", "asymmetry", "fields_moved", "stre
                 "density_min", "density_max", "outside_preset")
 """The design's plausibility figures (``evo_design.report.plausibility``), on each of its rows."""
 
-PAIR_COLUMNS = ("line", "clip", "category", "frames", "success", "mpjpe", "mpjpe_g", "accel",
-                "resets", "first_failure", "ret", "episode_return", "diverged", "error") + BODY_COLUMNS
-"""The columns of ``evaluate --out``: one row per (design, clip) pair; a bad design row is one
-row with its error and no clip. A file written before the body columns (or ``outside_preset``)
-existed resumes with its own columns."""
+JUDGE_COLUMNS = ("controller_sha256", "rfc", "references", "positions")
+"""The judge that scored a row (``evo_design.judge.Judge``'s fields)."""
 
-_OLDER_LAYOUTS = (PAIR_COLUMNS[:-len(BODY_COLUMNS)], PAIR_COLUMNS[:-1])
-"""Earlier ``--out`` layouts a resume appends to: before the body columns, before
-``outside_preset``."""
+RECORD_COLUMNS = JUDGE_COLUMNS + ("designs_sha256", "design_id")
+"""What a resume checks a row against: its judge, the designs file's SHA-256, the design's id
+(empty on a bad row's)."""
+
+PAIR_COLUMNS = ("line", "clip", "category", "frames", "success", "mpjpe", "mpjpe_g", "accel",
+                "resets", "first_failure", "ret", "episode_return", "diverged",
+                "error") + BODY_COLUMNS + RECORD_COLUMNS
+"""The columns of ``evaluate --out``: one row per (design, clip) pair; a bad design row is one
+row with its error and no clip."""
+
+_OLDER_LAYOUTS = (PAIR_COLUMNS[:-len(BODY_COLUMNS + RECORD_COLUMNS)],
+                  PAIR_COLUMNS[:-len(RECORD_COLUMNS) - 1], PAIR_COLUMNS[:-len(RECORD_COLUMNS)])
+"""Earlier ``--out`` layouts (before the body columns, before ``outside_preset``, before the
+record columns): written before rows recorded their judge, so a resume refuses them."""
+
+DESIGN_ID_CHARS = 16
+"""Hex digits of a design's id (of the SHA-256 of its ``design_key``)."""
 
 _PAIR_FIELDS = PAIR_COLUMNS[1:PAIR_COLUMNS.index("error") + 1]
 """The columns a pair result fills (``PairResult``'s fields of the same names)."""
@@ -62,7 +81,10 @@ def _finished_pairs(path: Path) -> tuple[dict[int, dict[str, dict]], tuple[str, 
     if reader.fieldnames is None:
         return {}, PAIR_COLUMNS
     columns = tuple(reader.fieldnames)
-    if columns != PAIR_COLUMNS and columns not in _OLDER_LAYOUTS:
+    if columns in _OLDER_LAYOUTS:
+        from evo_design.judge import unjudged
+        raise OptionError(unjudged(str(path)))
+    if columns != PAIR_COLUMNS:
         raise OptionError(f"{path}: not an `evaluate --out` file (columns {reader.fieldnames[:4]}"
                           f"...); --resume appends only to one")
     done: dict[int, dict[str, dict]] = {}
@@ -73,6 +95,53 @@ def _finished_pairs(path: Path) -> tuple[dict[int, dict[str, dict]], tuple[str, 
             raise OptionError(f"{path}, line {number}: 'line' is not a row number") from None
         done.setdefault(line, {})[row["clip"] or ""] = row
     return done, columns
+
+
+def design_id(design) -> str:
+    """A design's id in ``--out``: the first ``DESIGN_ID_CHARS`` hex digits of the SHA-256 of
+    its key (``design_key``)."""
+    import hashlib
+    from evo_design.evaluator import design_key
+    return hashlib.sha256(design_key(design).encode()).hexdigest()[:DESIGN_ID_CHARS]
+
+
+def _check_record(path: Path, done: dict[int, dict[str, dict]], *, judge, designs: Path,
+                  designs_sha256: str) -> None:
+    """``OptionError`` when a finished row of ``path`` was scored by another judge (naming
+    the row and each field, stored vs now) or from another designs file (naming both digests
+    and the first line whose design is not the one scored there)."""
+    from bodies import read_designs_csv
+    from evo_design.judge import Judge, JudgeError, judge_mismatch
+    for line in sorted(done):
+        for clip, row in done[line].items():
+            try:
+                stored = Judge.from_record({k: row[k] for k in JUDGE_COLUMNS},
+                                           source=f"{path}, row of line {line}")
+            except JudgeError as err:
+                raise OptionError(str(err)) from None
+            message = judge_mismatch(f"{path}, row of designs line {line}"
+                                     + (f" on {clip}" if clip else ""), stored, judge)
+            if message:
+                raise OptionError(message)
+    stored = {row["designs_sha256"] for rows in done.values() for row in rows.values()}
+    if not stored or stored == {designs_sha256}:
+        return
+    ids = {line: {row["design_id"] for row in rows.values()} for line, rows in done.items()}
+    changed = "the rows scored so far are the same: rows were added or removed after them"
+    seen = set()
+    for r in read_designs_csv(designs):
+        seen.add(r.line)
+        if r.line in ids and ids[r.line] != {design_id(r.design) if r.design is not None else ""}:
+            changed = f"line {r.line} holds another design than the one scored there"
+            break
+    else:
+        missing = sorted(set(ids) - seen)
+        if missing:
+            changed = f"line {missing[0]}, scored, is gone"
+    raise OptionError(f"{path}: scored from another designs file than {designs} (designs_sha256 "
+                      f"{sorted(stored)[0][:16]}... stored vs {designs_sha256[:16]}... now: "
+                      f"{changed}); resume with the same designs file, or --rescore to score "
+                      "afresh (the old output is kept aside)")
 
 
 def _pair(row: dict):
@@ -133,17 +202,32 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from bodies import read_designs_csv
     from evo_design.evaluator import Evaluator, design_key
 
-    if args.resume and not args.out:
-        raise OptionError("--resume needs --out (the results to go on from)")
+    from evo_design.cli.search_cmd import start_over
+    from evo_design.judge import file_digest
+
+    if (args.resume or args.rescore) and not args.out:
+        raise OptionError(f"{'--resume' if args.resume else '--rescore'} needs --out (the "
+                          "results to go on from, or to start over)")
     out = Path(args.out) if args.out else None
-    done, columns = (_finished_pairs(out) if args.resume and out.exists() and out.stat().st_size
-                     else ({}, PAIR_COLUMNS))
+    if out is not None and args.rescore and out.exists() and out.stat().st_size:
+        start_over(out, True)
+    resume = args.resume and not args.rescore
+    used = out is not None and out.exists() and out.stat().st_size > 0
+    if used and not resume:
+        raise OptionError(f"{out} holds results already; pass --resume to go on with them, "
+                          "--rescore to start over (they are kept aside), or choose another --out")
+    done, columns = _finished_pairs(out) if used else ({}, PAIR_COLUMNS)
     rows = read_designs_csv(args.designs)               # a bad header raises, naming the file
     first = next(rows, None)
     if first is None:
         raise DesignError(f"{args.designs}: no design rows")
     rows = (r for part in ([first], rows) for r in part)
+    designs_sha256 = file_digest(args.designs)
     with Evaluator(evaluator_config(args)) as ev:
+        if done:
+            _check_record(out, done, judge=ev.judge, designs=Path(args.designs),
+                          designs_sha256=designs_sha256)
+        record = {**ev.judge.record(), "designs_sha256": designs_sha256}
         info = ev.controller_info
         if args.clips:
             library = clip_choice.lazy_library(info, args.library, include_scene=args.include_scene)
@@ -158,7 +242,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         fh = None
         if out is not None:
             out.parent.mkdir(parents=True, exist_ok=True)
-            fresh = not done and not (args.resume and out.exists() and out.stat().st_size)
+            fresh = not used or out.stat().st_size == 0    # a header cut short: dropped
             fh = open(out, "w" if fresh else "a", newline="")
             writer = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
             if fresh:
@@ -181,7 +265,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                         n_bad += 1
                         print(f"line {r.line}: error: {r.error}", file=sys.stderr)
                         if "" not in have and fh is not None:
-                            writer.writerow({"line": r.line, "error": r.error})
+                            writer.writerow({"line": r.line, "error": r.error, **record,
+                                             "design_id": ""})
                         summaries.append({"line": r.line, "error": r.error})
                         _print_row(r.line, summaries[-1])
                         bar.update(1)
@@ -203,7 +288,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                         by_key.setdefault(design_key(todo[line][0]), []).append(line)
                     group_clips = [c for c in clips if c.name in group]
 
-                    body = {key: _body_cells(todo[ls[0]][0], args.preset)
+                    body = {key: {**_body_cells(todo[ls[0]][0], args.preset), **record,
+                                  "design_id": design_id(todo[ls[0]][0])}
                             for key, ls in by_key.items()}
 
                     def on_result(p, by_key=by_key, body=body):   # (bound now: the loop rebinds)

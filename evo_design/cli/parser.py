@@ -130,7 +130,8 @@ def method_options(p: argparse.ArgumentParser, *, brief: bool, test_clips: bool)
 
 def compute_options(p: argparse.ArgumentParser) -> None:
     """Where the frozen controller runs: --checkpoint, --jobs, --backend, --scheduler, and how
-    clips are looked up and scored: --library, --absolute-positions, --include-scene."""
+    clips are looked up and scored: --library, --absolute-positions, --references,
+    --include-scene."""
     p.add_argument("--checkpoint", default=str(SHIPPED), metavar="FILE",
                    help="the frozen controller")
     p.add_argument("--jobs", "--workers", dest="jobs", type=int, default=2,
@@ -145,6 +146,9 @@ def compute_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--absolute-positions", action="store_true",
                    help="position errors in metres on every body (default: in base-body "
                         "heights, so a small body gets no easier target)")
+    p.add_argument("--references", default=None, choices=("imported", "cleaned"),
+                   help="judge on the references as imported, or cleaned (`motion import "
+                        "--clean-contacts`) (default: as the checkpoint trained on them)")
     p.add_argument("--include-scene", action="store_true",
                    help="keep scene clips (references that stand on something that is not "
                         "the floor, `motion list`'s split 'scene') in categories, the test "
@@ -358,7 +362,12 @@ def build_parser() -> argparse.ArgumentParser:
     search.add_argument("--seed", type=int, default=0)
     search.add_argument("--out", default="out/search", metavar="DIR")
     search.add_argument("--resume", action="store_true",
-                        help="go on with the search saved in DIR")
+                        help="go on with the search saved in DIR (refused when its scores "
+                             "were judged otherwise: another controller, --references, "
+                             "--absolute-positions or rfc)")
+    search.add_argument("--rescore", action="store_true",
+                        help="start over in DIR: the old scores are not reused; the old DIR "
+                             "is renamed DIR.rescored-<UTC time> beside it (nothing deleted)")
     search.add_argument("--report", action="store_true",
                         help="also write DIR/report.html (as `evo-design report DIR`) and print "
                              "its path")
@@ -391,6 +400,13 @@ def build_parser() -> argparse.ArgumentParser:
                            "model's preset's ranges): each design is projected onto them")
     dfor.add_argument("--objective", choices=tuple(OBJECTIVES), default="episode",
                       help="a clip's score (as search --objective)")
+    dfor.add_argument("--rescore", action="store_true",
+                      help="score afresh: DIR's stored scores (DIR/evaluations.jsonl, reused "
+                           "when their judge is this run's) are not reused; the old DIR is "
+                           "renamed DIR.rescored-<UTC time> beside it (nothing deleted)")
+    dfor.add_argument("--allow-other-controller", action="store_true",
+                      help="go on with a design model trained against another controller "
+                           "than --checkpoint (default: refused)")
     dfor.add_argument("--test-clips", type=int, default=None, metavar="N",
                       help="evaluate base and best body on only the first N test-split clips "
                            "(unset: all; 0: none)")
@@ -433,7 +449,11 @@ def build_parser() -> argparse.ArgumentParser:
                           help="one row per (design, clip); bad rows with their error")
     evaluate.add_argument("--resume", action="store_true",
                           help="go on with --out: skip its finished (row, clip) pairs, append "
-                               "the rest")
+                               "the rest (refused when --out was scored by another judge or "
+                               "from another designs file)")
+    evaluate.add_argument("--rescore", action="store_true",
+                          help="start over: an existing --out is renamed "
+                               "NAME.rescored-<UTC time>.csv beside it (nothing deleted)")
     evaluate.add_argument("--preset", choices=PRESET_NAMES, default=DEFAULT_PRESET,
                           help="the preset each row's outside_preset column is checked "
                                "against: why the body is not a human one (human, the "

@@ -22,7 +22,7 @@ from evo_design.search import METHODS
 
 def evaluator_config(args: argparse.Namespace):
     """The evaluator's settings from the compute options (``--checkpoint``, ``--jobs``,
-    ``--backend``/``--scheduler``, ``--absolute-positions``)."""
+    ``--backend``/``--scheduler``, ``--absolute-positions``, ``--references``)."""
     from evo_design.evaluator import EvaluatorConfig
     if args.backend == "dask" and not args.scheduler:
         raise OptionError("--backend dask needs --scheduler ADDRESS (a Dask scheduler)")
@@ -32,7 +32,8 @@ def evaluator_config(args: argparse.Namespace):
         raise OptionError(f"--jobs must be >= 1, got {args.jobs}")
     return EvaluatorConfig(checkpoint=str(args.checkpoint), jobs=args.jobs,
                            scheduler=args.scheduler if args.backend == "dask" else None,
-                           relative_positions=not args.absolute_positions)
+                           relative_positions=not args.absolute_positions,
+                           references=getattr(args, "references", None))
 
 
 def method_config(args: argparse.Namespace, method: str, seed: int):
@@ -115,10 +116,23 @@ def state_path(out: Path, method: str, resume: bool, *, quiet: bool = False) -> 
     path = out / METHODS[method].state_file
     if path.exists() and not resume:
         raise OptionError(f"{out} holds a search already ({path.name}); pass --resume to go on "
-                          "with it, or choose another --out")
+                          "with it, --rescore to start over (it is kept aside), or choose "
+                          "another --out")
     if resume and not path.exists() and not quiet:
         print(f"nothing saved in {out} yet: starting a new search", file=sys.stderr)
     return path
+
+
+def start_over(path: Path, rescore: bool) -> None:
+    """With ``--rescore``: set the folder or file ``path`` aside (renamed
+    ``NAME.rescored-<UTC time>`` beside it: ``evo_design.judge.set_aside``; an empty folder is
+    left), saying so on stderr, so that nothing stored there is reused and nothing is lost."""
+    from evo_design.judge import set_aside
+    if not rescore or (path.is_dir() and not any(path.iterdir())):
+        return
+    moved = set_aside(path)
+    if moved is not None:
+        print(f"--rescore: set the old {path} aside as {moved}; scoring afresh", file=sys.stderr)
 
 
 def run_search(method: str, targets: list, config, *, evaluator, state_path: Path, resume: bool,
@@ -272,7 +286,9 @@ def cmd_search(args: argparse.Namespace) -> int:
     title = METHODS[method].title
     config = method_config(args, method, args.seed)
     out = Path(args.out)
-    state = state_path(out, method, args.resume)
+    start_over(out, args.rescore)
+    resume = args.resume and not args.rescore
+    state = state_path(out, method, resume)
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     with Evaluator(evaluator_config(args), store=ResultStore(out / "evaluations.jsonl")) as ev:
@@ -285,7 +301,7 @@ def cmd_search(args: argparse.Namespace) -> int:
               + (f"; keeping {', '.join(c.name for c in keep)} (weight {config.keep_weight})"
                  if keep else ""), file=sys.stderr)
         result = run_search(method, targets, config, evaluator=ev, state_path=state,
-                            resume=args.resume, history_csv=out / "history.csv",
+                            resume=resume, history_csv=out / "history.csv",
                             progress=not args.no_progress, desc=method, keep=keep)
         if hasattr(result, "elites"):        # MAP-Elites: the archive is the answer
             parsimony = None

@@ -37,6 +37,7 @@ from bodies.errors import InputError
 from controller.motion.clip import Clip
 from evo_design.errors import SettingError
 from evo_design.evaluator import Evaluator, PairResult, summarize_pairs
+from evo_design.judge import Judge, JudgeError, judge_mismatch, unjudged
 
 INFEASIBLE = "infeasible:"
 """How the error of a design that cannot meet the constraints starts."""
@@ -336,13 +337,15 @@ def read_state(path: Path) -> Any:
 
 
 def load_state(path: Path, *, fmt: str, kind: str, config: Any, clips: Sequence[Clip],
-               checkpoint: str, keep_clips: Sequence[Clip] = ()) -> dict:
-    """A search's pickled state (``fmt``), checked against this search's settings, clips and
-    controller so that a resume goes on with the same search; ``kind`` names the method in
-    messages."""
+               checkpoint: str, keep_clips: Sequence[Clip] = (), judge: Judge | None = None) -> dict:
+    """A search's pickled state (``fmt``), checked against this search's judge (with
+    ``judge``: ``check_state_judge``), settings, clips and controller so that a resume goes on
+    with the same search; ``kind`` names the method in messages."""
     state = read_state(path)
     if not isinstance(state, dict) or state.get("format") != fmt:
         raise SearchStateError(f"{path}: not an evo-design {kind} search state")
+    if judge is not None:
+        check_state_judge(path, state, judge)
     saved = state["config"]
     defaults = {f.name: f.default for f in fields(config)}   # settings newer than the state
     for key, value in asdict(config).items():
@@ -366,6 +369,22 @@ def load_state(path: Path, *, fmt: str, kind: str, config: Any, clips: Sequence[
         raise SearchStateError(f"{path}: the saved search used controller {state['checkpoint']}, "
                                f"this one {checkpoint}")
     return state
+
+
+def check_state_judge(path: Path, state: dict, judge: Judge) -> None:
+    """``SearchStateError`` naming each field that differs when the saved search was scored
+    by another judge than ``judge`` (``evo_design.judge``), or when it records none (a state
+    saved before states recorded it: what scored it cannot be checked)."""
+    record = state.get("judge")
+    if record is None:
+        raise SearchStateError(unjudged(str(path)))
+    try:
+        stored = Judge.from_record(record, source=str(path))
+    except JudgeError as err:
+        raise SearchStateError(str(err)) from None
+    message = judge_mismatch(f"{path}: the saved search was", stored, judge)
+    if message:
+        raise SearchStateError(message)
 
 
 def checkpoint_digest(path: str | Path) -> str:
@@ -409,6 +428,7 @@ class SearchRun:
         self.on_result = on_result
         self.state_path = Path(state_path)
         self.checkpoint = str(evaluator.config.checkpoint)
+        self._judge: Judge | None = getattr(evaluator, "judge", None)   # what scores it
         self.cost = sum(c.n_frames - 1 for c in self.scored)    # control steps per design
         self.score = scorer(config, len(self.clips))
         self.state: dict = {}
@@ -417,12 +437,13 @@ class SearchRun:
     def open(self, *, resume: bool, fmt: str, kind: str,
              new: Callable[[], dict]) -> dict:
         """The saved state with ``resume`` (when one is saved), else a new one: the header
-        every method keeps (format, settings, clips, controller) and what ``new()`` adds,
-        saved at once. A state saved where a new search would start is refused."""
+        every method keeps (format, settings, clips, controller, the evaluator's judge) and
+        what ``new()`` adds, saved at once. A state saved where a new search would start is
+        refused, and so is one saved under another judge (or none) on resume."""
         if resume and self.state_path.exists():
             self.state = load_state(self.state_path, fmt=fmt, kind=kind, config=self.config,
                                     clips=self.clips, checkpoint=self.checkpoint,
-                                    keep_clips=self.keep_clips)
+                                    keep_clips=self.keep_clips, judge=self._judge)
             return self.state
         if self.state_path.exists():
             raise SearchStateError(f"{self.state_path}: a search is saved here; resume it or "
@@ -431,6 +452,8 @@ class SearchRun:
                   "clips": [c.name for c in self.clips],
                   "keep_clips": [c.name for c in self.keep_clips], "checkpoint": self.checkpoint,
                   "checkpoint_sha256": checkpoint_digest(self.checkpoint)}
+        if self._judge is not None:
+            header["judge"] = self._judge.record()
         self.state = {**header, **new(), "generation": 0, "history": [], "seconds": 0.0}
         save_state(self.state_path, self.state)
         return self.state
