@@ -11,7 +11,8 @@ from pathlib import Path
 from evo_design import targets as clip_choice
 from evo_design.errors import OptionError
 from evo_design.cli.search_cmd import (choose_targets, evaluator_config, make_parsimonious,
-                                       method_config, run_search, state_path, write_updates)
+                                       method_config, run_search, start_over, state_path,
+                                       write_updates)
 from evo_design.report import finite, write_json
 
 
@@ -25,9 +26,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if args.budget < 1:
         raise OptionError(f"--budget must be >= 1 control step, got {args.budget}")
     out = Path(args.out)
+    start_over(out, args.rescore)
+    resume = args.resume and not args.rescore
     runs = [(method, seed) for seed in range(args.seeds) for method in compare.COMPARED]
     folders = {run: out / f"{run[0]}_seed{run[1]}" for run in runs}
-    states = {run: state_path(folders[run], run[0], args.resume, quiet=True) for run in runs}
+    states = {run: state_path(folders[run], run[0], resume, quiet=True) for run in runs}
     configs = {run: method_config(args, *run) for run in runs}        # bad settings fail here
     t0 = time.perf_counter()
     ev_config = evaluator_config(args)
@@ -46,7 +49,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         folder.mkdir(parents=True, exist_ok=True)
         with Evaluator(ev_config, store=ResultStore(folder / "evaluations.jsonl")) as ev:
             result = run_search(method, targets, configs[run], evaluator=ev,
-                                state_path=states[run], resume=args.resume,
+                                state_path=states[run], resume=resume,
                                 history_csv=folder / "history.csv",
                                 progress=not args.no_progress, desc=f"{method} seed {seed}",
                                 keep=keep)

@@ -428,6 +428,9 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--seeds", type=int, default=3, metavar="K", help="seeds 0..K-1 per method")
     cmp.add_argument("--out", default="out/compare", metavar="DIR")
     cmp.add_argument("--resume", action="store_true", help="go on with the runs saved in DIR")
+    cmp.add_argument("--rescore", action="store_true",
+                     help="start over in DIR: the old DIR is renamed DIR.rescored-<UTC time> "
+                          "beside it (nothing deleted)")
     method_options(cmp, brief=True, test_clips=False)
     compute_options(cmp)
     cmp.set_defaults(func=cmd_compare, clips=None)

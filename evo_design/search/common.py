@@ -382,7 +382,7 @@ def check_state_judge(path: Path, state: dict, judge: Judge) -> None:
         stored = Judge.from_record(record, source=str(path))
     except JudgeError as err:
         raise SearchStateError(str(err)) from None
-    message = judge_mismatch(f"{path}: the saved search was", stored, judge)
+    message = judge_mismatch(f"{path} (the saved search)", stored, judge)
     if message:
         raise SearchStateError(message)
 

@@ -86,6 +86,14 @@ def test_a_result_store_is_refused_under_another_judge_or_without_one(tiny_contr
         with pytest.raises(ResultStoreError, match=f"pairs.jsonl, line 1: scored by another judge .*{field}"):
             Evaluator(EvaluatorConfig(checkpoint=str(tiny_controller), jobs=1, **other),
                       store=ResultStore(path))
+    # the references the judge records are the ones the targets are imported as
+    from evo_design.targets import target_clips
+    with Evaluator(EvaluatorConfig(checkpoint=str(tiny_controller), jobs=1,
+                                   references="cleaned")) as ev:
+        assert ev.judge.references == "cleaned" and ev.controller_info["clean_contacts"] is True
+        (clip,) = target_clips(ev.controller_info, specs=["humanoid3d_walk"], category=None,
+                               library_dir=None, mirrored=False)
+        assert "self_contact" in clip.meta                 # cleaned by the import
     with Evaluator(config, store=ResultStore(path)) as ev:     # the same judge: reused
         ev.evaluate([Design.default()], [walk])
         assert ev.evaluations == 0
@@ -124,7 +132,7 @@ def test_search_resume_under_another_judge_exits_2_naming_it_and_rescore_starts_
     (out / "evaluations.jsonl").rename(tmp_path / "pairs.jsonl")
     code, _, err = _cli(*common, "--checkpoint", str(tiny_controller), "--absolute-positions",
                         "--resume")
-    assert code == 2 and "cma_state.pkl: the saved search was: scored by another judge" in err, err
+    assert code == 2 and "cma_state.pkl (the saved search): scored by another judge" in err, err
     assert "positions: 'relative' stored vs 'absolute' now" in err
     # a state saved before states recorded their judge
     with open(state, "rb") as fh:

@@ -187,7 +187,14 @@ def test_cma_resume_after_a_kill_repeats_no_evaluation_and_ends_where_a_whole_ru
     other = Controller.load(tiny_controller)
     other.info["note"] = "another controller"
     other.save(tmp_path / "other.pt")
-    with pytest.raises(SearchStateError, match="another controller"):
+    from evo_design.evaluator import ResultStoreError
+    with pytest.raises(ResultStoreError, match="pairs.jsonl, line 1: scored by another judge "
+                                               r"than this run's \(controller_sha256: "):
+        _search(tmp_path / "other.pt", target, tmp_path / "cut", budget=budget + 12 * WALK_STEPS,
+                resume=True)
+    (tmp_path / "cut" / "pairs.jsonl").unlink()        # the state alone refuses it too
+    with pytest.raises(SearchStateError, match=r"state.pkl \(the saved search\): scored by "
+                                               r"another judge than this run's \(controller_sha256: "):
         _search(tmp_path / "other.pt", target, tmp_path / "cut", budget=budget + 12 * WALK_STEPS,
                 resume=True)
 
@@ -452,9 +459,14 @@ def test_evaluate_command_reports_a_malformed_row_and_goes_on(tiny_controller, t
     assert "tissue density of Pelvis 1300 kg/m^3 outside 920:1160" in rows[6]["outside_preset"]
 
 
-def test_evaluate_resumes_a_file_written_before_the_body_columns(tiny_controller, tmp_path):
+def test_evaluate_refuses_to_resume_a_file_written_before_rows_recorded_their_judge(
+        tiny_controller, tmp_path):
+    """Every earlier ``--out`` layout (before the body columns, before ``outside_preset``,
+    before the judge's columns) records no judge: ``--resume`` exits 2 saying so (what scored
+    it cannot be checked), nothing is appended, and ``--rescore`` sets it aside and starts
+    over."""
     from bodies import write_designs_csv
-    from evo_design.cli.evaluate_cmd import BODY_COLUMNS, PAIR_COLUMNS
+    from evo_design.cli.evaluate_cmd import BODY_COLUMNS, PAIR_COLUMNS, RECORD_COLUMNS
     designs = tmp_path / "designs.csv"
     write_designs_csv(designs, [Design.default(), Design({"weight": 1.2, "height": 1.1})])
     args = ["evaluate", str(designs), "--clips", "humanoid3d_walk", "--checkpoint",
@@ -462,26 +474,22 @@ def test_evaluate_resumes_a_file_written_before_the_body_columns(tiny_controller
     run(*args, "--out", str(tmp_path / "new.csv"))
     with open(tmp_path / "new.csv") as fh:
         fresh = list(csv.DictReader(fh))
-    old = PAIR_COLUMNS[:-len(BODY_COLUMNS)]
-    with open(tmp_path / "old.csv", "w", newline="") as fh:   # the first pair, as an old run wrote it
-        w = csv.DictWriter(fh, fieldnames=old, extrasaction="ignore")
-        w.writeheader()
-        w.writerow(fresh[0])
-    run(*args, "--out", str(tmp_path / "old.csv"), "--resume")
-    with open(tmp_path / "old.csv") as fh:
-        reader = csv.DictReader(fh)
-        resumed = list(reader)
-    assert tuple(reader.fieldnames) == old
-    assert resumed == [{k: r[k] for k in old} for r in fresh]
-    before_preset = PAIR_COLUMNS[:-1]               # session 17's layout: no outside_preset
-    assert before_preset[-1] == "density_max"
-    with open(tmp_path / "s17.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=before_preset, extrasaction="ignore")
-        w.writeheader()
-        w.writerow(fresh[0])
-    run(*args, "--out", str(tmp_path / "s17.csv"), "--resume")
-    with open(tmp_path / "s17.csv") as fh:
-        assert list(csv.DictReader(fh)) == [{k: r[k] for k in before_preset} for r in fresh]
+    layouts = (PAIR_COLUMNS[:-len(BODY_COLUMNS + RECORD_COLUMNS)],
+               PAIR_COLUMNS[:-len(RECORD_COLUMNS) - 1], PAIR_COLUMNS[:-len(RECORD_COLUMNS)])
+    for k, old in enumerate(layouts):
+        path = tmp_path / f"old{k}.csv"
+        with open(path, "w", newline="") as fh:   # the first pair, as an old run wrote it
+            w = csv.DictWriter(fh, fieldnames=old, extrasaction="ignore")
+            w.writeheader()
+            w.writerow(fresh[0])
+        written = path.read_text()
+        proc = run(*args, "--out", str(path), "--resume", check=False)
+        assert proc.returncode == 2 and path.read_text() == written
+        assert f"{path}: written before scores recorded their judge" in proc.stderr
+    run(*args, "--out", str(path), "--rescore")
+    with open(path) as fh:
+        assert list(csv.DictReader(fh)) == fresh
+    assert [p.read_text() for p in tmp_path.glob("old2.rescored-*.csv")] == [written]
 
 
 def test_categories_command(tiny_controller):
