@@ -231,8 +231,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         info = ev.controller_info
         if args.clips:
             library = clip_choice.lazy_library(info, args.library, include_scene=args.include_scene)
+            from controller.checkpoint import reference_options
             clips = clip_choice.clip_specs(args.clips, lambda name: clip_choice.named_clip(
-                info, name, library_dir=args.library, library=library))
+                info, name, library_dir=args.library, library=library),
+                options=reference_options(info))           # files as the judge's references
         else:
             clips = clip_choice.test_split(info, None, include_scene=args.include_scene)
         if not clips:

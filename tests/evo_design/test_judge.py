@@ -273,3 +273,25 @@ def test_design_for_checks_the_models_controller_and_the_folders_judge(
     assert (aside / "evaluations.jsonl").read_text() == stored
     rows = _jsonl(out / "evaluations.jsonl")
     assert rows and {r["judge"]["controller_sha256"] for r in rows} == {file_digest(other_controller)}
+
+
+def test_evaluate_imports_clip_files_as_the_references_its_judge_records(tiny_controller, tmp_path):
+    """``--references cleaned``: a clip given as a file is cleaned as one given by name is
+    (the numbers agree), and cleaning changes them (the judge's field is not a label)."""
+    from controller.motion.library import builtin_motion_files
+    walk = next(p for p in builtin_motion_files() if p.stem == "humanoid3d_walk")
+    path = _designs(tmp_path / "designs.csv", [Design.default()])
+    got = {}
+    for spec in (str(walk), "humanoid3d_walk"):
+        for references in ("imported", "cleaned"):
+            out = tmp_path / f"{references}_{len(got)}.csv"
+            code, _, err = _cli("evaluate", str(path), "--clips", spec, "--jobs", "1",
+                                "--no-progress", "--checkpoint", str(tiny_controller),
+                                "--references", references, "--out", str(out))
+            assert code == 0, err
+            (row,) = _rows(out)
+            assert row["references"] == references
+            got[(spec, references)] = float(row["mpjpe"])
+    assert got[(str(walk), "cleaned")] == got[("humanoid3d_walk", "cleaned")]
+    assert got[(str(walk), "imported")] == got[("humanoid3d_walk", "imported")]
+    assert got[("humanoid3d_walk", "cleaned")] != got[("humanoid3d_walk", "imported")]
