@@ -2,7 +2,8 @@
 what it needs to run (environment config, the motion library and split it was trained on,
 samples and hours per stage). ``Controller.load`` reads one (or a training checkpoint, which
 records the same beside its optimiser state) and acts with the policy's mean action;
-``controller.train.export.export_controller`` writes one from a training checkpoint.
+``controller.train.export.export_controller`` writes one from a training checkpoint. Both are
+files of tensors and plain data, read without running code (``controller.files``).
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import numpy as np
 import torch
 
 from bodies.errors import InputError
+from controller.files import read_plain, save_plain
 from controller.sim.env import EnvConfig
 from controller.policy import ActorCritic, ObsNormalizer
 from controller.sim.rewards import RewardWeights
@@ -117,8 +119,10 @@ class Controller:
         return EnvConfig(**env)
 
     def save(self, path: str | Path) -> None:
+        """The actor's weights, the statistics (as float64 tensors), the environment and
+        ``info`` to ``path``, as tensors and plain data (``controller.files.save_plain``)."""
         actor = {k: v.clone() for k, v in self.net.state_dict().items() if not k.startswith("critic.")}
-        torch.save({"kind": "evo-design controller", "describe": self.net.describe(), "actor": actor,
+        save_plain({"kind": "evo-design controller", "describe": self.net.describe(), "actor": actor,
                     "obs_norm": self.norm.state_dict(), "env": asdict(self.env), "info": self.info},
                    path)
 
@@ -130,14 +134,22 @@ class Controller:
             return from_training_state(st, source=str(path))
         if not isinstance(st, dict) or st.get("kind") != "evo-design controller":
             raise CheckpointError(f"{path}: not an evo-design controller checkpoint")
-        net = ActorCritic.from_description(st["describe"])
-        missing = net.load_state_dict(st["actor"], strict=False).missing_keys
+        try:
+            net = ActorCritic.from_description(st["describe"])
+            missing = net.load_state_dict(st["actor"], strict=False).missing_keys
+            norm = ObsNormalizer(net.obs_dim)
+            norm.load_state_dict(st["obs_norm"])
+            info = dict(st["info"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as err:
+            raise CheckpointError(f"{path}: a controller checkpoint with missing or malformed "
+                                  f"entries ({type(err).__name__}: {err})") from None
         if any(not k.startswith("critic.") for k in missing):
             raise CheckpointError(f"{path}: actor weights missing: {missing[:3]}")
-        norm = ObsNormalizer(net.obs_dim)
-        norm.load_state_dict(st["obs_norm"])
+        if norm.mean.shape != (net.obs_dim,) or norm.var.shape != (net.obs_dim,):
+            raise CheckpointError(f"{path}: observation statistics of shape {norm.mean.shape}, "
+                                  f"the network reads {net.obs_dim} numbers")
         return cls(net=net, norm=norm, env=Controller.env_from_dict(st["env"], source=str(path)),
-                   info=dict(st["info"]))
+                   info=info)
 
 
 def lineage_info(lineage: list[dict], samples: int, hours: float) -> dict:
@@ -160,13 +172,10 @@ def lineage_of(ctrl: Controller, source: str) -> list[dict]:
 
 
 def read_checkpoint(path: Path) -> object:
-    """What ``torch.save`` wrote to ``path`` (a ``CheckpointError`` naming the file if none)."""
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such controller checkpoint")
-    try:
-        return torch.load(path, weights_only=False, map_location="cpu")
-    except Exception as err:  # noqa: BLE001 - torch raises many kinds for a bad file
-        raise CheckpointError(f"{path}: not a readable checkpoint ({err})") from None
+    """What ``torch.save`` wrote to ``path``, read as tensors and plain data without running
+    code (``controller.files.read_plain``); a ``CheckpointError`` naming the file if it is
+    missing, unreadable, of the old format (with the command that converts it) or needs more."""
+    return read_plain(path, what="controller checkpoint", error=CheckpointError)
 
 
 def is_training_state(st: object) -> bool:

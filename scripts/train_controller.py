@@ -19,7 +19,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from controller.checkpoint import drop_removed  # noqa: E402
+from bodies.errors import InputError  # noqa: E402
+from controller.checkpoint import drop_removed, read_checkpoint  # noqa: E402
 from controller.train.export import export_controller  # noqa: E402
 from controller.train.config import TrainConfig  # noqa: E402
 from controller.train.ppo import Trainer  # noqa: E402
@@ -70,7 +71,7 @@ def main(argv: list[str] | None = None) -> None:
     config = config_from_args(args)
     if args.resume and (Path(config.out) / "checkpoint.pt").exists():
         path = Path(config.out) / "checkpoint.pt"
-        saved = __import__("torch").load(path, weights_only=False)["config"]
+        saved = read_checkpoint(path)["config"]           # tensors and plain data only
         given = {f.name for f in dataclasses.fields(TrainConfig) if getattr(args, f.name) is not None}
         config = TrainConfig.from_dict({**saved, **{k: getattr(config, k) for k in given}},
                                        source=str(path))
@@ -83,4 +84,8 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except InputError as err:       # bad input (a refused checkpoint, ...): as the CLI does
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)

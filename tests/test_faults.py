@@ -382,8 +382,8 @@ def test_training_killed_at_random_moments_resumes_exactly(tmp_path):
     assert _lines(cut / "progress.jsonl") < 5
     subprocess.run(_train_args(cut, motions) + ["--resume"], check=True, capture_output=True,
                    cwd=ROOT, timeout=300)
-    a = torch.load(whole / "checkpoint.pt", weights_only=False)
-    b = torch.load(cut / "checkpoint.pt", weights_only=False)
+    a = torch.load(whole / "checkpoint.pt", weights_only=True)
+    b = torch.load(cut / "checkpoint.pt", weights_only=True)
     assert a["iteration"] == b["iteration"] == 5 and a["samples"] == b["samples"] == 640
     for k, v in a["net"].items():
         assert torch.equal(v, b["net"][k]), k

@@ -25,7 +25,8 @@ from controller.sim.env import action_dim
 from controller.sim.features import OBS_DIM
 from controller.policy import ActorCritic, NetConfig, ObsNormalizer, swap_rfc_head
 from controller.train.config import TrainConfig
-from controller.checkpoint import lineage_of
+from controller.checkpoint import lineage_of, read_checkpoint
+from controller.files import save_plain
 from controller.train.export import controller_record, load_training_state
 from controller.train.experience import (Batch, CollectTask, LibrarySpec, close_clients,
                                          collect_parallel)
@@ -118,7 +119,7 @@ class Trainer:
                                NetConfig(hidden=list(config.hidden), log_std=config.log_std))
         self._make_optimizers()
         if resume and self.ckpt_path.exists():
-            self._load(torch.load(self.ckpt_path, weights_only=False))
+            self._load(read_checkpoint(self.ckpt_path))     # tensors and plain data only
         elif init is not None:
             self._warm_start(init)
         from torch.utils.tensorboard import SummaryWriter
@@ -206,9 +207,9 @@ class Trainer:
         print(f"warm start from {path} ({ctrl.info.get('samples', 0)} samples)", flush=True)
 
     def save(self) -> None:
-        tmp = self.ckpt_path.with_suffix(".tmp")
-        torch.save(self.state_dict(), tmp)
-        tmp.replace(self.ckpt_path)
+        """``state_dict()`` to ``checkpoint.pt`` as tensors and plain data (numpy arrays as
+        tensors of their dtype), through a temporary file."""
+        save_plain(self.state_dict(), self.ckpt_path)
 
     # ---- one iteration --------------------------------------------------------------------
     def _tasks(self, rfc: str, assist: float = 0.0, k_rfc: float | None = None) -> list[CollectTask]:

@@ -23,6 +23,7 @@ import torch
 from torch import nn
 
 from bodies.errors import InputError
+from controller.files import read_plain, save_plain
 
 __all__ = ["MODEL_FORMAT", "DesignModel", "ModelSpec", "load_model"]
 
@@ -129,31 +130,33 @@ class DesignModel(nn.Module):
 
     # ---- the file ------------------------------------------------------------------------
     def save(self, path: str | Path, *, info: dict) -> None:
-        """The model, its spec and ``info`` (what it was trained on and how) to ``path``."""
+        """The model, its spec and ``info`` (what it was trained on and how) to ``path``, as
+        tensors and plain data (``controller.files.save_plain``)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        torch.save({"format": MODEL_FORMAT, "spec": asdict(self.spec),
-                    "state_dict": self.state_dict(), "info": info}, tmp)
-        tmp.replace(path)
+        save_plain({"format": MODEL_FORMAT, "spec": asdict(self.spec),
+                    "state_dict": self.state_dict(), "info": info}, path)
 
 
 def load_model(path: str | Path) -> tuple[DesignModel, dict]:
-    """(model, info) from a file ``DesignModel.save`` wrote; ``InputError`` naming the file
-    when it is missing or not one."""
+    """(model, info) from a file ``DesignModel.save`` wrote, read as tensors and plain data
+    without running code (``controller.files.read_plain``); ``InputError`` naming the file
+    when it is missing, not one, or would need more than plain data to load."""
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no design model there (train one with "
                          "scripts/train_design_model.py, or pass --model FILE)")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as err:  # noqa: BLE001 - any unreadable file is bad input
-        raise InputError(f"{path}: not a design model ({type(err).__name__}: {err})") from None
+    blob = read_plain(path, what="design model", error=InputError)
     if not isinstance(blob, dict) or blob.get("format") != MODEL_FORMAT:
         raise InputError(f"{path}: not a design model (format "
                          f"{blob.get('format') if isinstance(blob, dict) else type(blob).__name__!r}, "
                          f"expected {MODEL_FORMAT!r})")
-    model = DesignModel(ModelSpec(**blob["spec"]))
-    model.load_state_dict(blob["state_dict"])
+    try:
+        model = DesignModel(ModelSpec(**blob["spec"]))
+        model.load_state_dict(blob["state_dict"])
+        info = dict(blob.get("info", {}))
+    except (KeyError, TypeError, ValueError, RuntimeError) as err:
+        raise InputError(f"{path}: a design model with missing or malformed entries "
+                         f"({type(err).__name__}: {err})") from None
     model.eval()
-    return model, blob.get("info", {})
+    return model, info

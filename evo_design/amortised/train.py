@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from bodies import Design
+from controller.files import read_plain, save_plain
 from controller.motion.clip import Clip
 from evo_design.amortised.encoding import FEATURES, clip_features
 from evo_design.amortised.model import DesignModel, ModelSpec
@@ -250,15 +251,13 @@ class ModelTrainer:
                  "update": self.update, "pairs": self.pairs, "steps": self.steps,
                  "seconds": seconds,
                  "base": self.base}
-        tmp = self.out / "state.pt.tmp"
-        torch.save(state, tmp)
-        tmp.replace(self.out / "state.pt")
+        save_plain(state, self.out / "state.pt")        # tensors and plain data
         self.model.save(self.out / "model.pt", info=self.model_info())
 
     def _load(self, path: Path) -> None:
-        st = torch.load(path, map_location="cpu", weights_only=False)
+        st = read_plain(path, what="design-model training state", error=SettingError)
         where = f"{path}"
-        if st.get("format") != STATE_FORMAT:
+        if not isinstance(st, dict) or st.get("format") != STATE_FORMAT:
             raise SettingError(f"{where}: not a design-model training state")
         if st["config"] != asdict(self.config):
             diff = sorted(k for k in st["config"] if st["config"][k] != asdict(self.config).get(k))

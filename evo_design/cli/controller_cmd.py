@@ -1,4 +1,5 @@
-"""``evo-design controller eval|play``: score the frozen controller on clips, render a rollout."""
+"""``evo-design controller eval|play|convert``: score the frozen controller on clips, render a
+rollout, convert a trusted file of the old format to tensors and plain data."""
 from __future__ import annotations
 
 import argparse
@@ -93,4 +94,15 @@ def cmd_controller_play(args: argparse.Namespace) -> int:
     path = save_side_by_side(model, r.qpos, r.ref_qpos, clip.fps, args.out)
     metrics = imitation_metrics(r.pred, r.ref, fell=bool(r.resets))
     print(json.dumps({"clip": clip.name, "out": str(path), "resets": r.resets, **metrics}))
+    return 0
+
+
+def cmd_controller_convert(args: argparse.Namespace) -> int:
+    """Rewrite a trusted old-format controller, training state or design model (numpy arrays
+    inside) as tensors and plain data, which every command then reads without running code."""
+    from controller.files import convert_old_file
+    print(f"loading {args.old} with pickle (weights_only=False): this runs any code the file "
+          "carries; convert only files you trust", file=sys.stderr)
+    kind = convert_old_file(args.old, args.new)
+    print(json.dumps({"converted": str(args.old), "out": str(args.new), "kind": kind}))
     return 0

@@ -10,7 +10,8 @@ from pathlib import Path
 from controller.checkpoint import SHIPPED
 from controller.sim.rfc import RFC_MODES
 from evo_design.cli.compare_cmd import cmd_compare
-from evo_design.cli.controller_cmd import cmd_controller_eval, cmd_controller_play
+from evo_design.cli.controller_cmd import (cmd_controller_convert, cmd_controller_eval,
+                                          cmd_controller_play)
 from evo_design.cli.design_cmd import cmd_body, cmd_design
 from evo_design.cli.design_for_cmd import DEFAULT_MODEL, cmd_design_for
 from evo_design.cli.evaluate_cmd import cmd_categories, cmd_evaluate
@@ -324,6 +325,16 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument("--rfc", default=None, choices=RFC_MODES)
     play.add_argument("--checkpoint", default=str(SHIPPED), metavar="FILE")
     play.set_defaults(func=cmd_controller_play)
+    conv = csub.add_parser("convert", formatter_class=Formatter,
+                           help="convert a trusted file of the old format",
+                           description="Rewrite a controller, training state or design model of "
+                                       "the old file format (numpy arrays inside, which a "
+                                       "weights-only load refuses) as tensors and plain data. "
+                                       "This loads OLD with pickle, which runs any code the "
+                                       "file carries: convert only files you trust.")
+    conv.add_argument("old", metavar="OLD", help="the old-format file (trusted)")
+    conv.add_argument("new", metavar="NEW", help="where to write the converted file (must not exist)")
+    conv.set_defaults(func=cmd_controller_convert)
 
     search = sub.add_parser(
         "search", formatter_class=Formatter, help="find a body for a clip or a category",

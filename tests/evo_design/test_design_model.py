@@ -265,7 +265,7 @@ def test_the_shipped_design_model_is_for_the_shipped_controller(builtin):
         "the controller changed: retrain the design model against it (scripts/train_design_model.py)"
     assert info["features"] == list(FEATURES) and model.spec.n_features == len(FEATURES)
     assert model.spec.space["preset"] == "human" and info["updates"] >= 100
-    split = torch.load(SHIPPED, map_location="cpu", weights_only=False)["info"]["split"]
+    split = torch.load(SHIPPED, map_location="cpu", weights_only=True)["info"]["split"]
     assert len(info["trained_on"]) >= 200
     assert not [n for n in info["trained_on"] if split.get(n, "train") != "train"]
     _, space, index = model_space(model, fix=[], constrain=[])

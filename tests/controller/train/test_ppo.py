@@ -129,7 +129,7 @@ def test_training_configs_with_removed_settings():
 def test_old_shipped_checkpoints_load_and_removed_values_are_named(tmp_path):
     """The shipped checkpoint records ``foot_gate`` and ``fail_on`` at their defaults: it
     loads; the same file asking for a removed mode, gate or failure rule does not."""
-    st = torch.load(SHIPPED, weights_only=False)
+    st = torch.load(SHIPPED, weights_only=True)
     assert st["env"]["foot_gate"] == "contact" and st["env"]["fail_on"] == "mean"
     ctrl = Controller.load(SHIPPED)
     assert "foot_gate" not in asdict(ctrl.env) and ctrl.rfc == st["env"]["rfc"]
