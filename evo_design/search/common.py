@@ -12,8 +12,9 @@ stops before a batch that would pass it.
 The state is pickled to one file after every step that changes it (written to a temporary
 file, then renamed, so a kill leaves the previous state whole); with the evaluator's
 ``ResultStore`` a resumed search repeats no finished evaluation and ends exactly where an
-uninterrupted one would. ``load_state`` also reads states saved when these classes lived in
-other modules (``evo_design.cma_search``, ``evo_design.design_ppo``, and the methods' own
+uninterrupted one would. ``load_state`` reads a state without running code it may carry (an
+allow-list of classes, ``search/state_pickle.py``), also states saved when these classes lived
+in other modules (``evo_design.cma_search``, ``evo_design.design_ppo``, and the methods' own
 modules before this one held what they share).
 """
 from __future__ import annotations
@@ -305,31 +306,22 @@ def save_state(path: Path, state: dict) -> None:
     os.replace(tmp, path)
 
 
-_OLD_MODULES = {"evo_design.cma_search": "evo_design.search.cma",
-                "evo_design.design_ppo": "evo_design.search.ppo"}
-"""Where the search modules of older layouts live now."""
-_METHOD_MODULES = ("evo_design.search.cma", "evo_design.search.ppo")
-_SHARED_NAMES = frozenset({"Evaluation", "SearchResult", "SearchStateError"})
-"""Classes a method's module once defined that this module holds now."""
-
-
-class _StateUnpickler(pickle.Unpickler):
-    """Unpickles a search state, finding classes pickled under an older module path where
-    they are now."""
-
-    def find_class(self, module: str, name: str) -> Any:
-        module = _OLD_MODULES.get(module, module)
-        if module in _METHOD_MODULES and name in _SHARED_NAMES:
-            module = __name__
-        return super().find_class(module, name)
-
-
 def read_state(path: Path) -> Any:
-    """The unpickled contents of a state file; ``SearchStateError`` naming the file when it
-    cannot be read."""
+    """The unpickled contents of a state file, read by ``state_pickle.StateUnpickler``, which
+    admits only the project's, numpy's, cma's and ribs' classes on its allow-list and calls
+    nothing else; ``SearchStateError`` naming the file when it cannot be read, and naming the
+    class or call when it would load anything else (nothing it carries has run then)."""
+    from evo_design.search.state_pickle import StateUnpickler
+
+    def refuse(what: str) -> SearchStateError:
+        return SearchStateError(f"{path}: refused: the search state would load {what}, which "
+                                "a search state does not hold (see evo_design/search/"
+                                "state_pickle.py); nothing in it was run")
     try:
         with open(path, "rb") as fh:
-            return _StateUnpickler(fh).load()
+            return StateUnpickler(fh, path=path, refuse=refuse).load()
+    except SearchStateError:
+        raise
     except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError, IndexError,
             KeyError, TypeError, ValueError, OverflowError) as err:
         raise SearchStateError(f"{path}: not a readable search state ({err})") from None

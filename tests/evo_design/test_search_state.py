@@ -2,6 +2,7 @@
 naming the file, and states pickled when the search classes lived in other modules still
 resume, ending where an uninterrupted search does."""
 import pickle
+import re
 import shutil
 import sys
 import types
@@ -121,7 +122,8 @@ def test_a_corrupt_or_foreign_state_file_is_refused_naming_it(tmp_path, monkeypa
              "cut.pkl": (pickle.dumps({"format": STATE_FORMAT, "history": list(range(50))})[:40],
                          "not a readable search state"),
              "noise.pkl": (bytes(range(256)) * 4, "not a readable search state"),
-             "module.pkl": (foreign, "not a readable search state"),
+             "module.pkl": (foreign, "refused: the search state would load "
+                            "no_such_states_module.Elsewhere"),
              "list.pkl": (pickle.dumps([1, 2, 3]), "not an evo-design CMA-ES search state"),
              "other.pkl": (pickle.dumps({"format": "evo-design ppo state 1"}),
                            "not an evo-design CMA-ES search state")}
@@ -215,3 +217,107 @@ def test_a_start_on_a_bound_of_the_space_is_a_start_cma_takes():
         x0 = space.x0()
         assert np.all(np.abs(x0) <= 1.0) and np.abs(x0).max() == pytest.approx(1.0)
         cma.CMAEvolutionStrategy(x0, 0.3, {"bounds": [-1.0, 1.0], "seed": 1, "verbose": -9})
+
+
+class _RunsACommand:
+    """Unpickling this runs ``touch MARKER`` (through ``os.system``)."""
+
+    def __init__(self, marker) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        import os
+        return os.system, (f"touch {self.marker}",)
+
+
+class _Reduces:
+    """Pickles as ``func(*args)``: what a crafted file may ask the unpickler to call."""
+
+    def __init__(self, func, *args) -> None:
+        self.func, self.args = func, args
+
+    def __reduce__(self):
+        return self.func, self.args
+
+
+@pytest.mark.parametrize("method", ["cma", "ppo"])
+def test_a_crafted_state_is_refused_on_resume_without_running(tiny_controller, tmp_path, method):
+    from cli_runner import run
+    from evo_design.search import METHODS
+    import importlib
+    fmt = importlib.import_module(f"evo_design.search.{method}").STATE_FORMAT
+    out, marker = tmp_path / "search", tmp_path / "ran"
+    out.mkdir()
+    state = out / METHODS[method].state_file
+    state.write_bytes(pickle.dumps({"format": fmt, "history": [], "es": _RunsACommand(marker)}))
+    proc = run("search", "--clip", "humanoid3d_walk", "--method", method, "--out", str(out),
+               "--resume", "--checkpoint", str(tiny_controller), "--jobs", "1", "--test-clips", "0",
+               check=False)
+    assert proc.returncode == 2, proc.stderr
+    assert not marker.exists()
+    assert f"error: {state}: refused: the search state would load posix.system" in proc.stderr
+
+
+def test_the_state_unpickler_admits_no_way_around_its_list(tmp_path):
+    """Each of these would reach code through something the list admits: a getattr off an
+    admitted class, a call of an admitted class, numpy's generator rebuilt with a foreign
+    constructor, a ribs store that imports a module named in the file."""
+    import cma
+    from numpy.random import _pickle
+    from ribs.archives._array_store import ArrayStore
+    from evo_design.search.common import Evaluation, SearchStateError, read_state
+    store = ArrayStore.__new__(ArrayStore)      # pickles as NEWOBJ, then BUILD {"_xp": name}
+    store._xp = types.SimpleNamespace(__name__="no_such_array_module")
+    crafted = {
+        "getattr": (_Reduces(getattr, Evaluation, "__init__"),
+                    "getattr(builtins.type, '__init__')"),
+        "construct": (_Reduces(cma.CMAEvolutionStrategy, [0.0, 0.0], 0.5),
+                      "a call of cma.evolution_strategy.CMAEvolutionStrategy"),
+        "generator": (_Reduces(_pickle.__generator_ctor, "MT19937", Evaluation),
+                      "numpy's generator rebuilt with the constructor"),
+        "xp": (store, "the array module 'no_such_array_module' (in a ArrayStore)"),
+    }
+    for name, (obj, message) in crafted.items():
+        path = tmp_path / f"{name}.pkl"
+        path.write_bytes(pickle.dumps({"format": "x", "x": obj}, protocol=4))
+        with pytest.raises(SearchStateError, match=f"{path}: refused: .*{re.escape(message)}"):
+            read_state(path)
+
+
+def test_real_states_of_every_method_read_back_equal(tiny_controller, walk, tmp_path):
+    """The allow-list reads what each method saves (CMA-ES, PPO with torch tensors and a
+    pending batch, MAP-Elites with both emitters) as plain pickle does."""
+    from evo_design.search.common import read_state
+    from evo_design.search.map_elites import MapElitesConfig, map_elites_search
+    states = []
+    for method, kill_after in (("cma", 6), ("ppo", 8)):     # in the second batch
+        with pytest.raises(fault_hooks.Kill):               # a pending batch in the state
+            _search(method, tiny_controller, walk, tmp_path / method, budget=WALK_STEPS * 12,
+                    kill_after=kill_after)
+        states.append(tmp_path / method / "state.pkl")
+        with open(states[-1], "rb") as fh:
+            assert pickle.load(fh)["pending"] is not None, method
+    for emitter in ("es", "iso"):
+        from evo_design.evaluator import Evaluator, EvaluatorConfig
+        config = MapElitesConfig(budget=WALK_STEPS * 7, emitter=emitter, emitters=2, popsize=3,
+                                 cells=(4, 3), seed=4, symmetric=True)
+        with Evaluator(EvaluatorConfig(checkpoint=str(tiny_controller), jobs=1)) as ev:
+            map_elites_search(walk, evaluator=ev, config=config,
+                              state_path=tmp_path / f"{emitter}.pkl")
+        states.append(tmp_path / f"{emitter}.pkl")
+    for path in states:
+        with open(path, "rb") as fh:
+            plain = pickle.load(fh)
+        assert pickle.dumps(_comparable(read_state(path))) == pickle.dumps(_comparable(plain)), path
+
+
+def _comparable(obj):
+    """``obj`` with torch tensors as numpy arrays (the two loaders rebuild storages apart)."""
+    import torch
+    if isinstance(obj, torch.Tensor):
+        return ("tensor", str(obj.dtype), obj.numpy().tobytes(), tuple(obj.shape))
+    if isinstance(obj, dict):
+        return {k: _comparable(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_comparable(v) for v in obj]
+    return obj
