@@ -175,7 +175,8 @@ def read_checkpoint(path: Path) -> object:
     """What ``torch.save`` wrote to ``path``, read as tensors and plain data without running
     code (``controller.files.read_plain``); a ``CheckpointError`` naming the file if it is
     missing, unreadable, of the old format (with the command that converts it) or needs more."""
-    return read_plain(path, what="controller checkpoint", error=CheckpointError)
+    return read_plain(path, what="controller checkpoint", error=CheckpointError,
+                      unreadable="not a readable checkpoint")
 
 
 def is_training_state(st: object) -> bool:

@@ -98,12 +98,25 @@ def _unsafe_globals(path: Path, err: Exception) -> list[str]:
     return sorted(set(names))
 
 
-def read_plain(path: str | Path, *, what: str, error: type[InputError] = FileFormatError) -> Any:
+def _first_line(err: Exception) -> str:
+    """The gist of one of torch's long multi-paragraph load errors."""
+    text = str(err)
+    if "WeightsUnpickler error:" in text:        # the reason sits between two blank lines
+        text = text.split("WeightsUnpickler error:", 1)[1]
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    return lines[0] if lines else type(err).__name__
+
+
+def read_plain(path: str | Path, *, what: str, error: type[InputError] = FileFormatError,
+               unreadable: str | None = None) -> Any:
     """The contents of ``path``, read with torch's weights-only loader (tensors and plain data,
     never code). A file that needs more is refused with ``error`` naming the file and what it
     would load: an old evo-design file (numpy arrays, ``OLD_FORMAT_GLOBALS``) with the command
-    that converts it, anything else as foreign. ``what`` names the expected file in messages."""
+    that converts it, anything else as foreign. ``what`` names the expected file in messages,
+    ``unreadable`` how one that is no torch file at all is named (default "not a readable
+    WHAT")."""
     path = Path(path)
+    unreadable = unreadable or f"not a readable {what}"
     if not path.is_file():
         raise error(f"{path}: no such {what}")
     try:
@@ -116,11 +129,12 @@ def read_plain(path: str | Path, *, what: str, error: type[InputError] = FileFor
                 "weights-only load does not read); it was not opened. If you trust this file, "
                 f"convert it: evo-design controller convert {path} NEW.pt (converting loads it "
                 "with pickle, which runs any code the file carries)") from None
-        shown = ", ".join(names) if names else "objects other than tensors and plain data"
+        if not names:                  # not a pickle torch reads (a text file, a cut file)
+            raise error(f"{path}: {unreadable} ({_first_line(err)})") from None
         raise error(f"{path}: refused: not a {what} of tensors and plain data (it would load "
-                    f"{shown}); nothing in it was run") from None
+                    f"{', '.join(names)}); nothing in it was run") from None
     except Exception as err:  # noqa: BLE001 - torch raises many kinds for a bad file
-        raise error(f"{path}: not a readable {what} ({type(err).__name__}: {err})") from None
+        raise error(f"{path}: {unreadable} ({type(err).__name__}: {err})") from None
 
 
 def _kind(obj: Any) -> str | None:

@@ -146,7 +146,7 @@ def load_model(path: str | Path) -> tuple[DesignModel, dict]:
     if not path.is_file():
         raise InputError(f"{path}: no design model there (train one with "
                          "scripts/train_design_model.py, or pass --model FILE)")
-    blob = read_plain(path, what="design model", error=InputError)
+    blob = read_plain(path, what="design model", error=InputError, unreadable="not a design model")
     if not isinstance(blob, dict) or blob.get("format") != MODEL_FORMAT:
         raise InputError(f"{path}: not a design model (format "
                          f"{blob.get('format') if isinstance(blob, dict) else type(blob).__name__!r}, "
