@@ -15,6 +15,7 @@ that loads such a file with full pickle, and only a file its user names and trus
 """
 from __future__ import annotations
 
+import hashlib
 import os
 import pickle
 import re
@@ -158,7 +159,8 @@ def convert_old_file(old: str | Path, new: str | Path) -> str:
     data at ``new``, and return what it is. This loads ``old`` with full pickle
     (``weights_only=False``), which runs any code the file carries: call it only on a file the
     user named and trusts. ``FileFormatError`` when ``old`` is missing or not a project file,
-    or ``new`` exists (nothing is overwritten); the new file is read back with ``read_plain``."""
+    or ``new`` exists (nothing is overwritten); the new file is read back with ``read_plain``.
+    A converted controller's ``info`` records ``converted_from_sha256``, the old file's."""
     old, new = Path(old), Path(new)
     if not old.is_file():
         raise FileFormatError(f"{old}: no such file")
@@ -171,6 +173,11 @@ def convert_old_file(old: str | Path, new: str | Path) -> str:
     kind = _kind(obj)
     if kind is None:
         raise FileFormatError(f"{old}: not an evo-design controller, training state or design model")
+    if kind == "controller" and isinstance(obj.get("info"), dict):
+        # the same weights as the old file: records that name the old file's sha256 (a search
+        # state, a design model) may be matched to this one through it
+        obj["info"] = {**obj["info"],
+                       "converted_from_sha256": hashlib.sha256(old.read_bytes()).hexdigest()}
     try:
         plain = to_plain(obj, where=str(old))
     except TypeError as err:

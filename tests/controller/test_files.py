@@ -33,10 +33,16 @@ def _crafted(path: Path, marker: Path, **entries) -> Path:
     return path
 
 
+def _sha256(path: Path) -> str:
+    import hashlib
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def _old_format(ctrl_path: Path, out: Path) -> Path:
     """``ctrl_path`` (a converted controller) written as the old ``Controller.save`` wrote it:
     the observation statistics as numpy arrays, the rest as it is."""
     st = torch.load(ctrl_path, weights_only=True)
+    st["info"] = {k: v for k, v in st["info"].items() if k != "converted_from_sha256"}
     st["obs_norm"] = {**st["obs_norm"], "mean": st["obs_norm"]["mean"].numpy().copy(),
                       "var": st["obs_norm"]["var"].numpy().copy()}
     torch.save(st, out)
@@ -136,7 +142,8 @@ def test_an_old_controller_is_refused_until_converted_and_then_acts_bit_for_bit(
     a, b = before.act(obs), after.act(obs)
     assert a.shape == (64, net.act_dim) and np.array_equal(a, b)
     assert np.array_equal(Controller.load(SHIPPED).act(obs), b)
-    assert after.env == before.env and after.info == before.info
+    assert after.env == before.env
+    assert after.info == {**before.info, "converted_from_sha256": _sha256(old)}
     assert after.norm.mean.dtype == np.float64 and np.array_equal(after.norm.var, norm.var)
 
 
