@@ -153,3 +153,24 @@ def test_convert_refuses_what_is_not_a_project_file(tmp_path):
                check=False)
     assert proc.returncode == 2 and "not an evo-design controller" in proc.stderr
     assert not (tmp_path / "new.pt").exists()
+
+
+def test_an_old_training_state_is_converted_and_resumes_as_it_was(tiny_controller, tmp_path):
+    """The trainer's checkpoint of the old format (statistics and hard-negative scores as numpy
+    arrays) is refused on resume, and once converted holds the same values as plain data."""
+    from controller.checkpoint import CheckpointError, read_checkpoint
+    from controller.files import convert_old_file
+    st = torch.load(tiny_controller.parent / "checkpoint.pt", weights_only=True)
+    old = dict(st)
+    old["obs_norm"] = {**st["obs_norm"], "mean": st["obs_norm"]["mean"].numpy()}
+    old["hard"] = {**st["hard"], "s": st["hard"]["s"].numpy()}
+    torch.save(old, tmp_path / "old.pt")
+    with pytest.raises(CheckpointError, match="old file format.*controller convert"):
+        read_checkpoint(tmp_path / "old.pt")
+    assert convert_old_file(tmp_path / "old.pt", tmp_path / "new.pt") == "controller training state"
+    new = read_checkpoint(tmp_path / "new.pt")
+    assert new.keys() == st.keys() and new["iteration"] == st["iteration"]
+    for part in ("obs_norm", "hard"):
+        for k, v in st[part].items():
+            assert torch.equal(torch.as_tensor(new[part][k]), torch.as_tensor(v)), (part, k)
+    assert all(torch.equal(new["net"][k], v) for k, v in st["net"].items())
