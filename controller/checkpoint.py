@@ -194,9 +194,14 @@ def from_training_state(st: dict, *, source: str, record: dict | None = None) ->
             f"{source}: a training checkpoint written before training states recorded their "
             "controller; export it first (controller.train.export.export_controller, or "
             "scripts/train_controller.py --out DIR --resume --export FILE)")
-    net = ActorCritic.from_description(st["describe"])
-    net.load_state_dict(st["net"])
-    norm = ObsNormalizer(net.obs_dim)
-    norm.load_state_dict(st["obs_norm"])
-    return Controller(net=net, norm=norm, env=Controller.env_from_dict(record["env"], source=source),
-                      info={**record["info"], "source": source})
+    try:
+        net = ActorCritic.from_description(st["describe"])
+        net.load_state_dict(st["net"])
+        norm = ObsNormalizer(net.obs_dim)
+        norm.load_state_dict(st["obs_norm"])
+        env, info = record["env"], {**record["info"], "source": source}
+    except (KeyError, TypeError, ValueError, RuntimeError) as err:
+        raise CheckpointError(f"{source}: a training checkpoint with missing or malformed "
+                              f"entries ({type(err).__name__}: {err})") from None
+    return Controller(net=net, norm=norm, env=Controller.env_from_dict(env, source=source),
+                      info=info)
