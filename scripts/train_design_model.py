@@ -21,6 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bodies.errors import InputError  # noqa: E402
 from controller.checkpoint import SHIPPED  # noqa: E402
 from evo_design.amortised.train import DesignModelConfig, ModelTrainer  # noqa: E402
 
@@ -90,4 +91,8 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except InputError as err:       # bad input (a refused state or controller, ...): as the CLI does
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)

@@ -240,12 +240,12 @@ class _Reduces:
         return self.func, self.args
 
 
-@pytest.mark.parametrize("method", ["cma", "ppo"])
+@pytest.mark.parametrize("method", ["cma", "ppo", "map-elites"])
 def test_a_crafted_state_is_refused_on_resume_without_running(tiny_controller, tmp_path, method):
     from cli_runner import run
     from evo_design.search import METHODS
     import importlib
-    fmt = importlib.import_module(f"evo_design.search.{method}").STATE_FORMAT
+    fmt = importlib.import_module(f"evo_design.search.{method.replace('-', '_')}").STATE_FORMAT
     out, marker = tmp_path / "search", tmp_path / "ran"
     out.mkdir()
     state = out / METHODS[method].state_file
