@@ -17,7 +17,7 @@ from evo_design.cli.evaluate_cmd import cmd_categories, cmd_evaluate
 from evo_design.cli.export_cmd import cmd_export, cmd_report
 from evo_design.cli.motion_cmd import (cmd_motion_check, cmd_motion_import, cmd_motion_list,
                                       cmd_motion_preview)
-from evo_design.cli.search_cmd import cmd_search
+from evo_design.cli.search_cmd import REPORT_TIMEOUT_S, cmd_search
 from evo_design.objectives import OBJECTIVES
 from evo_design.presets import DEFAULT_PRESET, PRESET_NAMES
 from evo_design.search import METHODS
@@ -362,6 +362,10 @@ def build_parser() -> argparse.ArgumentParser:
     search.add_argument("--report", action="store_true",
                         help="also write DIR/report.html (as `evo-design report DIR`) and print "
                              "its path")
+    search.add_argument("--report-timeout", type=float, default=REPORT_TIMEOUT_S, metavar="SECONDS",
+                        help="with --report: stop building the page after SECONDS (a report that "
+                             "fails or runs out of time is a warning; the search is kept and "
+                             "`evo-design report DIR` builds it later)")
     method_options(search, brief=False, test_clips=True)
     compute_options(search)
     search.set_defaults(func=cmd_search)

@@ -5,9 +5,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
@@ -87,22 +90,92 @@ def init_design(path: str, *, preset: str) -> Design:
     return design
 
 
-def write_report_apart(out: Path, *, library: str | None) -> str:
+REPORT_TIMEOUT_S = 600.0
+"""``search --report-timeout``'s default: the most seconds the report page may take. A page
+costs its clip's frames (two rollouts, the glTF, the video); this leaves room for clips of many
+hundred frames on shared cores and stops a hung report within minutes."""
+
+
+@dataclass
+class ReportOutcome:
+    """How ``search --report``'s page went: ``result.json`` is kept whatever this says."""
+
+    status: str                # "written", "failed" (the command exited non-zero) or "timed out"
+    seconds: float             # wall-clock of the report's process
+    path: str | None = None    # the page, when written
+    detail: str = ""           # what went wrong, for the warning
+
+    def entry(self) -> dict:
+        """The search's JSON line's fields: ``report`` (the page's path, or None),
+        ``report_status``, ``report_seconds``."""
+        return {"report": self.path, "report_status": self.status,
+                "report_seconds": round(self.seconds, 3)}
+
+
+def run_limited(cmd: Sequence[str], *, timeout: float) -> tuple[int | None, str, float]:
+    """Run ``cmd`` in a process group of its own with its stdout captured and its stderr
+    passed through: (exit status, or None when it ran past ``timeout`` seconds; its stdout; its
+    wall-clock). A process that runs past the limit, or is left running when this one is
+    interrupted, is killed with its whole group (its own children, ffmpeg's say), so nothing it
+    started outlives it or holds this process's pipes."""
+    if not timeout > 0:
+        raise OptionError(f"--report-timeout must be > 0 seconds, got {timeout}")
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(list(cmd), stdout=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        stdout, _ = proc.communicate(timeout=timeout)
+        return proc.returncode, stdout, time.perf_counter() - t0
+    except subprocess.TimeoutExpired:
+        _kill_group(proc)
+        return None, "", time.perf_counter() - t0
+    except BaseException:
+        _kill_group(proc)
+        raise
+    finally:
+        _kill_group(proc, only_left=True)
+
+
+def _kill_group(proc: subprocess.Popen, *, only_left: bool = False) -> None:
+    """SIGKILL ``proc``'s process group (``start_new_session``: its id is ``proc.pid``) and
+    reap ``proc``; ``only_left``: what is left of the group once ``proc`` has exited."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass                                   # the group is gone already
+    if not only_left:
+        proc.communicate()
+
+
+def write_report_apart(out: Path, *, library: str | None, timeout: float) -> ReportOutcome:
     """``evo-design report OUT`` in a process of its own (the search's controller, recorded in
-    its result): the path of the page. Rendered inside the search's process, MuJoCo's EGL
-    render of the page's video hung in 2 of 3 CI runs, beside the evaluator's live loky worker
-    pool; a fresh process never did. The child's stderr passes through; a failure exits with
-    its message (the finished search is kept)."""
+    its result), under a limit of ``timeout`` seconds (``run_limited``): a page that fails or
+    runs out of time is a warning naming how to build it later, never an error, since the
+    search it shows is finished and saved. The search's workers are shut down first, so the
+    report has the cores to itself."""
     from joblib.externals.loky import get_reusable_executor
     get_reusable_executor().shutdown(wait=True)          # the search's workers are done
     cmd = [sys.executable, "-m", "evo_design.cli", "report", str(out)]
     if library:
         cmd += ["--library", str(library)]
-    proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True)
-    if proc.returncode != 0:
-        raise OptionError(f"{out}: the search is finished, but its report page was not "
-                          f"written (`evo-design report {out}` exited {proc.returncode})")
-    return json.loads(proc.stdout.strip().splitlines()[-1])["report"]
+    code, stdout, seconds = run_limited(cmd, timeout=timeout)
+    later = f"`evo-design report {out}` builds it later"
+    if code is None:
+        outcome = ReportOutcome("timed out", seconds,
+                                detail=f"not written within --report-timeout {timeout:g} s "
+                                       f"(its process was killed); {later}")
+    elif code != 0:
+        outcome = ReportOutcome("failed", seconds,
+                                detail=f"`evo-design report {out}` exited {code}; {later}")
+    else:
+        try:
+            path = json.loads(stdout.strip().splitlines()[-1])["report"]
+        except (IndexError, ValueError, KeyError, TypeError):
+            return ReportOutcome("failed", seconds, detail=f"`evo-design report {out}` printed "
+                                 f"no page's path; {later}")
+        return ReportOutcome("written", seconds, path=path)
+    print(f"warning: the search is finished and saved, but its report page is not: "
+          f"{outcome.detail}", file=sys.stderr)
+    return outcome
 
 
 def state_path(out: Path, method: str, resume: bool, *, quiet: bool = False) -> Path:
@@ -268,6 +341,8 @@ def cmd_search(args: argparse.Namespace) -> int:
     from evo_design.evaluator import Evaluator, ResultStore
 
     check_test_clips(args)
+    if args.report and not args.report_timeout > 0:
+        raise OptionError(f"--report-timeout must be > 0 seconds, got {args.report_timeout:g}")
     method = args.method
     title = METHODS[method].title
     config = method_config(args, method, args.seed)
@@ -332,8 +407,10 @@ def cmd_search(args: argparse.Namespace) -> int:
     for warning in checks["warnings"]:
         print(f"warning: {warning}", file=sys.stderr)
     if args.report:
-        pictures["report"] = write_report_apart(out, library=args.library)
-        print(f"report: {pictures['report']}")
+        outcome = write_report_apart(out, library=args.library, timeout=args.report_timeout)
+        pictures.update(outcome.entry())
+        if outcome.path:
+            print(f"report: {outcome.path}")
     seconds = time.perf_counter() - t0
     metrics = {label: {p: {k: report[label][p][k] for k in reports.METRICS}
                        for p in ("target", "test_split")} for label in ("base", "best")}
