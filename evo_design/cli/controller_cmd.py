@@ -10,8 +10,9 @@ from evo_design.errors import OptionError
 from evo_design.targets import resolve_clip
 
 
-def eval_clips(args: argparse.Namespace, controller) -> list:
-    """The clips ``controller eval`` runs: ``--clips`` paths, or a split of the checkpoint's
+def eval_clips(args: argparse.Namespace, controller) -> tuple[list, list[str]]:
+    """(the clips ``controller eval`` runs, the ``--clips`` files that failed to import, each
+    named on stderr with its reason): ``--clips`` paths, or a split of the checkpoint's
     library (its mirrored copies only with ``--mirrored``; its scene clips, listed on stderr,
     only with ``--include-scene``), imported as the references it trained on (cleaned or not)
     unless ``--references`` says which."""
@@ -23,7 +24,7 @@ def eval_clips(args: argparse.Namespace, controller) -> list:
         report = import_paths(args.clips, jobs=args.jobs, options=options)
         for _path, message in report.failed:
             print(f"failed: {message}", file=sys.stderr)
-        return report.clips
+        return report.clips, [str(path) for path, _ in report.failed]
     split = info.get("split")
     if not split:
         raise OptionError("this checkpoint records no train/test split; give --clips")
@@ -50,16 +51,30 @@ def eval_clips(args: argparse.Namespace, controller) -> list:
                           f"{motions})")
     if not args.mirrored:
         names = [n for n in names if not library[n].mirrored]
-    return [library[n] for n in names]
+    return [library[n] for n in names], []
+
+
+def _failed_files(failed: list[str]) -> int:
+    """Name the ``--clips`` files that did not import (as ``motion import`` does): exit 1."""
+    n = len(failed)
+    print(f"evo-design controller eval: {n} file{'s' if n != 1 else ''} failed to import, "
+          f"not scored: {', '.join(failed)}", file=sys.stderr)
+    return 1
 
 
 def cmd_controller_eval(args: argparse.Namespace) -> int:
+    """Score the controller on the clips (the table, the summary line, ``--json``'s line);
+    exit 1, after scoring the clips that imported, when any ``--clips`` file did not."""
     from controller.checkpoint import Controller
     from controller.rollouts import evaluate, summarize
 
     controller = Controller.load(args.checkpoint)
     design = Design.load(args.design) if args.design else None
-    clips = eval_clips(args, controller)
+    clips, failed = eval_clips(args, controller)
+    if not clips:
+        if failed:
+            return _failed_files(failed)
+        raise OptionError(f"--clips {' '.join(args.clips)}: no motion files found")
     results = evaluate(str(args.checkpoint), clips, design=design, rfc=args.rfc, jobs=args.jobs,
                        relative_positions=True if args.relative_positions else None)
     summary = summarize(results)
@@ -75,7 +90,7 @@ def cmd_controller_eval(args: argparse.Namespace) -> int:
           f"{summary['residual_bw']:.3f} body weights ({100 * summary['residual_steps']:.0f}% of steps)")
     if args.json:
         print(json.dumps(summary))
-    return 0
+    return _failed_files(failed) if failed else 0
 
 
 def cmd_controller_play(args: argparse.Namespace) -> int:

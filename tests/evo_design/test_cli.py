@@ -278,3 +278,24 @@ def test_controller_commands_report_bad_input(tiny_controller, tmp_path):
                "--json", "--jobs", "1", check=False)
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["errors"] == 1 and "needs 121" in summary["per_clip"][0]["error"]
+
+
+def test_controller_eval_exits_1_naming_the_clips_that_did_not_import(tiny_controller, tmp_path):
+    from controller.motion.library import builtin_motion_files
+    walk = next(p for p in builtin_motion_files() if p.name == "humanoid3d_walk.txt")
+    broken = tmp_path / "broken.bvh"
+    broken.write_text("HIERARCHY\nROOT Hips\n{\n")         # cut short: no MOTION section
+    proc = run("controller", "eval", "--checkpoint", str(tiny_controller), "--clips", str(walk),
+               str(broken), "--json", "--jobs", "1", check=False)
+    assert proc.returncode == 1
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])     # the good clip is scored
+    assert summary["clips"] == 1 and summary["per_clip"][0]["clip"] == "humanoid3d_walk"
+    assert summary["mpjpe"] > 0
+    assert (f"evo-design controller eval: 1 file failed to import, not scored: {broken}"
+            in proc.stderr.splitlines())
+    assert "broken.bvh" in next(line for line in proc.stderr.splitlines()
+                                if line.startswith("failed: "))
+    alone = run("controller", "eval", "--checkpoint", str(tiny_controller), "--clips", str(broken),
+                "--jobs", "1", check=False)
+    assert alone.returncode == 1 and alone.stdout == ""
+    assert f"1 file failed to import, not scored: {broken}" in alone.stderr
