@@ -27,7 +27,12 @@ A_0 = lambda * R + (1 - lambda) * V(s_1, D) - V(s_0, D_0). Values are in return 
 step (R / cost), so one learning rate suits short and long clips.
 
 Exploration: the log-std is annealed log-linearly from ``sigma0`` (CMA-ES's initial step,
-for equal footing) to ``sigma_final`` over the budget, or learnt (``learn_log_std``). Raw
+for equal footing) to ``sigma_final`` over the budget, or learnt (``learn_log_std``). The
+schedule is a function of the control steps spent, kept in the state (``anneal``): a search
+resumed with the same budget follows it exactly; one resumed with another budget goes on from
+the log-std it had reached to ``sigma_final`` at the new budget (``resumed_anneal``), so a
+finished search given more steps keeps exploring at ``sigma_final`` rather than starting its
+anneal again. Raw
 samples are kept for the likelihoods; the evaluated design is the sample clamped to [-1, 1].
 After every update the policy's mean design (the D Algorithm 1 returns) is scored as well
 (``eval_mean``; one evaluation per update, in the budget, not trained on): it is the
@@ -249,6 +254,35 @@ def log_std_at(config: PpoConfig, fraction: float) -> float:
     return (1.0 - f) * math.log(config.sigma0) + f * math.log(config.sigma_final)
 
 
+def new_anneal(config: PpoConfig) -> dict:
+    """A new search's exploration schedule, as its state keeps it: log-linear from
+    ``sigma0`` at step 0 to ``sigma_final`` at the budget (``log_std_at``)."""
+    return {"from_steps": 0, "from_log_std": math.log(config.sigma0), "to_steps": config.budget}
+
+
+def anneal_log_std(anneal: dict, spent: int, *, sigma_final: float) -> float:
+    """The log-std of a batch sampled after ``spent`` control steps under ``anneal``:
+    log-linear from ``from_log_std`` at ``from_steps`` to log ``sigma_final`` at ``to_steps``,
+    held there past it. A new schedule gives ``log_std_at(config, spent / budget)`` exactly."""
+    start, end = anneal["from_steps"], anneal["to_steps"]
+    fraction = (spent - start) / (end - start) if end > start else 1.0
+    f = min(max(fraction, 0.0), 1.0)
+    return (1.0 - f) * anneal["from_log_std"] + f * math.log(sigma_final)
+
+
+def resumed_anneal(anneal: dict, spent: int, *, budget: int, sigma_final: float) -> dict:
+    """The schedule of a search resumed after ``spent`` steps with ``budget``: the same one at
+    the same budget (the resumed search repeats an uninterrupted one); under another budget
+    it goes on from the log-std it had reached at ``spent`` to ``sigma_final`` at the new
+    budget (so a finished search given more steps explores at ``sigma_final``, and one cut
+    short spreads the rest of its anneal over the new budget)."""
+    if anneal["to_steps"] == budget:
+        return anneal
+    return {"from_steps": spent,
+            "from_log_std": anneal_log_std(anneal, spent, sigma_final=sigma_final),
+            "to_steps": budget}
+
+
 def sample_designs(agent: DesignAgent, features: np.ndarray, n: int, *,
                    generator: torch.Generator, log_std: float | None = None) -> DesignBatch:
     """The design stage of ``n`` episodes: D ~ pi^D(D | s_0, q^_0) (``log_std``: the annealed
@@ -415,9 +449,14 @@ def ppo_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: PpoConfig
         generator = torch.Generator().manual_seed(config.seed)
         return {"features": features, "x0": x0, "agent": agent.state_dict(),
                 "generator": generator.get_state(), "pending": None, "mean_pending": False,
-                "updates": []}
+                "updates": [], "anneal": new_anneal(config)}
 
     state = run.open(resume=resume, fmt=STATE_FORMAT, kind="PPO", new=new)
+    # a state saved before the schedule was kept annealed over its first run's budget
+    anneal = state.get("anneal") or {**new_anneal(config),
+                                     "to_steps": state["config"].get("budget", config.budget)}
+    state["anneal"] = resumed_anneal(anneal, run.spent, budget=config.budget,
+                                     sigma_final=config.sigma_final)
     x0, features = state["x0"], state["features"]
     agent = DesignAgent.create(features.shape[1], x0, config)
     agent.load_state_dict(state["agent"])
@@ -443,8 +482,8 @@ def ppo_search(clips: Sequence[Clip], *, evaluator: Evaluator, config: PpoConfig
         if state["pending"] is None and not state["mean_pending"]:
             if not run.fits(per_batch):
                 break
-            log_std = None if config.learn_log_std else log_std_at(
-                config, run.spent / config.budget)
+            log_std = None if config.learn_log_std else anneal_log_std(
+                state["anneal"], run.spent, sigma_final=config.sigma_final)
             state["pending"] = sample_designs(agent, features, n, generator=generator,
                                               log_std=log_std)
             save()

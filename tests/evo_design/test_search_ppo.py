@@ -216,3 +216,59 @@ def test_compare_runs_both_methods_on_every_seed(tiny_controller, tmp_path, caps
     assert {p: p.read_text() for p in out.glob("*_seed*/evaluations.jsonl")} == before
     code, _, err = _main(capsys, *args)
     assert code == 2 and "--resume" in err
+
+
+def test_the_anneal_goes_on_from_where_it_was_under_a_new_budget():
+    from evo_design.search.ppo import (PpoConfig, anneal_log_std, log_std_at, new_anneal,
+                                       resumed_anneal)
+    config = PpoConfig(budget=1000, sigma0=0.3, sigma_final=0.1)
+    fresh = new_anneal(config)
+    for spent in (0, 37, 500, 999, 1000, 1200):     # a new schedule is log_std_at's, bit for bit
+        assert anneal_log_std(fresh, spent, sigma_final=0.1) == log_std_at(config, spent / 1000)
+    # resumed at the same budget: the same schedule
+    assert resumed_anneal(fresh, 400, budget=1000, sigma_final=0.1) is fresh
+    # cut short at 400 steps (sigma 0.3^0.6 0.1^0.4) and resumed with 2000: from there to 0.1
+    longer = resumed_anneal(fresh, 400, budget=2000, sigma_final=0.1)
+    reached = 0.6 * np.log(0.3) + 0.4 * np.log(0.1)
+    assert longer == {"from_steps": 400, "from_log_std": pytest.approx(reached, abs=1e-15),
+                      "to_steps": 2000}
+    assert anneal_log_std(longer, 400, sigma_final=0.1) == pytest.approx(reached, abs=1e-15)
+    assert anneal_log_std(longer, 1200, sigma_final=0.1) == pytest.approx(
+        0.5 * reached + 0.5 * np.log(0.1), abs=1e-15)
+    assert anneal_log_std(longer, 2000, sigma_final=0.1) == pytest.approx(np.log(0.1), abs=1e-15)
+    # a finished search given more steps explores at sigma_final, never at sigma0 again
+    done = resumed_anneal(fresh, 1000, budget=3000, sigma_final=0.1)
+    for spent in (1000, 1500, 3000):
+        assert anneal_log_std(done, spent, sigma_final=0.1) == pytest.approx(np.log(0.1),
+                                                                             abs=1e-15)
+    # resumed with a smaller budget than it had reached: held at the log-std it had reached
+    short = resumed_anneal(fresh, 400, budget=400, sigma_final=0.1)
+    assert anneal_log_std(short, 400, sigma_final=0.1) == pytest.approx(np.log(0.1), abs=1e-15)
+
+
+def test_ppo_search_resumed_with_a_larger_budget_continues_its_schedule(tiny_controller, walk,
+                                                                        tmp_path):
+    b1 = WALK_STEPS * (1 + 2 * 5)               # the base design and two updates of 4 + mean
+    b2 = WALK_STEPS * (1 + 4 * 5)               # two more updates
+    whole, _ = _search(tiny_controller, walk, tmp_path / "whole", budget=b1)
+    with pytest.raises(fault_hooks.Kill):       # killed at the first update's mean
+        _search(tiny_controller, walk, tmp_path / "cut", budget=b1, kill_after=6)
+    longer, ev = _search(tiny_controller, walk, tmp_path / "cut", budget=b2, resume=True)
+    assert longer.steps == b2 and len(longer.updates) == 4 and ev.evaluations == 21 - 6
+    # up to the kill, the first run's schedule and designs, exactly
+    assert longer.updates[0]["sigma"] == whole.updates[0]["sigma"]
+    assert [e.x for e in longer.history[:6]] == [e.x for e in whole.history[:6]]
+    # then from the log-std reached at the kill (the base and 4 designs in the history: the
+    # mean's pair was stored, not yet counted) to sigma_final at b2
+    lo, lf = np.log(0.3), np.log(0.1)                    # PpoConfig's sigma0, sigma_final
+    cut = 5 * WALK_STEPS
+    reached = lo + cut / b1 * (lf - lo)
+    for update, spent in zip(longer.updates[1:], (6, 11, 16)):     # sampled at these designs
+        expected = reached + (spent * WALK_STEPS - cut) / (b2 - cut) * (lf - reached)
+        assert update["sigma"] == pytest.approx(np.exp(expected), rel=1e-12)
+    # the uninterrupted run had annealed faster: the second update's std differs
+    assert whole.updates[1]["sigma"] < longer.updates[1]["sigma"] * (1 - 1e-3)
+    # a finished search given more steps goes on at sigma_final, not from sigma0 again
+    more, _ = _search(tiny_controller, walk, tmp_path / "whole", budget=b2, resume=True)
+    assert [u["sigma"] for u in more.updates[:2]] == [u["sigma"] for u in whole.updates]
+    assert [u["sigma"] for u in more.updates[2:]] == pytest.approx([0.1, 0.1], rel=1e-12)
