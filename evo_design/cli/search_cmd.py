@@ -47,7 +47,7 @@ def method_config(args: argparse.Namespace, method: str, seed: int):
     fixed = tuple(parse_assignments(args.fix, option="--fix").items())
     init = init_design(args.init, preset=args.preset) if getattr(args, "init", None) else None
     return METHODS[method].config(budget=args.budget, popsize=args.popsize, sigma0=args.sigma0,
-                                  symmetric=not args.asymmetric, seed=seed,
+                                  symmetric=args.symmetric, seed=seed,
                                   objective=args.objective, keep_weight=args.keep_weight,
                                   fixed=fixed, constraints=parse_constraints(args.constrain),
                                   preset=args.preset,
@@ -90,10 +90,13 @@ def init_design(path: str, *, preset: str) -> Design:
     return design
 
 
-REPORT_TIMEOUT_S = 600.0
+REPORT_TIMEOUT_S = 1200.0
 """``search --report-timeout``'s default: the most seconds the report page may take. A page
-costs its clip's frames (two rollouts, the glTF, the video); this leaves room for clips of many
-hundred frames on shared cores and stops a hung report within minutes."""
+costs its clip's frames (two rollouts, the glTF, the video of both bodies). Measured: 46-60 s
+for humanoid3d_jump (53 frames) with the shipped controller on 2 cores shared with other work
+(load ~16), of which ~5 s is the process starting; at that rate 20 minutes covers a clip of
+~1,300 frames, and a search's own default budget takes hours, so a hung report costs little
+beside it."""
 
 
 @dataclass
