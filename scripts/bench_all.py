@@ -215,8 +215,8 @@ def bench_search(size: Sizes, report: Report, ctx: dict) -> None:
     with tempfile.TemporaryDirectory() as tmp, Evaluator(EvaluatorConfig(jobs=2)) as ev:
         ev.evaluate(_designs(np.random.default_rng(1), 2), [clip])     # workers up, controller loaded
         t0 = time.perf_counter()
-        result = cma_search([clip], evaluator=ev, config=CmaConfig(budget=budget),
-                            state_path=Path(tmp) / "state.pkl")
+        result = cma_search([clip], evaluator=ev, state_path=Path(tmp) / "state.pkl",
+                            config=CmaConfig(budget=budget, symmetric=False, preset="free"))
         wall = time.perf_counter() - t0
     evaluations = len(result.history)
     rate2 = _evaluator(size, ctx)["steps_per_s"]["loky-2"]
@@ -310,7 +310,8 @@ def bench_scaling(size: Sizes, report: Report, ctx: dict) -> None:
             cost = sum(c.n_frames - 1 for c in clips)
             c0, t0 = _cpu_seconds(), time.perf_counter()
             result = cma_search(clips, evaluator=ev, state_path=Path(tmp) / f"s{m}.pkl",
-                                config=CmaConfig(budget=cost * (1 + P * G), popsize=P, seed=m))
+                                config=CmaConfig(budget=cost * (1 + P * G), popsize=P, seed=m,
+                                                 symmetric=False, preset="free"))
             wall, cpu = time.perf_counter() - t0, _cpu_seconds() - c0
             runs.append({"clips": m, "steps": result.steps, "designs": len(result.history),
                          "seconds": wall, "cpu_seconds": cpu,

@@ -231,7 +231,7 @@ def test_same_seed_same_machine_same_search(tiny_controller, walk, reference, tm
     with _evaluator(tiny_controller) as ev:
         other = cma_search([walk], evaluator=ev, state_path=tmp_path / "o.pkl",
                            config=CmaConfig(budget=WALK_STEPS * (1 + POPSIZE), popsize=POPSIZE,
-                                            seed=SEED + 1))
+                                            seed=SEED + 1, symmetric=True, preset="human"))
     assert other.history[1].x != whole.history[1].x
 
 

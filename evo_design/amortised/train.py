@@ -35,7 +35,8 @@ from evo_design.amortised.encoding import FEATURES, clip_features
 from evo_design.amortised.model import DesignModel, ModelSpec
 from evo_design.errors import SettingError
 from evo_design.evaluator import Evaluator, design_key, failed_result
-from evo_design.search.common import INFEASIBLE, SearchSpace, check_constraints, resolve_all
+from evo_design.search.common import (DEFAULT_PRESET, DEFAULT_SYMMETRIC, INFEASIBLE, SearchSpace,
+                                      check_constraints, resolve_all)
 
 __all__ = ["DesignModelConfig", "ModelTrainer", "window_clip"]
 
@@ -57,8 +58,8 @@ class DesignModelConfig:
     components: int = 4                # mixture components
     hidden: list[int] = field(default_factory=lambda: [128, 128])   # MLP widths
     sigma0: float = 0.3                # initial spread (normalised units)
-    preset: str = "human"              # the search space's preset (evo_design.presets)
-    symmetric: bool = True             # the symmetric half of the design vector
+    preset: str = DEFAULT_PRESET       # the search space's preset (evo_design.presets)
+    symmetric: bool = DEFAULT_SYMMETRIC  # the symmetric half of the design vector
     seed: int = 0
 
     def space(self) -> SearchSpace:

@@ -67,7 +67,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     footer = (f"{names}: base design return {base:.2f}; budget {args.budget} control steps per "
               f"run; mean ± std over seeds 0..{args.seeds - 1}")
     document = {"clips": [c.name for c in targets], "budget": args.budget, "seeds": args.seeds,
-                "objective": args.objective, "symmetric": not args.asymmetric,
+                "objective": args.objective, "symmetric": args.symmetric,
                 "fixed": dict(configs[runs[0]].fixed),
                 "constraints": [list(c) for c in configs[runs[0]].constraints],
                 "preset": args.preset,

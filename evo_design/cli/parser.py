@@ -21,7 +21,7 @@ from evo_design.cli.search_cmd import REPORT_TIMEOUT_S, cmd_search
 from evo_design.objectives import OBJECTIVES
 from evo_design.presets import DEFAULT_PRESET, PRESET_NAMES
 from evo_design.search import METHODS
-from evo_design.search.common import DEFAULT_BUDGET
+from evo_design.search.common import DEFAULT_BUDGET, DEFAULT_SYMMETRIC
 from evo_design.search.map_elites import EMITTERS
 
 DESCRIPTION = (
@@ -68,11 +68,12 @@ def method_options(p: argparse.ArgumentParser, *, brief: bool, test_clips: bool)
                             "cma's default); PPO: designs sampled per update (unset: 16)",
                             "CMA-ES candidates per generation / PPO designs per update"))
     side = p.add_mutually_exclusive_group()
-    side.add_argument("--asymmetric", action="store_true",
+    p.set_defaults(symmetric=DEFAULT_SYMMETRIC)          # the API's default, read from one place
+    side.add_argument("--asymmetric", dest="symmetric", action="store_false",
                       help=say("search left and right apart (default: every right-side field "
                                "tied to its left twin, the symmetric half)",
                                "search left and right apart (default: symmetric)"))
-    side.add_argument("--symmetric", action="store_true",
+    side.add_argument("--symmetric", dest="symmetric", action="store_true",
                       help="the default, kept for old command lines: the symmetric half")
     p.add_argument("--fix", action="append", default=[], metavar="KEY=VALUE",
                    help=say("keep a design field at VALUE (repeatable; any `body --set` KEY, "

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 from evo_design.errors import SettingError
+from evo_design.presets import DEFAULT_PRESET
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,7 @@ class SearchMethod:
                seed: int, objective: str, keep_weight: float,
                fixed: tuple[tuple[str, float], ...] = (),
                constraints: tuple[tuple[str, float, float], ...] = (),
-               preset: str = "free", init: tuple[tuple[str, float], ...] = (),
+               preset: str = DEFAULT_PRESET, init: tuple[tuple[str, float], ...] = (),
                **own: Any) -> Any:
         """The method's settings from the shared options: ``popsize`` is CMA-ES's population
         and the PPO design policy's designs per update (``None``: the method's default);

@@ -22,7 +22,8 @@ import numpy as np
 from controller.motion.clip import Clip
 from evo_design.errors import SettingError
 from evo_design.evaluator import Evaluator, PairResult
-from evo_design.search.common import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchRun,
+from evo_design.search.common import (DEFAULT_BUDGET, DEFAULT_PRESET, DEFAULT_SYMMETRIC,
+                                      Evaluation, SearchResult, SearchRun,
                                       SearchSpace, check_shared_settings, load_state)
 
 __all__ = ["CmaConfig", "STATE_FORMAT", "cma_search"]
@@ -34,13 +35,13 @@ class CmaConfig:
     budget: int = DEFAULT_BUDGET   # control steps (a pair costs the clip's frames - 1)
     sigma0: float = 0.3            # initial step size, normalised units (a field spans [-1, 1])
     popsize: int | None = None     # candidates per generation (default: cma's 4 + 3 ln(dimension))
-    symmetric: bool = False        # search the symmetric half (every R_ field tied to its L_ twin)
+    symmetric: bool = DEFAULT_SYMMETRIC  # the symmetric half (R_ fields tied to L_; default)
     seed: int = 0                  # seeds cma's sampling (cma seeds numpy's global generator)
     objective: str = "episode"     # a pair's score: objectives.OBJECTIVES
     keep_weight: float = 0.0       # weight of the keep clips' return beside the targets'
     fixed: tuple[tuple[str, float], ...] = ()  # (key, value) fields left out of the search
     constraints: tuple[tuple[str, float, float], ...] = ()  # (property, low, high) on the body
-    preset: str = "free"            # the ranges a body may take: presets.PRESET_NAMES
+    preset: str = DEFAULT_PRESET   # the ranges a body may take: presets.PRESET_NAMES (human)
     init: tuple[tuple[str, float], ...] = ()  # the start's (key, value) fields (): the base body
 
     def __post_init__(self) -> None:
@@ -55,7 +56,7 @@ class CmaConfig:
                      seed: int, objective: str, keep_weight: float,
                      fixed: tuple[tuple[str, float], ...] = (),
                      constraints: tuple[tuple[str, float, float], ...] = (),
-                     preset: str = "free",
+                     preset: str = DEFAULT_PRESET,
                      init: tuple[tuple[str, float], ...] = ()) -> "CmaConfig":
         """The settings from the options every search method shares (``search.METHODS``)."""
         return cls(budget=budget, sigma0=sigma0, popsize=popsize, symmetric=symmetric,

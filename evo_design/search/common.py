@@ -37,12 +37,23 @@ from bodies.errors import InputError
 from controller.motion.clip import Clip
 from evo_design.errors import SettingError
 from evo_design.evaluator import Evaluator, PairResult, summarize_pairs
+from evo_design.presets import DEFAULT_PRESET
 
 INFEASIBLE = "infeasible:"
 """How the error of a design that cannot meet the constraints starts."""
 
 DEFAULT_BUDGET = 200_000
 """Control steps of a default search (see the README for what it takes on two cores)."""
+
+DEFAULT_SYMMETRIC = True
+"""A default search's designs: the symmetric half (every R_ field tied to its L_ twin). With
+``DEFAULT_PRESET`` (``evo_design.presets``: the human ranges) and ``DEFAULT_BUDGET``, the
+defaults of every method's config, the Python API's, and of the CLI's options, which read
+them from here."""
+
+SETTINGS_BEFORE_THEY_EXISTED = {"preset": "free"}
+"""What a state saved before a setting existed searched with, where that is not the setting's
+default now (the free box came before the presets; the default is the human preset)."""
 
 
 class SearchStateError(InputError):
@@ -344,7 +355,8 @@ def load_state(path: Path, *, fmt: str, kind: str, config: Any, clips: Sequence[
     if not isinstance(state, dict) or state.get("format") != fmt:
         raise SearchStateError(f"{path}: not an evo-design {kind} search state")
     saved = state["config"]
-    defaults = {f.name: f.default for f in fields(config)}   # settings newer than the state
+    defaults = {**{f.name: f.default for f in fields(config)},   # settings newer than the
+                **SETTINGS_BEFORE_THEY_EXISTED}                    # state
     for key, value in asdict(config).items():
         if key != "budget" and saved.get(key, defaults[key]) != value:
             raise SearchStateError(f"{path}: the saved search has {key} = {saved.get(key)!r}, "

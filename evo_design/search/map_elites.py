@@ -52,7 +52,8 @@ from bodies.measures import measure
 from controller.motion.clip import Clip
 from evo_design.errors import SettingError
 from evo_design.evaluator import Evaluator, PairResult
-from evo_design.search.common import (DEFAULT_BUDGET, Evaluation, INFEASIBLE, SearchResult,
+from evo_design.search.common import (DEFAULT_BUDGET, DEFAULT_PRESET, DEFAULT_SYMMETRIC,
+                                      Evaluation, INFEASIBLE, SearchResult,
                                       SearchRun, SearchSpace, check_shared_settings,
                                       evaluation_values)
 
@@ -87,13 +88,13 @@ class MapElitesConfig:
     emitter: str = "es"            # the emitters' kind: EMITTERS
     emitters: int = 3              # emitters asked each batch
     cells: tuple[int, int] = (10, 10)  # the grid's cells along height and along mass
-    symmetric: bool = False        # search the symmetric half (every R_ field tied to its L_ twin)
+    symmetric: bool = DEFAULT_SYMMETRIC  # the symmetric half (R_ fields tied to L_; default)
     seed: int = 0                  # seeds the archive's and the emitters' generators
     objective: str = "episode"     # a pair's score: objectives.OBJECTIVES
     keep_weight: float = 0.0       # weight of the keep clips' return beside the targets'
     fixed: tuple[tuple[str, float], ...] = ()  # (key, value) fields left out of the search
     constraints: tuple[tuple[str, float, float], ...] = ()  # (property, low, high) on the body
-    preset: str = "free"           # the ranges a body may take: presets.PRESET_NAMES
+    preset: str = DEFAULT_PRESET   # the ranges a body may take: presets.PRESET_NAMES (human)
     init: tuple[tuple[str, float], ...] = ()  # the start's (key, value) fields (): the base body
 
     def __post_init__(self) -> None:
@@ -116,7 +117,7 @@ class MapElitesConfig:
                      seed: int, objective: str, keep_weight: float,
                      fixed: tuple[tuple[str, float], ...] = (),
                      constraints: tuple[tuple[str, float, float], ...] = (),
-                     preset: str = "free", init: tuple[tuple[str, float], ...] = (),
+                     preset: str = DEFAULT_PRESET, init: tuple[tuple[str, float], ...] = (),
                      emitter: str = "es", emitters: int = 3,
                      cells: tuple[int, int] = (10, 10)) -> "MapElitesConfig":
         """The settings from the options every search method shares (``search.METHODS``) and

@@ -71,7 +71,8 @@ from bodies import Design
 from controller.motion.clip import Clip
 from evo_design.errors import SettingError
 from evo_design.evaluator import Evaluator, PairResult
-from evo_design.search.common import (DEFAULT_BUDGET, Evaluation, SearchResult, SearchRun,
+from evo_design.search.common import (DEFAULT_BUDGET, DEFAULT_PRESET, DEFAULT_SYMMETRIC,
+                                      Evaluation, SearchResult, SearchRun,
                                       SearchSpace, check_shared_settings)
 
 STATE_FORMAT = "evo-design ppo state 1"
@@ -87,13 +88,13 @@ class PpoConfig:
     sigma0: float = 0.3              # initial std of the design Gaussian, normalised units
     sigma_final: float = 0.1         # std when the budget is spent (log-linear anneal)
     learn_log_std: bool = False      # learn a state-independent log-std instead of annealing
-    symmetric: bool = False          # search the symmetric half (R_ fields tied to L_)
+    symmetric: bool = DEFAULT_SYMMETRIC  # the symmetric half (R_ fields tied to L_; default)
     seed: int = 0                    # seeds the networks' initialisation and the sampling
     objective: str = "episode"       # a pair's score: objectives.OBJECTIVES
     keep_weight: float = 0.0         # weight of the keep clips' return beside the targets'
     fixed: tuple[tuple[str, float], ...] = ()  # (key, value) fields left out of the search
     constraints: tuple[tuple[str, float, float], ...] = ()  # (property, low, high) on the body
-    preset: str = "free"            # the ranges a body may take: presets.PRESET_NAMES
+    preset: str = DEFAULT_PRESET   # the ranges a body may take: presets.PRESET_NAMES (human)
     init: tuple[tuple[str, float], ...] = ()  # the start's (key, value) fields (): the base body
     update_epochs: int = 10          # PPO epochs over each batch
     minibatches: int = 1             # minibatches per epoch (a batch is a handful of designs)
@@ -131,7 +132,7 @@ class PpoConfig:
                      seed: int, objective: str, keep_weight: float,
                      fixed: tuple[tuple[str, float], ...] = (),
                      constraints: tuple[tuple[str, float, float], ...] = (),
-                     preset: str = "free",
+                     preset: str = DEFAULT_PRESET,
                      init: tuple[tuple[str, float], ...] = ()) -> "PpoConfig":
         """The settings from the options every search method shares (``search.METHODS``):
         ``popsize`` is the designs per update (``None``: the default batch size)."""

@@ -50,7 +50,7 @@ def _found(space, rng):
 
 
 def test_the_pass_resets_what_does_not_matter_and_keeps_what_does(clip):
-    space, judge, config = SearchSpace(symmetric=True), TwoFieldJudge(), CmaConfig(symmetric=True)
+    space, judge, config = SearchSpace(symmetric=True), TwoFieldJudge(), CmaConfig(symmetric=True, preset="free")
     x, keys = _found(space, np.random.default_rng(0))
     row = judge.evaluate([space.design(x)], [clip])[0]
     best = score_design(5, 3, 100, x, row, "episode")
@@ -69,7 +69,7 @@ def test_the_pass_resets_what_does_not_matter_and_keeps_what_does(clip):
 
 
 def test_the_pass_stops_within_its_steps_and_keeps_the_gain(clip):
-    space, judge, config = SearchSpace(symmetric=True), TwoFieldJudge(), CmaConfig(symmetric=True)
+    space, judge, config = SearchSpace(symmetric=True), TwoFieldJudge(), CmaConfig(symmetric=True, preset="free")
     x, _ = _found(space, np.random.default_rng(1))
     best = score_design(5, 3, 100, x, judge.evaluate([space.design(x)], [clip])[0], "episode")
     out = simplify(x, best, 2.0, space=space, evaluator=judge, clips=[clip], config=config,

@@ -33,7 +33,33 @@ def test_the_users_constraint_wins_over_the_presets():
     assert CmaConfig(preset="human").constraints == (("height_m", 1.40, 1.95), ("bmi", 17.0, 35.0))
     c = PpoConfig(preset="human", constraints=(("height_m", 1.65, 1.9), ("mass_kg", 60, 90)))
     assert c.constraints == (("height_m", 1.65, 1.9), ("mass_kg", 60.0, 90.0), ("bmi", 17.0, 35.0))
-    assert CmaConfig().constraints == () and CmaConfig().preset == "free"
+    assert CmaConfig(preset="free").constraints == ()
+
+
+def test_the_apis_search_defaults_are_the_command_lines():
+    """Every method's config built with no arguments is the one `search` builds from its
+    default options: the human preset, the symmetric half, one budget (one place defines
+    them: presets.DEFAULT_PRESET, search.common.DEFAULT_SYMMETRIC / DEFAULT_BUDGET)."""
+    from dataclasses import asdict
+    from evo_design.cli.parser import build_parser
+    from evo_design.cli.search_cmd import method_config
+    from evo_design.search import METHODS
+    from evo_design.search.common import DEFAULT_SYMMETRIC
+    assert DEFAULT_SYMMETRIC is True
+    for name, method in METHODS.items():
+        args = build_parser().parse_args(["search", "--clip", "humanoid3d_walk", "--method", name])
+        cli = method_config(args, name, args.seed)
+        api = method._attr(method.config_class)()
+        assert asdict(api) == asdict(cli), name
+        assert api.preset == "human" and api.symmetric is True
+        assert api.constraints == (("height_m", 1.40, 1.95), ("bmi", 17.0, 35.0))
+        compare = build_parser().parse_args(["compare", "--clip", "humanoid3d_walk",
+                                             "--budget", str(api.budget)])
+        assert asdict(method_config(compare, name, 0)) == asdict(api), name
+    # the flags still choose either view
+    for flag, symmetric in (("--asymmetric", False), ("--symmetric", True)):
+        args = build_parser().parse_args(["search", "--clip", "humanoid3d_walk", flag])
+        assert method_config(args, "cma", 0).symmetric is symmetric
 
 
 def test_the_free_space_is_the_design_box():

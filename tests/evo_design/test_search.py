@@ -135,7 +135,7 @@ def _search(ckpt, clips, out, *, budget, resume=False, kill_after=None):
     _seen, on_result = fault_hooks.kill_after(kill_after)
     ev = _evaluator(ckpt, store=ResultStore(out / "pairs.jsonl"))
     result = cma_search(clips, evaluator=ev, config=CmaConfig(budget=budget, popsize=4, seed=3,
-                                                              symmetric=True),
+                                                              symmetric=True, preset="free"),
                         state_path=out / "state.pkl", resume=resume, on_result=on_result)
     return result, ev
 
@@ -205,7 +205,8 @@ def test_cma_search_refuses_a_controller_rewritten_while_it_ran(tiny_controller,
 
     with pytest.raises(RuntimeError, match="changed during the search"):
         cma_search(clips[:1], evaluator=_evaluator(judge),
-                   config=CmaConfig(budget=WALK_STEPS * 9, popsize=4, seed=3, symmetric=True),
+                   config=CmaConfig(budget=WALK_STEPS * 9, popsize=4, seed=3, symmetric=True,
+                                    preset="free"),
                    state_path=tmp_path / "state.pkl", on_generation=rewrite)
 
 
@@ -498,7 +499,8 @@ def test_keep_clips_add_their_weighted_return_and_their_steps(tiny_controller, c
     from evo_design.evaluator import summarize_pairs
     walk, keep = clips[:1], clips[1:]
     per_design = sum(c.n_frames - 1 for c in walk + keep)
-    config = CmaConfig(budget=per_design * 5, popsize=4, seed=3, keep_weight=0.5)
+    config = CmaConfig(budget=per_design * 5, popsize=4, seed=3, keep_weight=0.5,
+                       symmetric=False, preset="free")
     ev = _evaluator(tiny_controller)
     result = cma_search(walk, evaluator=ev, config=config, state_path=tmp_path / "s.pkl",
                         keep_clips=keep)

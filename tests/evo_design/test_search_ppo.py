@@ -43,7 +43,7 @@ def test_ppo_update_moves_the_mean_towards_higher_return():
     dim, target = 6, np.array([0.6, -0.5, 0.4, 0.0, -0.3, 0.5])
     objective = lambda X: -((np.clip(X, -1, 1) - target) ** 2).sum(axis=1)   # known optimum
     features = rng.normal(size=(2, 5))                   # two "clips"
-    config = PpoConfig(batch_size=16, sigma0=0.3, seed=1)
+    config = PpoConfig(batch_size=16, sigma0=0.3, seed=1, symmetric=False, preset="free")
     agent = DesignAgent.create(5, np.zeros(dim), config)
     g = torch.Generator().manual_seed(1)
     f = torch.as_tensor(features)
@@ -86,7 +86,7 @@ def _search(ckpt, clips, out, *, budget, resume=False, kill_after=None):
     ev = Evaluator(EvaluatorConfig(checkpoint=str(ckpt), jobs=1),
                    store=ResultStore(out / "pairs.jsonl"))
     result = ppo_search(clips, evaluator=ev, config=PpoConfig(budget=budget, batch_size=4, seed=5,
-                                                              symmetric=True),
+                                                              symmetric=True, preset="free"),
                         state_path=out / "state.pkl", resume=resume, on_result=on_result)
     return result, ev
 
@@ -130,7 +130,8 @@ def test_ppo_search_is_resumable_and_leaves_the_controller_frozen(tiny_controlle
     with pytest.raises(SearchStateError, match="batch_size"):
         ppo_search(walk, evaluator=Evaluator(EvaluatorConfig(checkpoint=str(tiny_controller),
                                                              jobs=1)),
-                   config=PpoConfig(budget=budget, batch_size=3, seed=5, symmetric=True),
+                   config=PpoConfig(budget=budget, batch_size=3, seed=5, symmetric=True,
+                                    preset="free"),
                    state_path=tmp_path / "cut" / "state.pkl", resume=True)
 
 

@@ -56,8 +56,10 @@ def _search(method, ckpt, clips, out, *, budget, resume=False, kill_after=None):
     from evo_design.search.cma import CmaConfig, cma_search
     from evo_design.search.ppo import PpoConfig, ppo_search
     run, config = {
-        "cma": (cma_search, CmaConfig(budget=budget, popsize=4, seed=3, symmetric=True)),
-        "ppo": (ppo_search, PpoConfig(budget=budget, batch_size=4, seed=5, symmetric=True)),
+        "cma": (cma_search, CmaConfig(budget=budget, popsize=4, seed=3, symmetric=True,
+                                      preset="free")),
+        "ppo": (ppo_search, PpoConfig(budget=budget, batch_size=4, seed=5, symmetric=True,
+                                      preset="free")),
     }[method]
     _seen, on_result = fault_hooks.kill_after(kill_after)
     ev = _evaluator(ckpt, out)
@@ -181,10 +183,11 @@ def test_a_search_starts_from_its_init_design():
     start = Design.default().with_values({"height": 0.9, "size.L_Elbow": 1.2, "size.R_Elbow": 1.1,
                                           "gear.all": 1.5})
     init = tuple(start.as_flat().items())
-    free = SearchSpace.of(CmaConfig(init=init))
+    free = SearchSpace.of(CmaConfig(symmetric=False, preset="free", init=init))
     got = free.design(free.x0()).as_flat()      # through the normalised coordinates: to rounding
     assert all(got[k] == pytest.approx(v, rel=1e-12, abs=1e-12) for k, v in init)
-    sym = SearchSpace.of(CmaConfig(symmetric=True, init=init, fixed=(("gear.L_Knee", 2.0),)))
+    sym = SearchSpace.of(CmaConfig(symmetric=True, preset="free", init=init,
+                                   fixed=(("gear.L_Knee", 2.0),)))
     d = sym.design(sym.x0())            # the left side mirrored, the fixed field kept
     assert d["size.R_Elbow"] == pytest.approx(1.2) and d["height"] == pytest.approx(0.9)
     assert d["gear.L_Knee"] == d["gear.R_Knee"] == 2.0 and d["gear.L_Hip"] == pytest.approx(1.5)
@@ -215,3 +218,26 @@ def test_a_start_on_a_bound_of_the_space_is_a_start_cma_takes():
         x0 = space.x0()
         assert np.all(np.abs(x0) <= 1.0) and np.abs(x0).max() == pytest.approx(1.0)
         cma.CMAEvolutionStrategy(x0, 0.3, {"bounds": [-1.0, 1.0], "seed": 1, "verbose": -9})
+
+
+def test_a_state_saved_before_the_presets_searched_the_free_box(tmp_path):
+    """A state whose settings hold no ``preset`` (saved before the presets) searched the free
+    box: resumed under the default (human) preset it is refused, under ``free`` it goes on."""
+    from dataclasses import asdict
+    from evo_design.search.cma import STATE_FORMAT, CmaConfig
+    from evo_design.search.common import (SearchStateError, checkpoint_digest, load_state,
+                                          save_state)
+    judge = tmp_path / "judge.pt"
+    judge.write_bytes(b"a controller")
+    old = asdict(CmaConfig(preset="free", symmetric=True))
+    del old["preset"]
+    path = tmp_path / "old.pkl"
+    save_state(path, {"format": STATE_FORMAT, "config": old, "clips": [], "keep_clips": [],
+                      "checkpoint": str(judge), "checkpoint_sha256": checkpoint_digest(judge)})
+    # refused on the human preset's constraints, the first setting that differs
+    with pytest.raises(SearchStateError, match=r"has constraints = \(\), this one \(\('height_m'"):
+        load_state(path, fmt=STATE_FORMAT, kind="CMA-ES", config=CmaConfig(), clips=[],
+                   checkpoint=str(judge))
+    state = load_state(path, fmt=STATE_FORMAT, kind="CMA-ES", clips=[], checkpoint=str(judge),
+                       config=CmaConfig(preset="free", symmetric=True))
+    assert "preset" not in state["config"]
