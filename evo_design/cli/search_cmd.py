@@ -154,7 +154,11 @@ def write_report_apart(out: Path, *, library: str | None, timeout: float) -> Rep
     its result), under a limit of ``timeout`` seconds (``run_limited``): a page that fails or
     runs out of time is a warning naming how to build it later, never an error, since the
     search it shows is finished and saved. The search's workers are shut down first, so the
-    report has the cores to itself."""
+    report has the cores and the memory to itself (loky hands back joblib's pool, or, asked
+    with other arguments than joblib's, shuts it down and makes a new one: either is shut
+    down here). In CI the page once hung inside MuJoCo's renderer when it was rendered in the
+    search's own process; never reproduced here (a render in a process with two live loky
+    workers finished), the limit is what keeps a search from hanging on it."""
     from joblib.externals.loky import get_reusable_executor
     get_reusable_executor().shutdown(wait=True)          # the search's workers are done
     cmd = [sys.executable, "-m", "evo_design.cli", "report", str(out)]
@@ -171,11 +175,11 @@ def write_report_apart(out: Path, *, library: str | None, timeout: float) -> Rep
                                 detail=f"`evo-design report {out}` exited {code}; {later}")
     else:
         try:
-            path = json.loads(stdout.strip().splitlines()[-1])["report"]
+            return ReportOutcome("written", seconds,
+                                 path=json.loads(stdout.strip().splitlines()[-1])["report"])
         except (IndexError, ValueError, KeyError, TypeError):
-            return ReportOutcome("failed", seconds, detail=f"`evo-design report {out}` printed "
-                                 f"no page's path; {later}")
-        return ReportOutcome("written", seconds, path=path)
+            outcome = ReportOutcome("failed", seconds, detail=f"`evo-design report {out}` "
+                                    f"printed no page's path; {later}")
     print(f"warning: the search is finished and saved, but its report page is not: "
           f"{outcome.detail}", file=sys.stderr)
     return outcome
