@@ -35,11 +35,27 @@ person of that build (1 = typical), and ``factor[j]`` what the build itself allo
 So a body scaled uniformly by s has every limit scaled by s^3 (its mass too: strength per kg
 is unchanged), and the base body's limits are exactly ``BASE_GEAR``.
 
-The clip: the free design box compounds factors (a chest 1.5x long and 2x thick on a 1.25x
-body is 28x as strong by the law, with gear 4 on top); a motor stays within 0.25-4x the base
-body's, the range the old ``gear`` box spanned, which the controller trained over and which
-simulates stably at dt = 1/450 s with the hinges' 0.1 kg*m^2 armature
-(``tests/bodies/test_random_designs.py``). Bodies inside the human preset stay inside it.
+The clip: the law compounds (a chest 1.5x long and 2x thick on a 1.25x body is 28x as
+strong, with gear 4 on top); a motor stays within ``LIMIT_RANGE``, 0.25-4x the base body's,
+the range the old ``gear`` box spanned, which the controller trained over and which simulates
+stably at dt = 1/450 s with the hinges' 0.1 kg*m^2 armature
+(``tests/bodies/test_random_designs.py``). Where gear x factor leaves that range the clip
+binds and the motor's ``gear`` field (and the build's fields, up to where it stops binding)
+has no effect on it. What holds:
+
+* Free box: the clip binds wherever gear x factor leaves 0.25-4. It does on most random
+  designs (100 of 100 uniform over the box, 54% of their motors; measured).
+* Human preset (``evo_design.presets``): the clip never binds for a body of the preset. The
+  preset bounds every motor's gear x factor to ``LIMIT_RANGE`` (its fields alone do not: gear
+  2 on a thigh 1.3x thick is 4.39x the base knee at scale 1, and before that bound 27 of 86
+  feasible random designs of the preset's box had a motor clipped, 3% of their motors); a
+  search keeps each ``gear`` in the part of 0.5-2 that meets it
+  (``evo_design.presets.Preset.keep_strength``), so gear keeps its effect. Over the preset's
+  corners for the product (Anny's 32 phenotype corners, each with the height scale, the
+  thickness of every muscle-holding segment, the pelvis and chest length and gear all at
+  their top or all at their bottom, then projected onto the preset's stature and BMI), the
+  build alone gives 0.13-4.5x, inside the 0.125-8x that gear 0.5-2 can bring to 0.25-4x; a
+  build beyond it is not a body of the preset (infeasible to a search).
 """
 from __future__ import annotations
 

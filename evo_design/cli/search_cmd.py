@@ -80,7 +80,8 @@ def init_design(path: str, *, preset: str) -> Design:
         raise OptionError(f"--init {path}: no design file (expected a design JSON or a search "
                           f"folder with best_design.json){'; ' + str(p) + ' is missing' if p != Path(path) else ''}")
     design = Design.load(p)
-    outside = [r for r in preset_named(preset).outside(design) if not r.startswith("tissue")]
+    outside = [r for r in preset_named(preset).outside(design)
+               if not r.startswith(("tissue", "strength"))]   # what a search keeps in range
     if outside:
         raise OptionError(f"--init {p}: outside the {preset} preset's ranges ({'; '.join(outside[:4])}"
                           f"{' ...' if len(outside) > 4 else ''}); start a search in --preset free")

@@ -120,7 +120,9 @@ class SearchSpace:
     of its field, and the ``weight`` keeps the preset's tissue densities. The search starts
     from ``init`` ((key, value) fields over the base design; the base body when empty). With
     ``constraints`` ((property, low, high) triples, ``evo_design.constraints``) each design is
-    projected onto them; one that cannot be is infeasible (``resolve``)."""
+    projected onto them; one that cannot be is infeasible (``resolve``). Under a preset with a
+    strength range (the human one) the gear fields are last kept where every motor's strength
+    stays inside it (``presets.Preset.keep_strength``), or the design is infeasible."""
 
     symmetric: bool = False
     fixed: tuple[tuple[str, float], ...] = ()
@@ -174,8 +176,9 @@ class SearchSpace:
         return np.clip(((full - c) / a)[self._free], -1.0, 1.0)
 
     def resolve(self, x: np.ndarray | Sequence[float]) -> tuple[Design, str]:
-        """(the design at ``x``, values past [-1, 1] clamped to the bounds and projected onto
-        the constraints, "") or (the unprojected design, why no projection meets them)."""
+        """(the design at ``x``, values past [-1, 1] clamped to the bounds, projected onto
+        the constraints, its gears kept inside the preset's strength range, "") or (the
+        unprojected design, why no projection, or no gear, meets them)."""
         full = self._start.normalized(symmetric=self.symmetric)
         x = np.asarray(x, dtype=float)
         if self.preset == "free":
@@ -194,11 +197,20 @@ class SearchSpace:
             w = min(max(design.weight, weight_range[0]), weight_range[1])
             if w != design.weight:
                 design = design.with_values({"weight": w})
-        if not self.constraints:
-            return design, ""
-        from evo_design.constraints import Constraint, project
-        return project(design, [Constraint(*c) for c in self.constraints], fixed=fixed,
-                       weight_range=weight_range)
+        unprojected = design
+        if self.constraints:
+            from evo_design.constraints import Constraint, project
+            design, why = project(design, [Constraint(*c) for c in self.constraints],
+                                  fixed=fixed, weight_range=weight_range)
+            if why:
+                return design, why
+        if self.preset != "free":
+            from evo_design.presets import preset_named
+            design, why = preset_named(self.preset).keep_strength(design, fixed=fixed,
+                                                                  symmetric=self.symmetric)
+            if why:
+                return unprojected, why
+        return design, ""
 
     def design(self, x: np.ndarray | Sequence[float]) -> Design:
         """The design at ``x`` (see ``resolve``)."""
