@@ -70,13 +70,24 @@ MOVED_BAR = 0.05
 base design's."""
 
 
-def plausibility(design, base=None, *, preset: str = "human") -> dict:
+def searched_out(fixed, *, symmetric: bool) -> tuple[str, ...]:
+    """The design fields a search with ``fixed`` ((key, value) pairs or keys, ``--fix``) never
+    moved: their keys expanded, with their R_ twins in a symmetric search."""
+    from bodies.design import expand_key
+    keys = {k for key in fixed for k in expand_key(key if isinstance(key, str) else key[0])}
+    if symmetric:
+        keys |= {k.replace(".L_", ".R_") for k in keys}
+    return tuple(sorted(keys))
+
+
+def plausibility(design, base=None, *, preset: str = "human", fixed=()) -> dict:
     """The figures a person checks first on a body (a ``bodies.Design``; computed without a
     build, ``bodies.measures``): ``height_m`` and ``mass_kg``, ``bmi`` (kg/m^2),
     ``asymmetry`` (the largest relative left/right difference over paired fields,
     |L - R| / max(|L|, |R|); 0 for a symmetric design) with the field it comes from
     (``asymmetry_field``), ``fields_moved`` (how many of the design's ``fields`` moved more
-    than ``MOVED_BAR`` from the base design, normalised), ``strength_per_kg`` (the sum of
+    than ``MOVED_BAR`` from the base design, normalised, leaving out the ``fixed`` keys: a
+    search's ``--fix`` fields, ``searched_out``, are the user's, not the search's), ``strength_per_kg`` (the sum of
     torque limits per kg relative to the ``base`` design's, default the base design: 1 for
     the base body) and ``density_min``/``density_max`` (the segments' tissue densities, kg/m^3,
     the weight scale included), and ``outside_preset``: why the body is not one of
@@ -96,6 +107,9 @@ def plausibility(design, base=None, *, preset: str = "human") -> dict:
         if d > worst:
             worst, where = d, key.replace(".L_", ".{L,R}_")
     moved = np.abs(design.normalized() - Design.default().normalized()) > MOVED_BAR
+    if fixed:
+        from bodies import FIELDS
+        moved &= np.array([f.key not in set(fixed) for f in FIELDS])
     m = measure(design)
     b = measure(Design.default() if base is None else base)
     density = np.array(list(design.group("density").values())) * design.weight
@@ -221,7 +235,9 @@ def result_document(report: dict, *, method: str, config, result, targets: Seque
                    "test_clips": [c.name for c in tests], "keep_clips": [c.name for c in keep],
                    "keep_weight": config.keep_weight, "config": asdict(config)}
     name = getattr(config, "preset", "free")
-    bodies = {label: plausibility(h.design, base_body.design, preset="human" if name == "free" else name)
+    fixed = searched_out(getattr(config, "fixed", ()), symmetric=config.symmetric)
+    bodies = {label: plausibility(h.design, base_body.design, preset="human" if name == "free" else name,
+                                  fixed=fixed)
               for label, h in (("base", base_body), ("best", found_body))}
     document = {**report, "search": search_info, "checks": search_checks(report),
                 "bodies": bodies, "best_design": result.best.as_flat()}

@@ -115,11 +115,16 @@ def method_options(p: argparse.ArgumentParser, *, brief: bool, test_clips: bool)
                    help="with --keep-weight: N training clips, the shortest of each category "
                         "in turn, most common first"
                         + say(" (each design costs their frames too)", ""))
+    p.add_argument("--parsimony-designs", type=int, default=None, metavar="N",
+                   help=say("after the search, score up to N designs returning the found "
+                            "design's fields that buy no imitation to the start's values "
+                            "(unset: 96, at most half the designs the search scored; 0: keep "
+                            "the design as found)",
+                            "designs of the parsimony pass (unset: 96, at most half the "
+                            "search's; 0: none)"))
     p.add_argument("--parsimony-steps", type=int, default=None, metavar="STEPS",
-                   help=say("after the search, spend up to STEPS control steps returning the "
-                            "found design's fields that buy no imitation to the base design's "
-                            "values (unset: a tenth of --budget; 0: keep the design as found)",
-                            "control steps of the parsimony pass (unset: budget / 10; 0: none)"))
+                   help=say("also cap the parsimony pass at STEPS control steps (unset: no "
+                            "cap; 0: no pass)", "cap on the parsimony pass's control steps"))
     p.add_argument("--parsimony-keep", type=float, default=0.95, metavar="F",
                    help=say("a field goes back to base when the design keeps its success and "
                             "this fraction of the search's gain over the base design",

@@ -154,31 +154,39 @@ def run_search(method: str, targets: list, config, *, evaluator, state_path: Pat
 
 def make_parsimonious(args: argparse.Namespace, result, config, targets: list, *, evaluator,
                       keep: Sequence = (), label: str = "") -> dict | None:
-    """The parsimony pass on a finished search's best design (``--parsimony-steps``, default
-    a tenth of ``--budget``; 0: none): ``result.best`` becomes the pass's design; returns what
-    the pass did (None when it had no room for a design)."""
+    """The parsimony pass on a finished search's best design (``--parsimony-designs``, default
+    ``parsimony.default_designs``; ``--parsimony-steps``, a cap on its control steps; either
+    0: none): ``result.best`` becomes the pass's design; returns what the pass did (None when
+    it had no room for a design)."""
     from evo_design.search.common import SearchSpace, best_evaluation, search_clips
-    from evo_design.search.parsimony import simplify
-    steps = args.budget // 10 if args.parsimony_steps is None else args.parsimony_steps
-    if steps < 0:
+    from evo_design.search.parsimony import default_designs, simplify
+    designs = (default_designs(len(result.history)) if args.parsimony_designs is None
+               else args.parsimony_designs)
+    steps = args.parsimony_steps
+    if designs < 0:
+        raise OptionError(f"--parsimony-designs must be >= 0, got {designs}")
+    if steps is not None and steps < 0:
         raise OptionError(f"--parsimony-steps must be >= 0, got {steps}")
     if not 0.0 < args.parsimony_keep <= 1.0:
         raise OptionError(f"--parsimony-keep must be in (0, 1], got {args.parsimony_keep}")
     cost = sum(c.n_frames - 1 for c in search_clips(targets, keep, config.keep_weight))
-    if steps < cost:
+    if designs < 1 or (steps is not None and steps < cost):
         return None
     space = SearchSpace.of(config)
     best = best_evaluation(result.history)
     done = simplify(np.array(best.x), best, result.base_objective, space=space,
                     evaluator=evaluator, clips=targets, config=config, keep_clips=keep,
-                    steps=steps, keep=args.parsimony_keep)
+                    designs=designs, steps=steps, keep=args.parsimony_keep)
     result.best = space.design(done.x)
-    print(f"{label}parsimony: {done.moved_before} -> {done.moved_after} coordinates moved from "
-          f"the base design, objective {best.objective:.3f} -> {done.objective:.3f}, "
+    print(f"{label}parsimony: {done.moved_before} -> {done.moved_after} coordinates "
+          f"({done.fields_before} -> {done.fields_after} fields) moved from the start, "
+          f"objective {best.objective:.3f} -> {done.objective:.3f}, "
           f"{len(done.evaluations)} designs, {done.steps} control steps", file=sys.stderr)
-    return {"steps": done.steps, "evaluations": len(done.evaluations), "keep": args.parsimony_keep,
-            "moved_before": done.moved_before, "moved_after": done.moved_after,
-            "objective_before": best.objective, "objective_after": done.objective}
+    return {"steps": done.steps, "evaluations": len(done.evaluations), "designs": designs,
+            "keep": args.parsimony_keep, "moved_before": done.moved_before,
+            "moved_after": done.moved_after, "fields_before": done.fields_before,
+            "fields_after": done.fields_after, "objective_before": best.objective,
+            "objective_after": done.objective}
 
 
 ELITES_SHOWN = 8

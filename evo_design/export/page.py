@@ -24,7 +24,7 @@ from controller.checkpoint import Controller
 from evo_design.export.character import ExportError, SearchFolder, export_character, find_clip
 from evo_design.export.motion import simulate
 from evo_design.export.viewer import viewer_bundle
-from evo_design.report import BODY_ROWS, METRICS, plausibility
+from evo_design.report import BODY_ROWS, METRICS, plausibility, searched_out
 
 VIDEO_SIZE = 360
 """Height and width (pixels) of each body's half of the side-by-side video."""
@@ -244,8 +244,10 @@ def write_report(folder: str | Path, *, clip: str | None = None, library: str | 
                 video = path.read_bytes()
         except RenderError:
             video = None
+        search = sf.result.get("search", {})
+        fixed = searched_out(search.get("fixed") or (), symmetric=bool(search.get("symmetric")))
         page = search_page(sf, clip=target.name, glb=exported.glb.read_bytes(), video=video,
-                           bodies=tuple(plausibility(d) for d in (base, sf.design)),
+                           bodies=tuple(plausibility(d, fixed=fixed) for d in (base, sf.design)),
                            resets=tuple(m.resets for m in motions), viewer_js=viewer_js)
     out = folder / "report.html"
     out.write_text(page, encoding="utf-8")

@@ -62,6 +62,17 @@ def test_the_plausibility_figures_of_known_bodies():
     odd = plausibility(Design.default().with_values({"gear.L_Hip": 2.0, "weight": 1.2}), base)
     assert odd["asymmetry"] == pytest.approx(0.5) and odd["asymmetry_field"] == "gear.{L,R}_Hip"
     assert odd["fields_moved"] == 2
+    # a search's --fix fields are the user's: left out of the count (a symmetric search's R_
+    # twin of a fixed L_ field too), the fields the search moved still counted
+    from evo_design.report import searched_out
+    fixed = searched_out({"beta.gender": 1.0, "gear.L_Hip": 2.0}, symmetric=True)
+    assert fixed == ("beta.gender", "gear.L_Hip", "gear.R_Hip")
+    user = Design.default().with_values({"beta.gender": 1.0, "gear.L_Hip": 2.0, "gear.R_Hip": 2.0,
+                                         "weight": 1.2})
+    assert plausibility(user, base)["fields_moved"] == 4
+    assert plausibility(user, base, fixed=fixed)["fields_moved"] == 1
+    assert searched_out((("gear.all", 2.0),), symmetric=False) == tuple(
+        sorted(k for k in base.as_flat() if k.startswith("gear.")))
     assert odd["density_min"] == odd["density_max"] == pytest.approx(1200.0)
     report = {label: {part: {"clips": 1, "success_rate": 1.0, "mpjpe": 30.0, "mpjpe_g": 40.0,
                              "accel": 5.0, "return": 10.0} for part in ("target", "test_split")}

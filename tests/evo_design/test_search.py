@@ -218,7 +218,11 @@ def test_search_ties_sides_by_default_and_keeps_fixed_fields_out(tiny_controller
                "gear.L_Hip=1.5")
     assert "strength per kg" in proc.stdout and "left/right difference" in proc.stdout
     result = json.loads((out / "result.json").read_text())
-    assert result["parsimony"] is None              # a tenth of the budget: no room for a design
+    # the pass's default budget: at most half the search's 5 designs; gender never counted
+    pars = result["parsimony"]
+    assert pars["designs"] == 2 and 1 <= pars["evaluations"] <= 2
+    assert pars["steps"] == WALK_STEPS * pars["evaluations"]
+    assert result["bodies"]["best"]["fields_moved"] == pars["fields_after"]
     search = result["search"]
     assert search["symmetric"] and search["fixed"] == {"beta.gender": 1.0, "gear.L_Hip": 1.5}
     assert search["dimension"] == len(SYMMETRIC_KEYS) - 2
