@@ -385,7 +385,11 @@ def test_search_command_end_to_end(tiny_controller, tmp_path):
                                               "mpjpe_g", "accel", "residual_bw"}
             assert result[who][part]["success_rate_max"] <= result[who][part]["success_rate"]
         assert result[who]["target"]["residual_bw"] >= 0.0      # the tiny controller: rfc foot
-    assert result["best"]["target"]["objective"] == pytest.approx(result["search"]["best_objective"])
+    # the found body is the default parsimony pass's (at most half the search's 9 designs)
+    pars = result["parsimony"]
+    assert pars["designs"] == 4 and 1 <= pars["evaluations"] <= 4
+    assert pars["objective_before"] == pytest.approx(result["search"]["best_objective"])
+    assert result["best"]["target"]["objective"] == pytest.approx(pars["objective_after"])
     assert result["best"]["target"]["objective"] >= result["base"]["target"]["objective"]
     checks = result["checks"]
     assert checks["mpjpe_drop"] == pytest.approx(1 - result["best"]["target"]["mpjpe"]

@@ -157,7 +157,11 @@ def test_search_method_ppo_writes_the_search_outputs(tiny_controller, tmp_path, 
         assert (out / name).is_file(), name
     result = json.loads((out / "result.json").read_text())
     assert result["search"]["method"] == "ppo" and result["search"]["generations"] == 2
-    assert result["best"]["target"]["objective"] == pytest.approx(result["search"]["best_objective"])
+    # the default parsimony pass (at most half the search's 9 designs) gives the found body
+    pars = result["parsimony"]
+    assert pars["designs"] == 4 and 1 <= pars["evaluations"] <= 4
+    assert pars["objective_before"] == pytest.approx(result["search"]["best_objective"])
+    assert result["best"]["target"]["objective"] == pytest.approx(pars["objective_after"])
     assert set(result["policy_mean_design"]) == set(Design.default().as_flat())
     with open(out / "history.csv") as fh:
         assert len(list(csv.DictReader(fh))) == 9
