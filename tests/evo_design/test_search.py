@@ -226,7 +226,11 @@ def test_search_ties_sides_by_default_and_keeps_fixed_fields_out(tiny_controller
                "gear.L_Hip=1.5")
     assert "strength per kg" in proc.stdout and "left/right difference" in proc.stdout
     result = json.loads((out / "result.json").read_text())
-    assert result["parsimony"] is None              # a tenth of the budget: no room for a design
+    # the pass's default budget: at most half the search's 5 designs; gender never counted
+    pars = result["parsimony"]
+    assert pars["designs"] == 2 and 1 <= pars["evaluations"] <= 2
+    assert pars["steps"] == WALK_STEPS * pars["evaluations"]
+    assert result["bodies"]["best"]["fields_moved"] == pars["fields_after"]
     search = result["search"]
     assert search["symmetric"] and search["fixed"] == {"beta.gender": 1.0, "gear.L_Hip": 1.5}
     assert search["dimension"] == len(SYMMETRIC_KEYS) - 2
@@ -389,7 +393,11 @@ def test_search_command_end_to_end(tiny_controller, tmp_path):
                                               "mpjpe_g", "accel", "residual_bw"}
             assert result[who][part]["success_rate_max"] <= result[who][part]["success_rate"]
         assert result[who]["target"]["residual_bw"] >= 0.0      # the tiny controller: rfc foot
-    assert result["best"]["target"]["objective"] == pytest.approx(result["search"]["best_objective"])
+    # the found body is the default parsimony pass's (at most half the search's 9 designs)
+    pars = result["parsimony"]
+    assert pars["designs"] == 4 and 1 <= pars["evaluations"] <= 4
+    assert pars["objective_before"] == pytest.approx(result["search"]["best_objective"])
+    assert result["best"]["target"]["objective"] == pytest.approx(pars["objective_after"])
     assert result["best"]["target"]["objective"] >= result["base"]["target"]["objective"]
     checks = result["checks"]
     assert checks["mpjpe_drop"] == pytest.approx(1 - result["best"]["target"]["mpjpe"]
