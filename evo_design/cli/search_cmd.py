@@ -426,6 +426,7 @@ def cmd_search(args: argparse.Namespace) -> int:
                                        targets=targets, tests=tests, keep=keep,
                                        checkpoint=args.checkpoint, base_body=base_body,
                                        found_body=humanoid)
+    document["judge"] = ev.judge.record()     # the judge that gave every score in it
     document["parsimony"] = parsimony
     if hasattr(result, "elites"):
         document["archive"] = write_archive(out, result, config, clip=targets[0])
