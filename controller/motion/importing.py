@@ -2,8 +2,10 @@
 
 The format is chosen by extension and confirmed by content (DeepMimic ``.txt``/``.json``, BVH,
 ASF/AMC, AMASS ``.npz``; an ``.npz`` that is already one of our clips loads as it is). Frame
-rate: ``fps`` overrides the file's; a file named like a CMU trial takes the true capture rate
-from ``data/cmu_trials.csv``; otherwise the file's own rate.
+rate: ``fps`` overrides the file's; otherwise the file's own rate, except for the one known wrong
+header (the cgspeed CMU conversions' 120 Hz for trials captured at 60), by
+``controller.motion.rate.capture_rate``. The clip's ``meta`` says which rate was used and why
+(``fps_source``) and how its rest pose was found (``rest_pose``, ``controller.motion.rest_pose``).
 """
 from __future__ import annotations
 
@@ -13,19 +15,20 @@ from pathlib import Path
 import numpy as np
 
 from bodies import Humanoid
-from controller.motion.categories import category_for, cmu_fps
+from controller.motion.categories import category_for
 from controller.motion.clip import CONTROL_FPS, Clip, resample
 from controller.motion.contacts import plant_feet
 from controller.motion.foot_ik import restore_ankles
 from controller.motion.hinge_speed import HingeSpeedReport, limit_hinge_speed
 from controller.motion.joint_limits import project_to_limits
+from controller.motion.rate import capture_rate
 from controller.motion.kinematics import ground
 from controller.motion.retarget import default_body, retarget
 from controller.motion.scene import scene_meta
 from controller.motion.self_contact import CleaningReport, clean_self_contact
 from controller.motion.source import MotionFormatError, NotMotionFile, SourceMotion, read_npz
 
-IMPORTER_VERSION = 20
+IMPORTER_VERSION = 21
 """Bumped whenever an importer changes, so cached clips are re-imported."""
 
 MAX_CLIP_SECONDS = 3600.0
@@ -112,10 +115,11 @@ def import_clip(path: str | Path, *, options: ImportOptions = ImportOptions(),
         except (KeyError, ValueError, TypeError, IndexError) as err:
             raise MotionFormatError(path, f"a broken clip file ({err})") from None
     motion = read_source(path, options=options)
-    fps = options.fps or cmu_fps(motion.name) or motion.fps
-    if not np.isfinite(fps) or fps <= 0:
-        raise MotionFormatError(path, f"frame rate {fps!r} is not positive")
+    if options.fps is not None and not (np.isfinite(options.fps) and options.fps > 0):
+        raise MotionFormatError(path, f"frame rate {options.fps!r} is not positive")
+    fps, fps_source, rate_warnings = capture_rate(motion, override=options.fps)
     motion.fps = float(fps)
+    motion.warnings = list(motion.warnings) + rate_warnings
     seconds = (motion.n_frames - 1) / motion.fps
     if seconds > MAX_CLIP_SECONDS:      # resampled to 30 Hz it would not fit in memory
         raise MotionFormatError(path, f"{motion.n_frames} frames at {fps:g} frames per second "
@@ -131,7 +135,8 @@ def import_clip(path: str | Path, *, options: ImportOptions = ImportOptions(),
             clip = restore_ankles(raw, clip, body)
     # resampling and the projection move the lowest point; then standing feet go on the floor
     clip = plant_feet(ground(clip, body), body)
-    meta = {**clip.meta, "format": motion.fmt}
+    meta = {**clip.meta, "format": motion.fmt, "fps_source": fps_source,
+            "rest_pose": dict(motion.rest_pose)}
     if options.clean_contacts:
         clip, cleaning, speed = clean_contacts(clip, body)
         meta["self_contact"] = asdict(cleaning)

@@ -178,10 +178,57 @@ class ImportReport:
     clips: list[Clip] = field(default_factory=list)
     failed: list[tuple[str, str]] = field(default_factory=list)   # (file, error message)
     skipped: list[tuple[str, str]] = field(default_factory=list)  # (file, reason)
+    renamed: list[tuple[str, str]] = field(default_factory=list)  # (file, its clip's new name)
 
     def summary(self) -> dict:
+        """Counts, categories, the rates' sources (``fps_source`` kinds), how the rest poses
+        were found (``rest_pose`` sources), the clips whose rest is a guessed motion frame and
+        the renamed files."""
+        from controller.motion.rate import rate_kind
+
+        rests = [c.meta.get("rest_pose", {}) for c in self.clips]
         return {"imported": len(self.clips), "failed": len(self.failed), "skipped": len(self.skipped),
-                "categories": dict(sorted(Counter(c.category for c in self.clips).items()))}
+                "categories": dict(sorted(Counter(c.category for c in self.clips).items())),
+                "fps_sources": dict(sorted(Counter(rate_kind(c.meta.get("fps_source", "unknown"))
+                                                   for c in self.clips).items())),
+                "rest_pose_sources": dict(sorted(Counter(r.get("source", "unknown")
+                                                         for r in rests).items())),
+                "rest_guessed": sorted(c.name for c in self.clips if rest_guessed(c)),
+                "renamed": {f: name for f, name in self.renamed}}
+
+
+def rest_guessed(clip: Clip) -> bool:
+    """Whether the clip's rest pose was guessed from a motion frame (``rest_pose.stand``: a
+    motion frame taken as the rest, or offsets laid out from a frame that does not stand)."""
+    rest = clip.meta.get("rest_pose", {})
+    return rest.get("source") == "motion frame" or bool(rest.get("guessed", False))
+
+
+def unique_names(sources: Sequence[str | Path]) -> list[str]:
+    """One clip name per source file, all different: the file's stem, and where files share a
+    stem, each qualified by as few of its folders as tell them apart (``indian/04.bvh``,
+    ``martial/04.bvh`` -> ``indian_04``, ``martial_04``), a number added where even the whole
+    path does not (``_2``, ``_3``). A stem no other file has keeps its name."""
+    paths = [Path(s) for s in sources]
+    names = [p.stem for p in paths]
+    for stem in sorted({n for n, k in Counter(names).items() if k > 1}):
+        group = [i for i, n in enumerate(names) if n == stem]
+        deepest = max(len(paths[i].parent.parts) for i in group)
+        for depth in range(1, deepest + 1):
+            cand = ["_".join([*paths[i].parent.parts[-depth:], stem]).lstrip("/") or stem for i in group]
+            if len(set(cand)) == len(cand):
+                break
+        for i, name in zip(group, cand):
+            names[i] = name
+    used: set[str] = set()
+    out = []
+    for n in names:
+        m, k = n, 2
+        while m in used:        # a whole path repeated, or a qualified name that is another stem
+            m, k = f"{n}_{k}", k + 1
+        used.add(m)
+        out.append(m)
+    return out
 
 
 def _load_one(path: Path, options: ImportOptions, cache_root: str | None):
@@ -212,6 +259,8 @@ def import_paths(paths: Iterable[str | Path], *, options: ImportOptions = Import
             report.skipped.append((str(f), reason))
         else:
             todo.append(f)
+    seen: set[Path] = set()
+    todo = [f for f in todo if not (f.resolve() in seen or seen.add(f.resolve()))]  # each file once
     cache_root = str(cache) if cache else None
     if jobs > 1 and len(todo) > 8:
         from joblib import Parallel, delayed
@@ -226,8 +275,13 @@ def import_paths(paths: Iterable[str | Path], *, options: ImportOptions = Import
                 print(f"\r{k + 1}/{len(todo)} {f.name[:50]:50s}", end="", file=sys.stderr, flush=True)
         if progress and todo:
             print(file=sys.stderr)
+    ok = [f for f, (status, _) in zip(todo, results) if status == "ok"]
+    names = dict(zip(ok, unique_names(ok)))
     for f, (status, value) in zip(todo, results):
         if status == "ok":
+            if names[f] != value.name:
+                value = replace(value, name=names[f])
+                report.renamed.append((str(f), names[f]))
             report.clips.append(value)
         elif status == "skipped":
             report.skipped.append((str(f), value))

@@ -21,16 +21,16 @@ Angles are in degrees, computed from SMPL-mapped joints only (``SourceMotion.joi
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from controller.motion.source import (MotionFormatError, SourceMotion, rebase_rest, source_fk,
-                                      turn_world)
+from controller.motion.source import (MotionFormatError, SourceMotion, rebase_on_pose, rebase_rest,
+                                      source_fk, turn_world)
 
 __all__ = ["STANDING_DEG", "TPOSE_DEG", "UP_AXIS_DEG", "PoseAngles", "pose_angles",
-           "signed_up_axis", "stand"]
+           "signed_up_axis", "stand", "standing_from_offsets"]
 
 STANDING_DEG = 30.0
 """A standing pose: legs within this of straight down (hip to ankle), knees bent less than
@@ -146,31 +146,149 @@ def signed_up_axis(up: np.ndarray) -> tuple[str, float]:
     return sign + "xyz"[k], float(np.degrees(np.arccos(min(1.0, abs(u[k])))))
 
 
+_AXES = {f"{sign}{a}": np.eye(3)[k] * (1 if sign == "+" else -1) for k, a in enumerate("xyz") for sign in "+-"}
+_PRIMARY_CHILD = {"Spine3": "Neck"}
+
+
+def _min_turn(a: np.ndarray, b: np.ndarray) -> Rotation:
+    """The smallest rotation taking direction ``a`` onto direction ``b``."""
+    a, b = _unit(a), _unit(b)
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(np.clip(a @ b, -1.0, 1.0))
+    if s < 1e-12:
+        if c > 0:
+            return Rotation.identity()
+        perp = np.cross(a, np.eye(3)[int(np.argmin(np.abs(a)))])
+        return Rotation.from_rotvec(np.pi * _unit(perp))
+    return Rotation.from_rotvec(axis / s * np.arctan2(s, c))
+
+
+def _frame_turn(x_from: np.ndarray, z_from: np.ndarray, x_to: np.ndarray, z_to: np.ndarray) -> Rotation:
+    """The rotation taking the frame of (x_from, z_from orthogonalised) onto that of (x_to, z_to)."""
+    def basis(x, z):
+        x = _unit(x)
+        z = _unit(z - x * (z @ x))
+        return np.stack([x, np.cross(z, x), z], axis=1)
+    return Rotation.from_matrix(basis(x_to, z_to) @ basis(x_from, z_from).T)
+
+
+def _t_pose_bones(smpl: dict[str, int]) -> dict[str, tuple[str, np.ndarray]]:
+    """SMPL joint -> (the next mapped joint below it, our T-pose's unit direction to it, our
+    world: +Z up, +X left), for every mapped joint but the pelvis that has one."""
+    from bodies.skeleton import JOINTS, children
+    from controller.motion.retarget import default_body
+
+    ours = default_body().geometry.joints
+    out = {}
+    for name in smpl:
+        if name == "Pelvis":
+            continue
+        kid, kids = name, children(name)
+        while kids:
+            kid = _PRIMARY_CHILD.get(kid, kids[0])
+            if kid in smpl:
+                break
+            kids = children(kid)
+        if kid != name and kid in smpl:
+            out[name] = (kid, _unit(ours[JOINTS.index(kid)] - ours[JOINTS.index(name)]))
+    return out
+
+
+def standing_from_offsets(motion: SourceMotion, frame: int) -> tuple[np.ndarray, float]:
+    """((J, 4) global rotations of a standing rest built from the bones, the largest turn of a
+    bone from ``frame``'s pose, deg). The bones keep their OFFSET lengths and each mapped bone
+    is laid along our own T-pose's direction for it (the retargeter's rest: legs down, spine to
+    head up, arms out to their own side, feet forward), in the body frame of the pelvis (its
+    hip line and pelvis-to-chest line as in our T-pose, up the world axis nearest ``frame``'s
+    feet-to-head direction). Each bone is turned from ``frame``'s pose by the smallest rotation
+    that lays it so, which keeps its turn about its own axis and the pelvis's heading from
+    that frame; helper and unmapped bones (fingers, face, twist bones) ride with their parents."""
+    from bodies.skeleton import JOINTS
+    from controller.motion.retarget import default_body
+
+    index = {n: k for k, n in enumerate(motion.joint_names)}
+    smpl = {name: index[src] for name, src in motion.joint_map.items()}
+    pos = source_fk(replace(motion, global_rotations=motion.global_rotations[frame:frame + 1],
+                            root_positions=motion.root_positions[frame:frame + 1]))[0]
+    glob = Rotation.from_quat(motion.global_rotations[frame])
+    up = _AXES[signed_up_axis(pose_angles(pos[None], smpl).up[0])[0]]
+    hips = pos[smpl["L_Hip"]] - pos[smpl["R_Hip"]]
+    left = _unit(hips - up * (hips @ up))
+    ours_to_source = Rotation.from_matrix(np.stack([left, np.cross(up, left), up], axis=1))
+    ours = default_body().geometry.joints
+    top = next((k for k in _TOPS if k in smpl), None)
+    our_top = ours[JOINTS.index(top)] - ours[0] if top is not None else np.array([0.0, 0, 1])
+    src_top = pos[smpl[top]] - pos[smpl["Pelvis"]] if top is not None else up
+    our_hips = ours[JOINTS.index("L_Hip")] - ours[JOINTS.index("R_Hip")]
+    turns = {0: _frame_turn(hips, src_top, ours_to_source.apply(our_hips), ours_to_source.apply(our_top))}
+    target = {smpl[a]: (smpl[b], ours_to_source.apply(d)) for a, (b, d) in _t_pose_bones(smpl).items()}
+    worst = float(np.degrees(turns[0].magnitude()))
+    for j in range(1, len(motion.joint_names)):
+        parent = turns[motion.parents[j]]
+        if j in target:
+            k, direction = target[j]
+            fix = _min_turn(parent.apply(pos[k] - pos[j]), direction)
+            worst = max(worst, float(np.degrees(fix.magnitude())))
+            turns[j] = fix * parent
+        else:
+            turns[j] = parent
+    rest = Rotation.concatenate([turns[j] * glob[j] for j in range(len(motion.joint_names))])
+    return rest.as_quat(), worst
+
+
 def stand(motion: SourceMotion) -> SourceMotion:
     """``motion`` with a standing rest pose and its up axis found (see the module docstring):
-    the zero pose when it stands, else the data's T-pose frame, else its most standing frame;
-    then turned to +Y or +Z up. What was done is in the warnings; a rest whose feet-to-head
-    direction is off every world axis by more than ``UP_AXIS_DEG`` raises ``MotionFormatError``."""
+    the zero pose when it stands, else the data's T-pose frame, else a T-pose built from the
+    bones' offsets (``standing_from_offsets``, bone twists from the most standing frame), and
+    only where that does not stand either, the most standing frame itself (a guess: warned);
+    then turned to +Y or +Z up. ``motion.rest_pose`` records which ("zero pose", "t-pose
+    frame", "offsets", "motion frame") with the frame, its distance from standing (the sum of
+    its legs', knees' and torso's angles, deg) and ``guessed``: true for a motion frame, and
+    for offsets whose frame does not stand (up, heading and twists then come from a pose that
+    is not upright); a rest
+    whose feet-to-head direction is off every world axis by more than ``UP_AXIS_DEG`` raises
+    ``MotionFormatError``."""
     index = {n: k for k, n in enumerate(motion.joint_names)}
     joints = {smpl: index[src] for smpl, src in motion.joint_map.items()}
     zero = pose_angles(motion.rest_positions[None], joints)
     warns = list(motion.warnings)
     if zero.standing()[0]:
         up = zero.up[0]
+        record = {"source": "zero pose"}
     else:
         shape = pose_angles(source_fk(motion), joints)
         t_poses = np.flatnonzero(shape.t_pose())
+        why = f"the zero-rotation pose is not a standing one ({zero.describe(0)}; rest frames turned onto the bones)"
         if t_poses.size:
             frame = int(t_poses[np.argmin(shape.t_pose_cost()[t_poses])])
-            kind = "a T-pose"
+            record = {"source": "t-pose frame", "frame": frame}
+            warns.append(f"rest pose taken from frame {frame} (a T-pose): {why}")
+            motion = rebase_rest(motion, frame)
+            up = shape.up[frame]
         else:
             frame = int(np.argmin(shape.standing_cost()))
-            kind = "the most standing frame" + ("" if shape.standing()[frame] else
-                                                f", which does not stand ({shape.describe(frame)})")
-        warns.append(f"rest pose taken from frame {frame} ({kind}): the zero-rotation pose is not "
-                     f"a standing one ({zero.describe(0)}; rest frames turned onto the bones)")
-        motion = rebase_rest(motion, frame)
-        up = shape.up[frame]
+            cost = float(shape.standing_cost()[frame])
+            rotations, turned = standing_from_offsets(motion, frame)
+            built = rebase_on_pose(motion, rotations)
+            rest = pose_angles(built.rest_positions[None], joints)
+            stands = bool(shape.standing()[frame])
+            if rest.standing()[0]:
+                record = {"source": "offsets", "frame": frame, "deg_from_standing": round(cost, 1),
+                          "frame_stands": stands, "bones_turned_deg": round(turned, 1),
+                          "guessed": not stands}
+                warns.append(f"rest pose built from the bones' offsets (our T-pose; up, heading and "
+                             f"bone twists from frame {frame}, {shape.describe(frame)}"
+                             + ("" if stands else ", which does not stand: they are GUESSED")
+                             + f"; bones turned up to {turned:.0f} deg): {why}")
+                motion, up = built, rest.up[0]
+            else:
+                record = {"source": "motion frame", "frame": frame, "deg_from_standing": round(cost, 1),
+                          "frame_stands": stands, "pose": shape.describe(frame), "guessed": True}
+                warns.append(f"rest pose GUESSED from frame {frame} (the most standing frame, "
+                             f"{cost:.0f} deg from standing: {shape.describe(frame)}): {why}, and "
+                             f"the offsets do not make a standing one ({rest.describe(0)})")
+                motion = rebase_rest(motion, frame)
+                up = shape.up[frame]
     axis, off = signed_up_axis(up)
     if off > UP_AXIS_DEG:
         raise MotionFormatError(motion.path, f"the rest pose's feet-to-head direction "
@@ -182,4 +300,5 @@ def stand(motion: SourceMotion) -> SourceMotion:
         motion = turn_world(motion, turn, contract_axis)
     motion.up_axis = contract_axis
     motion.warnings = warns
+    motion.rest_pose = record
     return motion

@@ -133,6 +133,10 @@ class SourceMotion:
     joint_map: dict[str, str]         # SMPL joint name -> source joint name
     category_hint: str | None = None  # a category the file itself implies, if any
     warnings: list[str] = field(default_factory=list)
+    fps_from: str = "file"            # where ``fps`` came from: "header" (BVH Frame Time, AMC
+    # :SAMPLES-PER-SECOND, AMASS mocap_framerate), "frame durations" (DeepMimic), "name" (an
+    # HDM05 name's _120), "default" (an AMC that states no rate: 120 assumed), "file" (other)
+    rest_pose: dict = field(default_factory=dict)  # how the rest pose was found (``rest_pose.stand``)
 
     @property
     def n_frames(self) -> int:
@@ -205,8 +209,21 @@ def rebase_rest(motion: SourceMotion, frame: int) -> SourceMotion:
     longer depend on how the frames were baked."""
     if not 0 <= frame < motion.n_frames:
         raise IndexError(f"frame {frame} outside 0..{motion.n_frames - 1}")
-    pos = source_fk(motion)[frame]
-    ref = Rotation.from_quat(motion.global_rotations[frame])           # (J,)
+    return rebase_on_pose(motion, motion.global_rotations[frame])
+
+
+def rebase_on_pose(motion: SourceMotion, rotations: np.ndarray) -> SourceMotion:
+    """The same motion with the pose whose global rotations (from the current rest) are
+    ``rotations`` (J, 4) as its rest pose, as ``rebase_rest`` does for a frame's pose: rest
+    positions are that pose's joint positions (the root kept at its rest position) and every
+    global rotation becomes R_j(t) P_j^-1. The FK of every frame is unchanged."""
+    rotations = np.asarray(rotations, dtype=float)
+    J = len(motion.joint_names)
+    if rotations.shape != (J, 4):
+        raise ValueError(f"rotations have shape {rotations.shape}, expected ({J}, 4)")
+    pose = replace(motion, global_rotations=rotations[None], root_positions=motion.root_positions[:1])
+    pos = source_fk(pose)[0]
+    ref = Rotation.from_quat(rotations)           # (J,)
     glob = Rotation.from_quat(motion.global_rotations.reshape(-1, 4))
     rebased = glob * Rotation.from_quat(np.tile(ref.inv().as_quat(), (motion.n_frames, 1)))
     return replace(motion, rest_positions=pos - pos[0] + motion.rest_positions[0],

@@ -89,7 +89,8 @@ def read_amass(path: str | Path) -> SourceMotion:
     return SourceMotion(
         name=path.stem, path=str(path), fmt="amass", fps=fps, joint_names=list(JOINTS),
         parents=list(PARENTS), rest_positions=rest, global_rotations=chain_globals(local, list(PARENTS)),
-        root_positions=trans + rest[0], up_axis="z", joint_map=joint_map,
+        root_positions=trans + rest[0], up_axis="z", joint_map=joint_map, fps_from="header",
+        rest_pose={"source": "zero pose"},
     ).validate()
 
 

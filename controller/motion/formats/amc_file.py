@@ -31,6 +31,7 @@ class AmcData:
     values: dict[str, np.ndarray]      # bone -> (T, n_dof); every bone with dofs
     angle_unit: str                    # "deg" or "rad"
     missing: list[str] = field(default_factory=list)  # bones with dofs the file never lists (zeros)
+    samples_per_second: float | None = None  # the header's ``:SAMPLES-PER-SECOND`` (None: unstated)
 
     @property
     def n_frames(self) -> int:
@@ -56,6 +57,7 @@ def parse_amc(path: str | Path, skeleton: AsfSkeleton | str | Path) -> AmcData:
     frames: list[int] = []
     frame_lines: list[int] = []
     angle_unit = None
+    rate = None
     counts = [0] * nb
 
     def close_frame() -> None:
@@ -82,6 +84,14 @@ def parse_amc(path: str | Path, skeleton: AsfSkeleton | str | Path) -> AmcData:
                 angle_unit = "deg"
             elif kw == ":radians":
                 angle_unit = "rad"
+            elif kw == ":samples-per-second":
+                try:
+                    rate = float(tok[1])
+                except (IndexError, ValueError):
+                    raise MotionFormatError(path, f"{head} needs a number of frames per second, "
+                                                  f"got {' '.join(tok[1:])[:40]!r}", line=ln) from None
+                if not (np.isfinite(rate) and rate > 0):
+                    raise MotionFormatError(path, f"{head} {tok[1]}: the rate must be positive", line=ln)
             continue  # :FULLY-SPECIFIED and other directives change nothing we read
         if len(tok) == 1 and head.isascii() and head.isdigit():
             n = int(head)
@@ -132,7 +142,8 @@ def parse_amc(path: str | Path, skeleton: AsfSkeleton | str | Path) -> AmcData:
             raise MotionFormatError(path, f"bone {name!r}: non-finite value", line=src[b][bad[0]])
         values[name] = arr
     return AmcData(path=str(path), skeleton=skel, frame_numbers=np.asarray(frames),
-                   values=values, angle_unit=angle_unit or skel.angle_unit, missing=missing)
+                   values=values, angle_unit=angle_unit or skel.angle_unit, missing=missing,
+                   samples_per_second=rate)
 
 
 def write_amc(path: str | Path, skeleton: AsfSkeleton, frames: AmcData | Mapping[str, np.ndarray],

@@ -216,8 +216,16 @@ def amc_to_source(data: AmcData, *, fps: float | None = None,
         warns.append(warn)
     path = Path(data.path)
     jmap = {smpl: bone for smpl, bone in JOINT_MAP.items() if bone in skel.bone_names}
+    if fps is not None:
+        fps_from = "file"
+    elif data.samples_per_second is not None:
+        fps, fps_from = data.samples_per_second, "header"
+    else:
+        fps = amc_fps(path)
+        fps_from = "name" if _HDM05_NAME.match(path.stem) else "default"
     return SourceMotion(
-        name=path.stem, path=str(path), fmt="amc", fps=amc_fps(path) if fps is None else fps,
+        name=path.stem, path=str(path), fmt="amc", fps=fps, fps_from=fps_from,
+        rest_pose={"source": "zero pose"},
         joint_names=list(skel.bone_names), parents=list(skel.parents),
         rest_positions=skel.rest_positions(), global_rotations=rotations,
         root_positions=root_pos, up_axis=up, joint_map=jmap,

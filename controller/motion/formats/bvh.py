@@ -340,7 +340,7 @@ def bvh_to_source(data: BvhData, *, scale: float | None = None,
         parents=parents + [j for j, _ in ends], rest_positions=np.vstack([rest, ends_rest]),
         global_rotations=np.concatenate([glob, ends_glob], axis=1), root_positions=root_pos * scale,
         up_axis="y", joint_map={smpl: data.joint_names[j] for smpl, j in jidx.items() if j in new},
-        warnings=warns,
+        warnings=warns, fps_from="header",
     ).validate()
     motion = stand(motion)
     _check_sides(motion, jidx, {names[j]: n_joints + k for k, (j, _) in enumerate(ends)}, data)

@@ -116,4 +116,5 @@ def read_deepmimic(path: str | Path) -> SourceMotion:
         global_rotations=chain_globals(local, _PARENTS), root_positions=arr[:, 1:4].copy(),
         up_axis="y", joint_map=dict(JOINT_MAP),
         category_hint=name[len("humanoid3d_"):] if name.startswith("humanoid3d_") else None,
+        fps_from="frame durations", rest_pose={"source": "zero pose"},
     ).validate()

@@ -106,16 +106,17 @@ def test_the_rig_tables_do_not_claim_other_namings():
 def test_each_family_imports_to_the_same_walk(tmp_path, key, reference):
     """Measured (mean / max mm over joints and frames): 0.00 / 0.00 for the world-aligned rigs
     (Rokoko, Rigify, Daz), 3.30 / 4.28 for the rigs whose rest frames are turned onto the bones
-    (HumanIK in inches, Character Creator, Unreal after its 180 deg turn), whose rest is then
-    the walk's most standing frame rather than the T-pose."""
+    (HumanIK in inches, Character Creator, Unreal after its 180 deg turn) before issue 40, whose
+    rest was then the walk's most standing frame; 3.54 / 5.87 now that their rest is the T-pose
+    built from the offsets (``rest_pose.standing_from_offsets``, bone twists from that frame)."""
     path = _write(tmp_path, key)
     clip = import_clip(path)
     assert clip.n_frames == reference.n_frames
     mean, worst = _difference_mm(clip, reference)
     assert mean < SAME_CLIP_MM and worst < SAME_CLIP_MM, (mean, worst)
     m = read_bvh(path)
-    turned = [w for w in m.warnings if w.startswith("rest pose taken from frame")]
-    assert bool(turned) == _rig(key).turned_frames, m.warnings
+    assert m.rest_pose["source"] == ("offsets" if _rig(key).turned_frames else "zero pose"), m.rest_pose
+    print(key, m.rest_pose, f"{mean:.2f} / {worst:.2f} mm")
 
 
 def test_a_rotated_rest_rig_with_a_t_pose_frame_takes_it_as_rest(tmp_path, reference):
