@@ -6,11 +6,22 @@ lowered. A BVH's rest is its zero-rotation pose, which is one when every rest fr
 with the world (Blender, Mixamo, CMU). Maya, MotionBuilder and iClone exports turn each joint's
 rest frame onto its bone instead: the OFFSETs point along the parent's bone axis and the
 zero-rotation pose is a tangle (every bone along one axis). ``stand`` detects that from the
-zero pose's joint positions and takes the rest from the data: a T-pose frame when the clip
+zero pose's joint positions and takes the rest from the rig: a T-pose frame when the clip
 holds one (legs straight and down, arms straight and horizontal, as the bind frame that such
-exports start with), else the most standing frame (legs straightest and most vertical, torso
-upright). ``rebase_rest`` re-expresses every rotation from that rest, so the retargeter sees the
-same motion whichever way the frames were baked.
+exports start with), else a rest built from the bones (``standing_from_offsets``): the OFFSETs
+give every bone's length and the joint tree, and each mapped bone is laid along our own
+T-pose's direction for it (the retargeter's rest), turned the least from the most standing
+frame, whose up axis, heading and bone twists it keeps. Only where that gives no standing pose
+is the most standing frame itself the rest. ``rebase_on_pose`` re-expresses every rotation
+from that rest, so the retargeter sees the same motion whichever way the frames were baked.
+``SourceMotion.rest_pose`` records which, and ``guessed`` where the pose it came from does
+not stand (the importer warns, ``motion check`` flags the clip).
+
+No per-family bind-pose profile is kept: the retargeter reads rotations from whatever
+standing rest it is given (an A- or T-pose alike), so a profile would add only the bones' true
+twists in the bind pose, and none could be checked here against a real file of those families;
+the twists taken from the frame are refitted for knees and elbows by the retargeter's hinge
+axes (``retarget._flexion_axes``).
 
 The up axis is the world axis nearest the rest's feet-to-head direction, of either sign; a rig
 whose up is -Y, -Z or an X axis is turned (``turn_world``) to +Y or +Z, the contract's two.

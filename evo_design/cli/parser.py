@@ -202,13 +202,21 @@ def build_parser() -> argparse.ArgumentParser:
                           description="Import files, folders (recursively) or index files (.list: "
                                       "one path a line) and write one .npz per clip to DIR. Broken "
                                       "files are reported and the rest go on; files that are not "
-                                      "motion are skipped. The last stdout line is a JSON object "
-                                      "with imported, failed, skipped and categories.")
+                                      "motion are skipped. Two files with one name are qualified by "
+                                      "their folders (indian/04.bvh -> indian_04.npz); a clip in DIR "
+                                      "from another source is never overwritten (that file fails). "
+                                      "The rate is the file's own unless it is the cgspeed CMU "
+                                      "conversions' wrong 120 Hz header; a rig whose zero pose does "
+                                      "not stand gets our T-pose laid on its bones. The last stdout "
+                                      "line is a JSON object with imported, failed, skipped, written, "
+                                      "categories, fps_sources, rest_pose_sources, rest_guessed and "
+                                      "renamed.")
     imp.add_argument("paths", nargs="+", metavar="PATH")
     imp.add_argument("--out", required=True, metavar="DIR")
     imp.add_argument("--fps", type=float, default=None,
-                     help="capture rate to use instead of the file's (default: the file's own, or "
-                          "the CMU table's for files named like CMU trials)")
+                     help="capture rate to use instead of the file's (default: the file's own; "
+                          "the CMU table's for a cgspeed CMU conversion whose header says 120 for "
+                          "a trial captured at 60, and for an AMC that states no rate)")
     imp.add_argument("--asf", default=None, metavar="FILE",
                      help="skeleton for AMC files (default: found by subject/actor name)")
     imp.add_argument("--mirror", action="store_true", help="also write left-right mirrored copies")
@@ -258,7 +266,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "past the model's range, and which hinge; stance_foot_median_mm and _max_mm, "
                     "the standing foot's height above the floor; scene, true when the body's "
                     "lowest point stays above 0.25 m for over 1 s (standing on something that "
-                    "is not the floor: no jump is that long). Each clip is measured as "
+                    "is not the floor: no jump is that long); source_fps and fps_source, the "
+                    "rate the import used and why; rest_pose, how the rest pose was found "
+                    "(zero pose, t-pose frame, offsets, motion frame), a guessed one flagged "
+                    "GUESSED, on stderr and in the summary's rest_guessed. Each clip is measured as "
                     "imported (cleaned false, moved_mm 0, the JSON's `before` the same figures); "
                     "with --clean-contacts, after the import's cleaning step (`motion import "
                     "--clean-contacts`: poses moved out of self-interpenetration, standing feet "

@@ -19,12 +19,15 @@ def test_motion_check_reports_every_clip_and_goes_on_past_a_broken_file(tmp_path
     assert [r["name"] for r in records] == ["walkbvh", "humanoid3d_backflip"]
     for r in records:
         assert r["cleaned"] is False and r["moved_mm"] == 0.0
+        assert r["rest_pose"] == {"source": "zero pose"} and r["source_fps"] > 0
         assert r["before"]["max_penetration_mm"] == r["max_penetration_mm"]
         assert r["p95_penetration_mm"] <= r["max_penetration_mm"]
         assert r["frames"] > 30 and r["scene"] is False
     flip = records[1]
     assert flip["max_penetration_mm"] > 10.0 and "-" in flip["worst_pair"]   # knees meet hands
     assert summary["clips"] == 2 and summary["cleaned"] is False and summary["scene"] == []
+    assert summary["rest_guessed"] == []
+    assert [r["fps_source"] for r in records] == ["header", "frame durations"]
     failed = {f["spec"]: f["error"] for f in summary["failed"]}
     assert set(failed) == {str(folder), "humanoid3d_nothing"}
     assert str(folder / "broken.bvh") in failed[str(folder)]
@@ -41,8 +44,11 @@ def test_motion_check_of_good_clips_exits_0_with_a_table():
     lines = proc.stdout.strip().splitlines()
     assert lines[0].split()[:4] == ["clip", "frames", "max", "mm"]
     assert lines[1].startswith("humanoid3d_walk")
+    assert "rate from" in lines[0] and "rest pose" in lines[0]
+    assert lines[1].split()[-3:] == ["durations", "zero", "pose"]   # "frame durations", "zero pose"
     summary = json.loads(lines[-1])
     assert summary["clips"] == 1 and summary["failed"] == []
+    assert summary["rest_guessed"] == [] and summary["fps_sources"] == {"frame durations": 1}
     assert "cleaning" in run("motion", "check", "--help").stdout
 
 

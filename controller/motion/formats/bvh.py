@@ -12,9 +12,9 @@ skeleton is given meaning:
   * the world rotation of joint j is the product of the locals down the chain
     (``chain_globals``) and the zero-rotation pose is the file's rest;
   * when that zero pose is not a standing human (rest frames turned onto the bones, as Maya,
-    MotionBuilder and iClone bake them) the rest is taken from the data, a T-pose frame or
-    else the most standing one, and the up axis (Y or Z, either sign, or X) from that rest
-    (``controller.motion.rest_pose.stand``);
+    MotionBuilder and iClone bake them) the rest is a T-pose frame the file carries, else our
+    T-pose laid out on the bones' offsets, and the up axis (Y or Z, either sign, or X) from that
+    rest (``controller.motion.rest_pose.stand``, which records how in ``rest_pose``);
   * the length unit (m, cm, mm, inches, CMU's) is inferred from the skeleton's size (a
     stature estimate from the leg's bone lengths, see ``LEG_TO_STATURE``), whatever the pose;
   * a lone T-pose frame 0 that some CMU conversions carry is dropped (``reference_frame_jump``).

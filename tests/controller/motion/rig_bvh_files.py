@@ -323,6 +323,48 @@ def daz(body) -> Rig:
     return Rig("Daz Genesis", b.joints, expected, unit=0.01, world="+y", turned_frames=False)
 
 
+def cgspeed(body) -> Rig:
+    """The cgspeed MotionBuilder-friendly conversion of CMU's ASF/AMC files (the "CMU BVH"
+    releases): ``Hips > LHipJoint > LeftUpLeg > LeftLeg > LeftFoot > LeftToeBase``, ``Hips >
+    LowerBack > Spine > Spine1 > Neck > Neck1 > Head``, ``Spine1 > LeftShoulder > LeftArm >
+    LeftForeArm > LeftHand > LeftFingerBase > LeftHandIndex1``, ``LeftHand > LThumb``; CMU's
+    length unit, Y up, world-aligned rest frames, Euler ZYX."""
+    from controller.motion.formats.bvh import CMU_UNIT
+
+    b = _Builder(body)
+    b.add("Hips", None, "Pelvis")
+    expected = {"Pelvis": "Hips"}
+    for s, side, _, _ in _SIDES:
+        b.add(f"{s}HipJoint", "Hips", "Pelvis", b.lerp("Pelvis", f"{s}_Hip", 0.5))
+        b.add(f"{side}UpLeg", f"{s}HipJoint", f"{s}_Hip")
+        b.add(f"{side}Leg", f"{side}UpLeg", f"{s}_Knee")
+        b.add(f"{side}Foot", f"{side}Leg", f"{s}_Ankle")
+        b.add(f"{side}ToeBase", f"{side}Foot", f"{s}_Toe")
+        expected.update({f"{s}_Hip": f"{side}UpLeg", f"{s}_Knee": f"{side}Leg",
+                         f"{s}_Ankle": f"{side}Foot", f"{s}_Toe": f"{side}ToeBase"})
+    b.add("LowerBack", "Hips", "Spine1")
+    b.add("Spine", "LowerBack", "Spine2")
+    b.add("Spine1", "Spine", "Spine3")
+    b.add("Neck", "Spine1", "Neck")
+    b.add("Neck1", "Neck", "Neck", b.lerp("Neck", "Head", 0.5))
+    b.add("Head", "Neck1", "Head")
+    expected.update({"Spine1": "LowerBack", "Spine2": "Spine", "Spine3": "Spine1", "Neck": "Neck",
+                     "Head": "Head"})
+    for s, side, _, x in _SIDES:
+        b.add(f"{side}Shoulder", "Spine1", f"{s}_Collar")
+        b.add(f"{side}Arm", f"{side}Shoulder", f"{s}_Shoulder")
+        b.add(f"{side}ForeArm", f"{side}Arm", f"{s}_Elbow")
+        b.add(f"{side}Hand", f"{side}ForeArm", f"{s}_Wrist")
+        b.add(f"{side}FingerBase", f"{side}Hand", f"{s}_Hand")
+        b.add(f"{side}HandIndex1", f"{side}FingerBase", f"{s}_Hand", b.beyond(f"{s}_Wrist", f"{s}_Hand", 0.5))
+        b.add(f"{s}Thumb", f"{side}Hand", f"{s}_Wrist", b.p[f"{s}_Wrist"] + np.array([0.02 * x, -0.03, -0.01]))
+        expected.update({f"{s}_Collar": f"{side}Shoulder", f"{s}_Shoulder": f"{side}Arm",
+                         f"{s}_Elbow": f"{side}ForeArm", f"{s}_Wrist": f"{side}Hand",
+                         f"{s}_Hand": f"{side}FingerBase"})
+    return Rig("CMU (cgspeed)", b.joints, expected, unit=CMU_UNIT, world="+y", turned_frames=False,
+               rotation_order="ZYX")
+
+
 RIGS = {"mixamo": mixamo, "humanik": humanik, "rokoko": rokoko, "cc": character_creator,
         "unreal": unreal, "rigify": rigify, "daz": daz}
 """Family key -> rig builder (body -> Rig)."""
