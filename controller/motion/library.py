@@ -181,9 +181,10 @@ class ImportReport:
     renamed: list[tuple[str, str]] = field(default_factory=list)  # (file, its clip's new name)
 
     def summary(self) -> dict:
-        """Counts, categories, the rates' sources (``fps_source`` kinds), how the rest poses
-        were found (``rest_pose`` sources), the clips whose rest is a guessed motion frame and
-        the renamed files."""
+        """Counts, categories, the rates' sources (``fps_source`` kinds), the clips whose rate
+        is not their file's own (the CMU table's or the AMC default, with why), how the rest
+        poses were found (``rest_pose`` sources), the clips whose rest is guessed and the
+        renamed files."""
         from controller.motion.rate import rate_kind
 
         rests = [c.meta.get("rest_pose", {}) for c in self.clips]
@@ -193,6 +194,8 @@ class ImportReport:
                                                    for c in self.clips).items())),
                 "rest_pose_sources": dict(sorted(Counter(r.get("source", "unknown")
                                                          for r in rests).items())),
+                "fps_corrected": {c.name: c.meta["fps_source"] for c in self.clips
+                                  if rate_kind(c.meta.get("fps_source", "")) in ("cmu-table", "default")},
                 "rest_guessed": sorted(c.name for c in self.clips if rest_guessed(c)),
                 "renamed": {f: name for f, name in self.renamed}}
 

@@ -209,8 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
                                       "conversions' wrong 120 Hz header; a rig whose zero pose does "
                                       "not stand gets our T-pose laid on its bones. The last stdout "
                                       "line is a JSON object with imported, failed, skipped, written, "
-                                      "categories, fps_sources, rest_pose_sources, rest_guessed and "
-                                      "renamed.")
+                                      "categories, fps_sources, fps_corrected, rest_pose_sources, "
+                                      "rest_guessed and renamed.")
     imp.add_argument("paths", nargs="+", metavar="PATH")
     imp.add_argument("--out", required=True, metavar="DIR")
     imp.add_argument("--fps", type=float, default=None,

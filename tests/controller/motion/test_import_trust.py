@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from cli_runner import run
-from evo_design.cli.motion_cmd import _rest_label
+from evo_design.cli.motion_cmd import _clash, _rest_label
 from controller.motion import rest_pose
 from controller.motion.categories import cmu_fps
 from controller.motion.formats.bvh import parse_bvh, read_bvh
@@ -62,6 +62,8 @@ def test_cgspeed_header_of_120_for_a_trial_captured_at_60_takes_the_table(tmp_pa
     assert walk.source_fps == 120.0 and walk.meta["fps_source"] == "header"
     assert walk.n_frames == (n - 1) // 4 + 1
     assert any("known error" in w for w in salsa.meta["warnings"])
+    report = import_paths([tmp_path / "60_01.bvh"], cache=None)
+    assert report.summary()["fps_corrected"] == {"60_01": salsa.meta["fps_source"]}
     resampled = import_clip(_bvh(tmp_path / "sixty", "60_01", rig, fps=60))
     assert resampled.source_fps == 60.0 and resampled.meta["fps_source"] == "header"
 
@@ -190,24 +192,28 @@ def test_two_files_with_one_name_give_two_clips_and_nothing_is_overwritten(tmp_p
     _bvh(src, "indian/04", RIGS["mixamo"](body))
     _bvh(src, "martial/04", RIGS["rokoko"](body), clip="humanoid3d_dance_a")
     _bvh(src, "05", RIGS["mixamo"](body), clip="humanoid3d_backflip")
-    report = import_paths([src], cache=None)
+    cache = str(tmp_path / "cache")         # the CLI runs below find the clips imported here
+    report = import_paths([src], cache=cache)
     assert sorted(c.name for c in report.clips) == ["05", "indian_04", "martial_04"]
     assert sorted(report.renamed) == [(str(src / "indian" / "04.bvh"), "indian_04"),
                                       (str(src / "martial" / "04.bvh"), "martial_04")]
     assert MotionLibrary(report.clips).names() == ["05", "indian_04", "martial_04"]
 
-    out, cache = tmp_path / "out", str(tmp_path / "cache")
+    out = tmp_path / "out"
     proc = run("motion", "import", str(src), "--out", str(out), "--cache", cache, "--jobs", "1")
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["written"] == 3 == len(list(out.glob("*.npz")))
     assert summary["renamed"] == {str(src / "indian" / "04.bvh"): "indian_04",
                                   str(src / "martial" / "04.bvh"): "martial_04"}
     assert "renamed: " + str(src / "martial" / "04.bvh") in proc.stderr
-    assert summary["fps_sources"] == {"header": 3}
+    assert summary["fps_sources"] == {"header": 3} and summary["fps_corrected"] == {}
     assert summary["rest_pose_sources"] == {"zero pose": 3} and summary["rest_guessed"] == []
-    # the same folder again: its own clips are replaced
-    again = run("motion", "import", str(src), "--out", str(out), "--cache", cache, "--jobs", "1")
-    assert json.loads(again.stdout.strip().splitlines()[-1])["written"] == 3
+    # the same folder again would replace its own clips; nothing else is replaced
+    clip = next(c for c in report.clips if c.name == "05")
+    assert _clash(out / "05.npz", clip, []) is None
+    assert "written by another clip" in _clash(out / "05.npz", clip, [out / "05.npz"])
+    (out / "notes.npz").write_text("mine")
+    assert "is not a clip file" in _clash(out / "notes.npz", clip, [])
     # another file that would give one of those names: refused, the old clip kept
     before = (out / "05.npz").read_bytes()
     other = tmp_path / "other"
