@@ -1,0 +1,111 @@
+"""Shared CMU takes re-exported by Blender onto other pipelines' armatures (``blender_rigs``):
+other joint names and trees, twist bones as leaves and inside the chain, rest frames rolled
+onto the bones, 60 fps, a bind (T-pose) frame first, and iClone's CC_Base export with all of
+them. Each must import to within ``SAME_TAKE_MM`` of the take imported from CMU's own file
+(mean root-relative joint position over frames and joints, on the base body, at 30 Hz), at the
+take's own speed; a rig whose rest has to be guessed from a motion frame is flagged by
+``motion check``. The files are made in the test (one Blender run, a few seconds a take),
+never committed."""
+import json
+import shutil
+
+import pytest
+
+from blender_rigs import VARIANTS, compare, make_rigs, requires_blender, take_of
+from cli_runner import run
+from controller.motion.importing import import_clip
+from controller.motion.retarget import default_body
+from controller.motion.source import MotionFormatError
+from shared_data import SHARED_MOTIONS, requires_shared
+
+pytestmark = [requires_blender, requires_shared]
+
+SAME_TAKE_MM = 30.0
+"""A re-export imports within this of the original: mean over frames and joints of the
+root-relative joint position distance (the issue's bar; two different takes of one dance
+differ by 170-210 mm)."""
+
+SALSA_FRAMES = 300
+"""The salsa take is cut to its first 5 s (at its true 60 fps) to keep Blender's run short."""
+
+TAKES = (("cmu_bvh/samples/02_01.bvh", None), ("cmu_bvh/salsa/60_01_scaled.bvh", SALSA_FRAMES))
+"""CMU's walk 02_01 (CMU's 120 Hz BVH, 31 joints, a reference frame first) and salsa 60_01 (the
+43-joint Second-Life skeleton, metres, a header that says 120 Hz for a 60 Hz capture)."""
+
+
+def _cut(src, dst, frames):
+    """The BVH ``src`` with only its first ``frames`` frames (CMU's own numbers, a shorter take)."""
+    lines = src.read_text().splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.strip().startswith("Frames:"))
+    dst.write_text("\n".join(lines[:k] + [f"Frames: {frames}"] + lines[k + 1:k + 2 + frames]) + "\n")
+    return dst
+
+
+@pytest.fixture(scope="module")
+def rigs(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("blender_rigs")
+    originals, takes = {}, []
+    for rel, frames in TAKES:
+        src = SHARED_MOTIONS / rel
+        path = src if frames is None else _cut(src, folder / src.name, frames)
+        clip = import_clip(path)
+        take = take_of(path, clip)
+        originals[take.trial] = clip
+        takes.append(take)
+    files = make_rigs(takes, folder)
+    body = default_body()
+    out = {}
+    for (trial, name), path in files.items():
+        try:
+            clip = import_clip(path)
+        except MotionFormatError as err:
+            out[(trial, name)] = (path, None, str(err))
+            continue
+        out[(trial, name)] = (path, clip, compare(originals[trial], clip, body))
+    print("\n".join(f"{t} {n}: {r[2]}" for (t, n), r in out.items()))
+    return {"originals": originals, "variants": out}
+
+
+_CASES = [(rel.split("/")[-1][:5], v.name) for rel, _ in TAKES for v in VARIANTS]
+
+
+@pytest.mark.parametrize("trial, name", _CASES, ids=[f"{t}-{n}" for t, n in _CASES])
+def test_each_re_export_imports_as_the_original(rigs, trial, name):
+    """At the take's own speed (the same number of 30 Hz frames, within one) and within
+    ``SAME_TAKE_MM``. Measured on main (b5f0893), mean / worst joint's mean, mm: the Blender
+    round trip 0.0 / 0.0 on both takes; Mixamo's and Unreal's names and trees 0.0 (walk) and
+    1.8 / R_Toe 18.6 (salsa); Daz's bend/twist pairs 8.8 / R_Wrist 41.7 and 16.4 / L_Wrist
+    82.4; HumanIK rolled with its bind frame 0.0 and 8.7 / R_Toe 24.3 (the salsa's bind frame
+    is kept: the take starts moving fast); every 60 fps walk at double speed (43 frames for 86:
+    the rate taken from the CMU table by the file's name), 104.8-108.2 mm."""
+    path, clip, diff = rigs["variants"][(trial, name)]
+    assert clip is not None, diff
+    original = rigs["originals"][trial]
+    assert abs(clip.n_frames - original.n_frames) <= 1, (
+        f"{path.name} ({name}) at {clip.source_fps:g} fps: {clip.n_frames} frames, the original "
+        f"{original.n_frames}; {diff}")
+    assert diff.mean_mm < SAME_TAKE_MM, f"{trial} {name}: {diff}"
+
+
+@pytest.mark.parametrize("trial", [rel.split("/")[-1][:5] for rel, _ in TAKES])
+def test_a_rig_whose_rest_is_guessed_says_so_and_motion_check_flags_it(rigs, trial, tmp_path):
+    """iClone's CC_Base export without its bind frame: its zero pose does not stand and no frame
+    is a T-pose, so the rest comes from a motion frame; the clip's meta says so, with how far
+    that frame is from standing, and ``motion check`` flags the clip."""
+    guessed = next(v.name for v in VARIANTS if v.guessed)
+    path, clip, diff = rigs["variants"][(trial, guessed)]
+    assert clip is not None, diff
+    rest = clip.meta.get("rest_pose")
+    assert rest is not None and rest["source"] == "motion frame", clip.meta
+    for v in VARIANTS:
+        other = rigs["variants"][(trial, v.name)][1]
+        if not v.guessed and other is not None:
+            assert (other.meta.get("rest_pose") or {}).get("source") != "motion frame", (v.name, other.meta)
+    folder = tmp_path / "in"
+    folder.mkdir()
+    shutil.copy(path, folder / path.name)
+    proc = run("motion", "check", str(folder), "--json", check=False)
+    assert proc.returncode == 0, proc.stderr
+    records, summary = (json.loads(ln) for ln in proc.stdout.strip().splitlines()[-2:])
+    assert records[0]["rest_pose"]["source"] == "motion frame", records[0]
+    assert summary["rest_guessed"] == [path.stem], summary
