@@ -64,6 +64,7 @@ class Take:
     metres: float
     joint_map: dict[str, str]      # SMPL joint -> the source's bone (the original import's)
     rest: dict[str, np.ndarray]    # SMPL joint -> its source rest position, Blender axes, file units
+    tips: dict[str, np.ndarray]    # SMPL joint -> its source bone's End Site, where it has one (same)
 
 
 def take_of(path: Path, original: Clip) -> Take:
@@ -72,6 +73,8 @@ def take_of(path: Path, original: Clip) -> Take:
     index = {n: k for k, n in enumerate(data.joint_names)}
     rest_file = data.rest_positions()
     rest = {smpl: to_blender(rest_file[index[b]]) for smpl, b in motion.joint_map.items()}
+    ends = {data.joint_names[j]: to_blender(rest_file[j] + off) for j, off in data.end_sites}
+    tips = {smpl: ends[b] for smpl, b in motion.joint_map.items() if b in ends}
     m_index = {n: k for k, n in enumerate(motion.joint_names)}
     a, b = (motion.joint_map[k] for k in ("L_Hip", "L_Knee"))
     metres = (np.linalg.norm(motion.rest_positions[m_index[b]] - motion.rest_positions[m_index[a]])
@@ -80,7 +83,7 @@ def take_of(path: Path, original: Clip) -> Take:
                and any(w.startswith("frame 0 dropped") for w in original.meta["warnings"]))
     trial = re.match(r"\d+_\d+", path.stem).group(0)
     return Take(path=path, trial=trial, fps=float(original.source_fps), skip=skip,
-                metres=float(metres), joint_map=dict(motion.joint_map), rest=rest)
+                metres=float(metres), joint_map=dict(motion.joint_map), rest=rest, tips=tips)
 
 
 def t_pose(take: Take) -> dict[str, np.ndarray]:
@@ -174,11 +177,8 @@ class _Rig:
             k = self.chain(names(s, "Knee"), top, knee, ankle)
             if self.has(toe):
                 a = self.chain(names(s, "Ankle"), k, ankle, toe)
-            else:           # no toe joint (the salsa files): the foot points forward
-                shin = np.linalg.norm(self.p[ankle] - self.p[knee])
-                fwd = np.cross(self.p["L_Hip"] - self.p["R_Hip"], [0.0, 0.0, 1.0])
-                fwd[2] = 0.0
-                tail = self.p[ankle] + shin * (0.3 * fwd / np.linalg.norm(fwd) - [0.0, 0.0, 0.1])
+            else:           # no toe joint (the salsa files): the foot ends at the source's End Site
+                tail = self.p[ankle] + self.take.tips[ankle] - self.take.rest[ankle]
                 a = self.add(names(s, "Ankle"), k, "joint", ankle, self.p[ankle], tail)
             if self.has(toe):
                 self.chain(names(s, "Toe"), a, toe)
