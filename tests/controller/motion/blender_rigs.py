@@ -328,8 +328,8 @@ class Variant:
     world-aligned rest frames) or "rolled" (each joint's channels in its own randomly rolled rest
     frame); ``fps`` None for the take's own rate; ``bind_frame`` the T-pose first; ``cm`` the
     file in centimetres (else the source's units); ``up`` the file's up axis (rolled only);
-    ``guessed`` whether the importer has to take the rest from a motion frame (a rolled rig
-    without its bind frame)."""
+    ``carries_rest`` whether the file carries its rest: world-aligned rest frames (the zero pose
+    is the rig's T-pose) or the bind frame first; a rolled rig without its bind frame does not."""
 
     name: str
     family: str | None
@@ -341,8 +341,8 @@ class Variant:
     root_only: bool = True
 
     @property
-    def guessed(self) -> bool:
-        return self.writer == "rolled" and not self.bind_frame
+    def carries_rest(self) -> bool:
+        return self.writer != "rolled" or self.bind_frame
 
 
 VARIANTS = (
@@ -357,7 +357,7 @@ VARIANTS = (
 )
 """Each factor alone (names, twist bones as leaves and in the chain, rate and bind frame, rolled
 rest frames), then iClone's CC_Base export with all of them, and the same without its bind
-frame: a rig whose rest must be guessed."""
+frame: a rig whose rest must be built from its bones and a motion frame."""
 
 
 def job_variant(take: Take, variant: Variant, folder: Path) -> dict:

@@ -25,19 +25,23 @@ SAME_TAKE_MM = 30.0
 root-relative joint position distance (the issue's bar; two different takes of one dance
 differ by 170-210 mm)."""
 
-SALSA_FRAMES = 300
-"""The salsa take is cut to its first 5 s (at its true 60 fps) to keep Blender's run short."""
+SALSA_WINDOW = (480, 300)
+"""The salsa take is cut to 5 s (at its true 60 fps) from 8 s in, where no frame stands (an arm
+above the shoulder or the knees bent: ``rest_pose.STANDING_DEG``), to keep Blender's run short
+and to give a rig without its bind frame no standing frame to take its rest from."""
 
-TAKES = (("cmu_bvh/samples/02_01.bvh", None), ("cmu_bvh/salsa/60_01_scaled.bvh", SALSA_FRAMES))
+TAKES = (("cmu_bvh/samples/02_01.bvh", None), ("cmu_bvh/salsa/60_01_scaled.bvh", SALSA_WINDOW))
 """CMU's walk 02_01 (CMU's 120 Hz BVH, 31 joints, a reference frame first) and salsa 60_01 (the
 43-joint Second-Life skeleton, metres, a header that says 120 Hz for a 60 Hz capture)."""
 
 
-def _cut(src, dst, frames):
-    """The BVH ``src`` with only its first ``frames`` frames (CMU's own numbers, a shorter take)."""
+def _cut(src, dst, start, frames):
+    """The BVH ``src`` with only its frames ``start`` to ``start + frames`` (CMU's own numbers,
+    a shorter take)."""
     lines = src.read_text().splitlines()
     k = next(i for i, ln in enumerate(lines) if ln.strip().startswith("Frames:"))
-    dst.write_text("\n".join(lines[:k] + [f"Frames: {frames}"] + lines[k + 1:k + 2 + frames]) + "\n")
+    dst.write_text("\n".join(lines[:k] + [f"Frames: {frames}", lines[k + 1]]
+                             + lines[k + 2 + start:k + 2 + start + frames]) + "\n")
     return dst
 
 
@@ -47,7 +51,7 @@ def rigs(tmp_path_factory):
     originals, takes = {}, []
     for rel, frames in TAKES:
         src = SHARED_MOTIONS / rel
-        path = src if frames is None else _cut(src, folder / src.name, frames)
+        path = src if frames is None else _cut(src, folder / src.name, *frames)
         clip = import_clip(path)
         take = take_of(path, clip)
         originals[take.trial] = clip
@@ -87,25 +91,34 @@ def test_each_re_export_imports_as_the_original(rigs, trial, name):
     assert diff.mean_mm < SAME_TAKE_MM, f"{trial} {name}: {diff}"
 
 
-@pytest.mark.parametrize("trial", [rel.split("/")[-1][:5] for rel, _ in TAKES])
-def test_a_rig_whose_rest_is_guessed_says_so_and_motion_check_flags_it(rigs, trial, tmp_path):
-    """iClone's CC_Base export without its bind frame: its zero pose does not stand and no frame
-    is a T-pose, so the rest comes from a motion frame; the clip's meta says so, with how far
-    that frame is from standing, and ``motion check`` flags the clip."""
-    guessed = next(v.name for v in VARIANTS if v.guessed)
-    path, clip, diff = rigs["variants"][(trial, guessed)]
-    assert clip is not None, diff
-    rest = clip.meta.get("rest_pose")
-    assert rest is not None and rest["source"] == "motion frame", clip.meta
-    for v in VARIANTS:
-        other = rigs["variants"][(trial, v.name)][1]
-        if not v.guessed and other is not None:
-            assert (other.meta.get("rest_pose") or {}).get("source") != "motion frame", (v.name, other.meta)
+def test_a_rig_whose_rest_is_guessed_is_flagged_by_motion_check(rigs, tmp_path):
+    """A rig that carries its rest (world-aligned rest frames, or a bind frame first) never has
+    it guessed. iClone's CC_Base export without its bind frame must build its rest from the
+    bones' offsets with the twists, heading and up of a motion frame: from the walk's double
+    stance that frame stands, but no frame of the salsa window does, so its rest is a guess:
+    the clip's meta says so with how far that frame is from standing, and ``motion check``
+    flags it (stderr, the summary's ``rest_guessed``) and not the same take with its bind frame."""
+    from controller.motion.library import rest_guessed
+
+    for (trial, name), (_, clip, diff) in rigs["variants"].items():
+        variant = next(v for v in VARIANTS if v.name == name)
+        assert clip is not None, diff
+        if variant.carries_rest:
+            assert not rest_guessed(clip), (trial, name, clip.meta.get("rest_pose"))
+    bare = next(v.name for v in VARIANTS if not v.carries_rest)
+    bound = "iclone_rolled_twist_60fps_bind"
+    salsa = rigs["variants"][("60_01", bare)][1]
+    rest = salsa.meta["rest_pose"]
+    assert rest_guessed(salsa) and rest["frame_stands"] is False and rest["deg_from_standing"] > 0, rest
     folder = tmp_path / "in"
     folder.mkdir()
-    shutil.copy(path, folder / path.name)
+    shutil.copy(rigs["variants"][("60_01", bare)][0], folder / "60_01_bare.bvh")
+    shutil.copy(rigs["variants"][("60_01", bound)][0], folder / "60_01_bound.bvh")
     proc = run("motion", "check", str(folder), "--json", check=False)
     assert proc.returncode == 0, proc.stderr
     records, summary = (json.loads(ln) for ln in proc.stdout.strip().splitlines()[-2:])
-    assert records[0]["rest_pose"]["source"] == "motion frame", records[0]
-    assert summary["rest_guessed"] == [path.stem], summary
+    by_name = {r["name"]: r for r in records}
+    assert by_name["60_01_bare"]["rest_pose"] == rest
+    assert by_name["60_01_bound"]["rest_pose"]["source"] == "t-pose frame"
+    assert summary["rest_guessed"] == ["60_01_bare"], summary
+    assert "rest pose guessed: 60_01_bare" in proc.stderr and "60_01_bound" not in proc.stderr
