@@ -135,7 +135,8 @@ def target_poses(variant, obj, src_rest, src_poses, frames, bind):
         if kind == "static":
             continue
         a = b.get("align")
-        align = np.eye(3) if a is None else np.array(Vector(a[0]).rotation_difference(Vector(a[1])).to_matrix())
+        align = (np.eye(3) if a is None
+                 else np.array(Vector(a[0]).rotation_difference(Vector(a[1])).to_matrix()))
         if b.get("follow") is not None:
             src = src_poses[b["follow"]][frames]
             delta = src[:, :3, :3] @ (_rot(src_rest[b["follow"]]).T @ align)
@@ -199,7 +200,6 @@ def write_rolled(obj, path, n, *, fps, unit, up, order="ZXY"):
     """The armature's animation as a BVH whose joints' channels are relative to their own rest
     frames (the bone's rolled frame with X along the bone), read back from ``pose_bone.matrix``."""
     bones = list(obj.data.bones)
-    index = {b.name: k for k, b in enumerate(bones)}
     turn = Y_UP if up == "y" else np.eye(3)
     frame = {b.name: _rot(b.matrix_local) @ X_ALONG_BONE for b in bones}
     moves = set()
@@ -229,15 +229,16 @@ def write_rolled(obj, path, n, *, fps, unit, up, order="ZXY"):
         lines.append(pad + "\tOFFSET %.6f %.6f %.6f" % tuple(offset * unit))
         six = b.parent is None or b.name in moves
         rot = " ".join(f"{a}rotation" for a in order)
-        lines.append(pad + (f"\tCHANNELS 6 Xposition Yposition Zposition {rot}" if six else f"\tCHANNELS 3 {rot}"))
+        lines.append(pad + (f"\tCHANNELS 6 Xposition Yposition Zposition {rot}" if six
+                            else f"\tCHANNELS 3 {rot}"))
         channels.append((b, six))
         if b.children:
             for c in b.children:
                 node(c, depth + 1)
         else:
             end = frame[b.name].T @ (np.array(b.tail_local) - np.array(b.head_local))
-            lines.extend([pad + "\tEnd Site", pad + "\t{", pad + "\t\tOFFSET %.6f %.6f %.6f" % tuple(end * unit),
-                          pad + "\t}"])
+            lines.extend([pad + "\tEnd Site", pad + "\t{",
+                          pad + "\t\tOFFSET %.6f %.6f %.6f" % tuple(end * unit), pad + "\t}"])
         lines.append(pad + "}")
 
     roots = [b for b in bones if b.parent is None]
@@ -264,7 +265,6 @@ def write_rolled(obj, path, n, *, fps, unit, up, order="ZXY"):
         lines.append(" ".join(f"{v:.6f}" for v in row))
     with open(path, "w") as fh:
         fh.write("\n".join(lines) + "\n")
-    return index
 
 
 def export_blender(obj, path, n, *, fps, unit, order, root_only, start=1):
@@ -291,7 +291,8 @@ def main():
             if variant["writer"] == "roundtrip":
                 export_blender(src, variant["path"], n_src - skip, fps=variant["fps"], start=1 + skip,
                                unit=variant["unit"], order=variant.get("order", "NATIVE"), root_only=True)
-                done[variant["name"]] = {"name": variant["name"], "path": variant["path"], "frames": n_src - skip}
+                done[variant["name"]] = {"name": variant["name"], "path": variant["path"],
+                                         "frames": n_src - skip}
         bpy.data.objects.remove(src)            # every frame_set would evaluate it too
         for variant in take["variants"]:
             if variant["writer"] == "roundtrip":

@@ -238,8 +238,9 @@ def mixamo(take):
     word = {"Hip": "UpLeg", "Knee": "Leg", "Ankle": "Foot", "Toe": "ToeBase", "Collar": "Shoulder",
             "Shoulder": "Arm", "Elbow": "ForeArm", "Wrist": "Hand", "Hand": "HandMiddle1"}
     hips = rig.add("mixamorig:Hips", None, "joint", "Pelvis", rig.p["Pelvis"], _spine_tail(rig))
-    chest = rig.spine({"Spine1": "mixamorig:Spine", "Spine2": "mixamorig:Spine1", "Spine3": "mixamorig:Spine2",
-                       "Neck": "mixamorig:Neck", "Head": "mixamorig:Head"}, hips)
+    chest = rig.spine({"Spine1": "mixamorig:Spine", "Spine2": "mixamorig:Spine1",
+                       "Spine3": "mixamorig:Spine2", "Neck": "mixamorig:Neck", "Head": "mixamorig:Head"},
+                      hips)
     rig.legs(lambda s, k: f"mixamorig:{n[s]}{word[k]}", hips)
     rig.arms(lambda s, k: f"mixamorig:{n[s]}{word[k]}", chest)
     return rig
@@ -379,8 +380,17 @@ def job_variant(take: Take, variant: Variant, folder: Path) -> dict:
     return spec
 
 
+@dataclass(frozen=True)
+class Written:
+    """A re-export Blender wrote: ``path`` the BVH; ``smpl`` SMPL joint -> the rig's bone that
+    plays it (empty for the round trip, whose bones are the source's)."""
+
+    path: Path
+    smpl: dict[str, str]
+
+
 def make_rigs(takes: list[Take], folder: Path, variants=VARIANTS, *, timeout_s: float = 300) -> dict:
-    """Run Blender once for every take and variant: {(trial, variant name): the BVH written}."""
+    """Run Blender once for every take and variant: {(trial, variant name): ``Written``}."""
     job = {"takes": []}
     for take in takes:
         job["takes"].append({"source": str(take.path), "skip": take.skip,
@@ -392,13 +402,14 @@ def make_rigs(takes: list[Take], folder: Path, variants=VARIANTS, *, timeout_s: 
                            "--", str(job_path)], capture_output=True, text=True, timeout=timeout_s)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
     if proc.returncode != 0 or not lines:
-        raise RuntimeError(f"blender failed (exit {proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+        raise RuntimeError(f"blender failed (exit {proc.returncode}):\n{proc.stdout[-3000:]}\n"
+                           f"{proc.stderr[-3000:]}")
     written = json.loads(lines[-1][len("RESULT "):])
     out, k = {}, 0
-    for take in takes:
-        for v in variants:
+    for take, spec in zip(takes, job["takes"]):
+        for v, asked in zip(variants, spec["variants"]):
             assert written[k]["name"] == v.name
-            out[(take.trial, v.name)] = Path(written[k]["path"])
+            out[(take.trial, v.name)] = Written(Path(written[k]["path"]), asked.get("smpl", {}))
             k += 1
     return out
 
@@ -426,7 +437,8 @@ def compare(original: Clip, variant: Clip, body) -> Difference:
     n = min(len(pa), len(pb))
     pa, pb = pa[:n] - pa[:n, :1], pb[:n] - pb[:n, :1]
     x, y = pa[..., :2].reshape(-1, 2), pb[..., :2].reshape(-1, 2)
-    yaw = np.arctan2(np.sum(y[:, 0] * x[:, 1] - y[:, 1] * x[:, 0]), np.sum(y[:, 0] * x[:, 0] + y[:, 1] * x[:, 1]))
+    yaw = np.arctan2(np.sum(y[:, 0] * x[:, 1] - y[:, 1] * x[:, 0]),
+                     np.sum(y[:, 0] * x[:, 0] + y[:, 1] * x[:, 1]))
     pb = Rotation.from_euler("z", yaw).apply(pb.reshape(-1, 3)).reshape(pa.shape)
     d = np.linalg.norm(pa - pb, axis=-1) * 1000.0
     per_joint = d.mean(axis=0)

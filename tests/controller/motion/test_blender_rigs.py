@@ -13,6 +13,7 @@ import pytest
 
 from blender_rigs import VARIANTS, compare, make_rigs, requires_blender, take_of
 from cli_runner import run
+from controller.motion.formats.bvh import find_joint_map, parse_bvh
 from controller.motion.importing import import_clip
 from controller.motion.retarget import default_body
 from controller.motion.source import MotionFormatError
@@ -59,15 +60,15 @@ def rigs(tmp_path_factory):
     files = make_rigs(takes, folder)
     body = default_body()
     out = {}
-    for (trial, name), path in files.items():
+    for (trial, name), written in files.items():
         try:
-            clip = import_clip(path)
+            clip = import_clip(written.path)
         except MotionFormatError as err:
-            out[(trial, name)] = (path, None, str(err))
+            out[(trial, name)] = (written.path, None, str(err))
             continue
-        out[(trial, name)] = (path, clip, compare(originals[trial], clip, body))
+        out[(trial, name)] = (written.path, clip, compare(originals[trial], clip, body))
     print("\n".join(f"{t} {n}: {r[2]}" for (t, n), r in out.items()))
-    return {"originals": originals, "variants": out}
+    return {"originals": originals, "variants": out, "written": files}
 
 
 _CASES = [(rel.split("/")[-1][:5], v.name) for rel, _ in TAKES for v in VARIANTS]
@@ -76,12 +77,14 @@ _CASES = [(rel.split("/")[-1][:5], v.name) for rel, _ in TAKES for v in VARIANTS
 @pytest.mark.parametrize("trial, name", _CASES, ids=[f"{t}-{n}" for t, n in _CASES])
 def test_each_re_export_imports_as_the_original(rigs, trial, name):
     """At the take's own speed (the same number of 30 Hz frames, within one) and within
-    ``SAME_TAKE_MM``. Measured on main (b5f0893), mean / worst joint's mean, mm: the Blender
-    round trip 0.0 / 0.0 on both takes; Mixamo's and Unreal's names and trees 0.0 (walk) and
-    1.8 / R_Toe 18.6 (salsa); Daz's bend/twist pairs 8.8 / R_Wrist 41.7 and 16.4 / L_Wrist
-    82.4; HumanIK rolled with its bind frame 0.0 and 8.7 / R_Toe 24.3 (the salsa's bind frame
-    is kept: the take starts moving fast); every 60 fps walk at double speed (43 frames for 86:
-    the rate taken from the CMU table by the file's name), 104.8-108.2 mm."""
+    ``SAME_TAKE_MM``. Measured (mean / worst joint's mean, mm; walk 02_01, salsa 60_01): the
+    Blender round trip, Mixamo's and Unreal's names and trees, HumanIK's and CC_Base's rolled
+    rest frames with their bind frame, 0.0 and 1.7 / R_Toe 18.2 (the salsa has no toes); Daz's
+    bend/twist pairs 8.8 / R_Wrist 41.7 and 25.5 / R_Hand 108.5 (the twist bone inside the chain
+    is not folded into its segment: with it folded, 0.0 and 1.7); CC_Base without its bind frame
+    7.4 / Head 16.5 and 6.2 / R_Toe 64.1. On main (b5f0893) every 60 fps walk came out at
+    double speed (43 frames for 86: the CMU table's 120 fps by the file's name), 104.8-108.2 /
+    R_Toe 329-330, and the salsa without its bind frame 20.3 / R_Toe 76.4."""
     path, clip, diff = rigs["variants"][(trial, name)]
     assert clip is not None, diff
     original = rigs["originals"][trial]
@@ -89,6 +92,18 @@ def test_each_re_export_imports_as_the_original(rigs, trial, name):
         f"{path.name} ({name}) at {clip.source_fps:g} fps: {clip.n_frames} frames, the original "
         f"{original.n_frames}; {diff}")
     assert diff.mean_mm < SAME_TAKE_MM, f"{trial} {name}: {diff}"
+
+
+def test_each_rig_maps_its_own_bones(rigs):
+    """Every SMPL joint the take has is found on the bone the rig built for it: the hips, knees,
+    shoulders and elbows past Daz's bend/twist pairs, Unreal's, HumanIK's and CC_Base's twist and
+    share bones never mapped, the CC_Base hip (not its pelvis bone) as the pelvis."""
+    for (trial, name), written in rigs["written"].items():
+        if not written.smpl:
+            continue
+        data = parse_bvh(written.path)
+        found = find_joint_map(data.joint_names, data.parents)
+        assert {k: data.joint_names[j] for k, j in found.items()} == written.smpl, (trial, name)
 
 
 def test_a_rig_whose_rest_is_guessed_is_flagged_by_motion_check(rigs, tmp_path):
