@@ -55,7 +55,8 @@ class Take:
     """One CMU take: ``path`` the file both the original and the rigs are made from, ``trial``
     the CMU trial id its re-exports are named by, ``fps`` the take's true rate (the original
     import's), ``skip`` leading source frames the original import dropped (CMU's reference
-    frame), ``metres`` metres per file unit (the original import's)."""
+    frame), ``metres`` metres per file unit (the original import's), ``label`` the name the
+    test knows the take by (the trial unless two cuts of one trial are used)."""
 
     path: Path
     trial: str
@@ -65,9 +66,10 @@ class Take:
     joint_map: dict[str, str]      # SMPL joint -> the source's bone (the original import's)
     rest: dict[str, np.ndarray]    # SMPL joint -> its source rest position, Blender axes, file units
     tips: dict[str, np.ndarray]    # SMPL joint -> its source bone's End Site, where it has one (same)
+    label: str = ""
 
 
-def take_of(path: Path, original: Clip) -> Take:
+def take_of(path: Path, original: Clip, *, label: str | None = None) -> Take:
     motion = read_bvh(path)
     data = parse_bvh(path)
     index = {n: k for k, n in enumerate(data.joint_names)}
@@ -83,7 +85,8 @@ def take_of(path: Path, original: Clip) -> Take:
                and any(w.startswith("frame 0 dropped") for w in original.meta["warnings"]))
     trial = re.match(r"\d+_\d+", path.stem).group(0)
     return Take(path=path, trial=trial, fps=float(original.source_fps), skip=skip,
-                metres=float(metres), joint_map=dict(motion.joint_map), rest=rest, tips=tips)
+                metres=float(metres), joint_map=dict(motion.joint_map), rest=rest, tips=tips,
+                label=label or trial)
 
 
 def t_pose(take: Take) -> dict[str, np.ndarray]:
@@ -389,12 +392,13 @@ class Written:
     smpl: dict[str, str]
 
 
-def make_rigs(takes: list[Take], folder: Path, variants=VARIANTS, *, timeout_s: float = 300) -> dict:
-    """Run Blender once for every take and variant: {(trial, variant name): ``Written``}."""
+def make_rigs(takes: list[tuple[Take, tuple[Variant, ...]]], folder: Path, *,
+              timeout_s: float = 300) -> dict:
+    """Run Blender once for every take and its variants: {(take label, variant name): ``Written``}."""
     job = {"takes": []}
-    for take in takes:
+    for take, variants in takes:
         job["takes"].append({"source": str(take.path), "skip": take.skip,
-                             "variants": [job_variant(take, v, folder / take.trial) for v in variants]})
+                             "variants": [job_variant(take, v, folder / take.label) for v in variants]})
     job_path = folder / "job.json"
     job_path.write_text(json.dumps(job))
     proc = subprocess.run([BLENDER, "--background", "--factory-startup", "--python-exit-code", "1",
@@ -406,10 +410,10 @@ def make_rigs(takes: list[Take], folder: Path, variants=VARIANTS, *, timeout_s: 
                            f"{proc.stderr[-3000:]}")
     written = json.loads(lines[-1][len("RESULT "):])
     out, k = {}, 0
-    for take, spec in zip(takes, job["takes"]):
+    for (take, variants), spec in zip(takes, job["takes"]):
         for v, asked in zip(variants, spec["variants"]):
             assert written[k]["name"] == v.name
-            out[(take.trial, v.name)] = Written(Path(written[k]["path"]), asked.get("smpl", {}))
+            out[(take.label, v.name)] = Written(Path(written[k]["path"]), asked.get("smpl", {}))
             k += 1
     return out
 

@@ -26,14 +26,18 @@ SAME_TAKE_MM = 30.0
 root-relative joint position distance (the issue's bar; two different takes of one dance
 differ by 170-210 mm)."""
 
-SALSA_WINDOW = (480, 300)
-"""The salsa take is cut to 5 s (at its true 60 fps) from 8 s in, where no frame stands (an arm
-above the shoulder or the knees bent: ``rest_pose.STANDING_DEG``), to keep Blender's run short
-and to give a rig without its bind frame no standing frame to take its rest from."""
+_BOUND = tuple(v for v in VARIANTS if v.bind_frame)
 
-TAKES = (("cmu_bvh/samples/02_01.bvh", None), ("cmu_bvh/salsa/60_01_scaled.bvh", SALSA_WINDOW))
-"""CMU's walk 02_01 (CMU's 120 Hz BVH, 31 joints, a reference frame first) and salsa 60_01 (the
-43-joint Second-Life skeleton, metres, a header that says 120 Hz for a 60 Hz capture)."""
+TAKES = (("02_01", "cmu_bvh/samples/02_01.bvh", None, VARIANTS),
+         ("60_01", "cmu_bvh/salsa/60_01_scaled.bvh", (480, 300), VARIANTS),
+         ("60_01_start", "cmu_bvh/salsa/60_01_scaled.bvh", (0, 300), _BOUND))
+"""(label, file in ``../shared/motions``, the frames cut (start, count) or the whole take, the
+re-exports made of it): CMU's walk 02_01 (CMU's 120 Hz BVH, 31 joints, a reference frame
+first); salsa 60_01 (the 43-joint Second-Life skeleton, metres, a header that says 120 Hz for a
+60 Hz capture) cut to 5 s from 8 s in, where no frame stands (an arm above the shoulder or the
+knees bent: ``rest_pose.STANDING_DEG``), so that a rig without its bind frame has no standing
+frame to take its rest from; and its first 5 s, where the dance starts at once (joints move
+0.2 m a frame), behind the rigs' bind frame."""
 
 
 def _cut(src, dst, start, frames):
@@ -50,45 +54,48 @@ def _cut(src, dst, start, frames):
 def rigs(tmp_path_factory):
     folder = tmp_path_factory.mktemp("blender_rigs")
     originals, takes = {}, []
-    for rel, frames in TAKES:
+    for label, rel, frames, variants in TAKES:
         src = SHARED_MOTIONS / rel
-        path = src if frames is None else _cut(src, folder / src.name, *frames)
-        clip = import_clip(path)
-        take = take_of(path, clip)
-        originals[take.trial] = clip
-        takes.append(take)
+        if frames is not None:
+            (folder / label).mkdir()
+            src = _cut(src, folder / label / src.name, *frames)
+        clip = import_clip(src)
+        originals[label] = clip
+        takes.append((take_of(src, clip, label=label), variants))
     files = make_rigs(takes, folder)
     body = default_body()
     out = {}
-    for (trial, name), written in files.items():
+    for (label, name), written in files.items():
         try:
             clip = import_clip(written.path)
         except MotionFormatError as err:
-            out[(trial, name)] = (written.path, None, str(err))
+            out[(label, name)] = (written.path, None, str(err))
             continue
-        out[(trial, name)] = (written.path, clip, compare(originals[trial], clip, body))
+        out[(label, name)] = (written.path, clip, compare(originals[label], clip, body))
     print("\n".join(f"{t} {n}: {r[2]}" for (t, n), r in out.items()))
     return {"originals": originals, "variants": out, "written": files}
 
 
-_CASES = [(rel.split("/")[-1][:5], v.name) for rel, _ in TAKES for v in VARIANTS]
+_CASES = [(label, v.name) for label, _, _, variants in TAKES for v in variants]
 
 
 @pytest.mark.parametrize("trial, name", _CASES, ids=[f"{t}-{n}" for t, n in _CASES])
 def test_each_re_export_imports_as_the_original(rigs, trial, name):
-    """At the take's own speed (the same number of 30 Hz frames, within one) and within
+    """At the take's own speed, a bind frame never played (the same number of 30 Hz frames), within
     ``SAME_TAKE_MM``. Measured (mean / worst joint's mean, mm; walk 02_01, salsa 60_01): the
     Blender round trip, Mixamo's and Unreal's names and trees, HumanIK's and CC_Base's rolled
     rest frames with their bind frame, 0.0 and 1.7 / R_Toe 18.2 (the salsa has no toes); Daz's
     bend/twist pairs 8.8 / R_Wrist 41.7 and 25.5 / R_Hand 108.5 (the twist bone inside the chain
     is not folded into its segment: with it folded, 0.0 and 1.7); CC_Base without its bind frame
-    7.4 / Head 16.5 and 6.2 / R_Toe 64.1. On main (b5f0893) every 60 fps walk came out at
+    7.4 / Head 16.5 and 6.2 / R_Toe 64.1; the salsa's first 5 s behind a bind frame 8.7 / R_Toe
+    24.3 with the bind frame played (151 frames for 150: ``bvh.reference_frame_jump`` keeps a
+    frame 0 when the take's own first steps are fast, 0.22 and 0.21 m). On main (b5f0893) every 60 fps walk came out at
     double speed (43 frames for 86: the CMU table's 120 fps by the file's name), 104.8-108.2 /
     R_Toe 329-330, and the salsa without its bind frame 20.3 / R_Toe 76.4."""
     path, clip, diff = rigs["variants"][(trial, name)]
     assert clip is not None, diff
     original = rigs["originals"][trial]
-    assert abs(clip.n_frames - original.n_frames) <= 1, (
+    assert clip.n_frames == original.n_frames, (
         f"{path.name} ({name}) at {clip.source_fps:g} fps: {clip.n_frames} frames, the original "
         f"{original.n_frames}; {diff}")
     assert diff.mean_mm < SAME_TAKE_MM, f"{trial} {name}: {diff}"
