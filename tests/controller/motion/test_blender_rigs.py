@@ -81,17 +81,18 @@ _CASES = [(label, v.name) for label, _, _, variants in TAKES for v in variants]
 
 @pytest.mark.parametrize("trial, name", _CASES, ids=[f"{t}-{n}" for t, n in _CASES])
 def test_each_re_export_imports_as_the_original(rigs, trial, name):
-    """At the take's own speed, a bind frame never played (the same number of 30 Hz frames), within
-    ``SAME_TAKE_MM``. Measured (mean / worst joint's mean, mm; walk 02_01, salsa 60_01): the
-    Blender round trip, Mixamo's and Unreal's names and trees, HumanIK's and CC_Base's rolled
-    rest frames with their bind frame, 0.0 and 1.7 / R_Toe 18.2 (the salsa has no toes); Daz's
-    bend/twist pairs 8.8 / R_Wrist 41.7 and 25.5 / R_Hand 108.5 (the twist bone inside the chain
-    is not folded into its segment: with it folded, 0.0 and 1.7); CC_Base without its bind frame
-    7.4 / Head 16.5 and 6.2 / R_Toe 64.1; the salsa's first 5 s behind a bind frame 8.7 / R_Toe
-    24.3 with the bind frame played (151 frames for 150: ``bvh.reference_frame_jump`` keeps a
-    frame 0 when the take's own first steps are fast, 0.22 and 0.21 m). On main (b5f0893) every 60 fps walk came out at
-    double speed (43 frames for 86: the CMU table's 120 fps by the file's name), 104.8-108.2 /
-    R_Toe 329-330, and the salsa without its bind frame 20.3 / R_Toe 76.4."""
+    """At the take's own speed, a bind frame never played (the same number of 30 Hz frames),
+    within ``SAME_TAKE_MM``. Measured (mean / worst joint's mean, mm; walk 02_01, salsa 60_01):
+    the Blender round trip, Mixamo's and Unreal's names and trees, HumanIK's and CC_Base's
+    rolled rest frames with their bind frame, 0.0 and 1.7 / R_Toe 18.2 (the salsa has no toes);
+    Daz's bend/twist pairs 8.8 / R_Wrist 41.7 and 25.5 / R_Hand 108.5 (the twist bone inside the
+    chain is not folded into its segment: with it folded, 0.0 and 1.7); CC_Base without its bind
+    frame 7.4 / Head 16.5 and 6.2 / R_Toe 64.1; the salsa's first 5 s behind a bind frame 8.7 /
+    R_Toe 24.3 with the bind frame played (151 frames for 150: ``bvh.reference_frame_jump``
+    keeps a frame 0 when the take's own first steps are fast, 0.22 and 0.21 m). On main
+    (b5f0893) every 60 fps walk came out at double speed (43 frames for 86: the CMU table's 120
+    fps by the file's name), 104.8-108.2 / R_Toe 329-330, and the salsa without its bind frame
+    20.3 / R_Toe 76.4."""
     path, clip, diff = rigs["variants"][(trial, name)]
     assert clip is not None, diff
     original = rigs["originals"][trial]
