@@ -236,6 +236,7 @@ def _spine_tail(rig):
 
 
 def mixamo(take):
+    """Mixamo's rig: ``mixamorig:Hips > Spine > Spine1 > Spine2``, ``LeftUpLeg``, ``LeftArm``..."""
     rig = _Rig(take)
     n = {"L": "Left", "R": "Right"}
     word = {"Hip": "UpLeg", "Knee": "Leg", "Ankle": "Foot", "Toe": "ToeBase", "Collar": "Shoulder",
