@@ -12,7 +12,10 @@ besides the design and the clip it depends on exactly these (``Judge``'s fields)
 - the references: the clips as imported or cleaned (``--references``; default as the
   controller trained on them, ``controller.checkpoint.reference_options``);
 - the position units: errors and the failure distance in base-body heights (``relative``, the
-  search's default) or in metres (``absolute``, ``--absolute-positions``).
+  search's default) or in metres (``absolute``, ``--absolute-positions``);
+- the importer that made the references (``controller.motion.importing.IMPORTER_VERSION``,
+  bumped whenever an import changes what a file becomes: a rate or rest-pose rule, a
+  retargeting step), since a clip is matched by its name.
 
 Not in it, because a stored pair does not depend on them: the objective (a function of the
 stored pair, applied when it is read; a search checks it with its other settings), the preset,
@@ -59,6 +62,7 @@ class Judge:
     rfc: str                 # residual-force mode of the rollouts (controller.sim.rfc)
     references: str          # the clips as "imported" or "cleaned" (ImportOptions.clean_contacts)
     positions: str           # position errors in "relative" (base-body heights) or "absolute" units
+    importer: str            # IMPORTER_VERSION of the import that made the references
 
     def __post_init__(self) -> None:
         if self.references not in ("imported", "cleaned"):
@@ -69,10 +73,13 @@ class Judge:
     @classmethod
     def of(cls, *, checkpoint: str | Path, rfc: str, clean_contacts: bool,
            relative_positions: bool) -> "Judge":
-        """The judge of rollouts of the controller in ``checkpoint`` (read for its digest)."""
+        """The judge of rollouts of the controller in ``checkpoint`` (read for its digest) on
+        references made by this code's importer."""
+        from controller.motion.importing import IMPORTER_VERSION
         return cls(controller_sha256=file_digest(checkpoint), rfc=str(rfc),
                    references="cleaned" if clean_contacts else "imported",
-                   positions="relative" if relative_positions else "absolute")
+                   positions="relative" if relative_positions else "absolute",
+                   importer=str(IMPORTER_VERSION))
 
     def record(self) -> dict[str, str]:
         """The judge as plain strings, as every store writes it."""
@@ -115,7 +122,7 @@ def judge_mismatch(source: str, stored: Judge, now: Judge) -> str | None:
 def unjudged(source: str) -> str:
     """The message refusing scores in ``source`` that record no judge (written before)."""
     return (f"{source}: written before scores recorded their judge (controller, references, "
-            "position units, rfc), so what scored them cannot be checked; " + RESCORE_HINT)
+            "position units, rfc, importer), so what scored them cannot be checked; " + RESCORE_HINT)
 
 
 def set_aside(path: str | Path) -> Path | None:

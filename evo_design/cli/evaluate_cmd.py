@@ -34,7 +34,7 @@ BODY_COLUMNS = ("height_m", "mass_kg", "bmi", "asymmetry", "fields_moved", "stre
                 "density_min", "density_max", "outside_preset")
 """The design's plausibility figures (``evo_design.report.plausibility``), on each of its rows."""
 
-JUDGE_COLUMNS = ("controller_sha256", "rfc", "references", "positions")
+JUDGE_COLUMNS = ("controller_sha256", "rfc", "references", "positions", "importer")
 """The judge that scored a row (``evo_design.judge.Judge``'s fields)."""
 
 RECORD_COLUMNS = JUDGE_COLUMNS + ("designs_sha256", "design_id")

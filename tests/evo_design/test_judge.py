@@ -44,8 +44,10 @@ def _jsonl(path):
 
 def test_a_judge_names_each_field_that_differs_and_refuses_a_bad_record(tmp_path):
     from evo_design.judge import Judge, JudgeError, judge_mismatch, set_aside
-    a = Judge(controller_sha256="a" * 64, rfc="foot", references="imported", positions="relative")
-    b = Judge(controller_sha256="b" * 64, rfc="foot", references="cleaned", positions="relative")
+    a = Judge(controller_sha256="a" * 64, rfc="foot", references="imported",
+              positions="relative", importer="21")
+    b = Judge(controller_sha256="b" * 64, rfc="foot", references="cleaned",
+              positions="relative", importer="21")
     assert a.differences(a) == [] and judge_mismatch("x", a, a) is None
     assert a.differences(b) == ["controller_sha256: 'aaaaaaaaaaaaaaaa...' stored vs "
                                 "'bbbbbbbbbbbbbbbb...' now",
@@ -57,7 +59,17 @@ def test_a_judge_names_each_field_that_differs_and_refuses_a_bad_record(tmp_path
         with pytest.raises(JudgeError, match="s: not a judge record"):
             Judge.from_record(bad, source="s")
     with pytest.raises(JudgeError, match="positions must be"):
-        Judge(controller_sha256="a" * 64, rfc="foot", references="imported", positions="mm")
+        Judge(controller_sha256="a" * 64, rfc="foot", references="imported", positions="mm",
+              importer="21")
+    # references made by another importer (a rate or rest-pose rule changed) are another judge
+    from dataclasses import replace
+    from controller.motion.importing import IMPORTER_VERSION
+    ck = tmp_path / "ck.pt"
+    ck.write_bytes(b"weights")
+    now = Judge.of(checkpoint=ck, rfc="foot", clean_contacts=False, relative_positions=True)
+    assert now.importer == str(IMPORTER_VERSION)
+    assert replace(now, importer="20").differences(now) == [
+        f"importer: '20' stored vs '{IMPORTER_VERSION}' now"]
     # set aside: renamed beside, suffix kept, a second one numbered, nothing deleted
     f = tmp_path / "results.csv"
     f.write_text("old")
