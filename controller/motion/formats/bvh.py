@@ -17,7 +17,8 @@ skeleton is given meaning:
     rest (``controller.motion.rest_pose.stand``, which records how in ``rest_pose``);
   * the length unit (m, cm, mm, inches, CMU's) is inferred from the skeleton's size (a
     stature estimate from the leg's bone lengths, see ``LEG_TO_STATURE``), whatever the pose;
-  * a lone T-pose frame 0 that some CMU conversions carry is dropped (``reference_frame_jump``).
+  * a lone T-pose frame 0 that some CMU conversions carry, and the bind frame (the T-pose rest
+    itself) that exports put first, are dropped (``reference_frame_jump``).
 
 This module is the BVH reader's public API: ``BvhData``, ``parse_bvh`` and ``write_bvh`` are
 importable from here too.
@@ -34,7 +35,7 @@ from scipy.spatial.transform import Rotation
 from bodies.skeleton import JOINTS
 from controller.motion.formats.bvh_file import BvhData, JointTree, parse_bvh, write_bvh
 from controller.motion.formats.rigs import HELPER_WORDS, RigFamily, identify_rig
-from controller.motion.rest_pose import stand
+from controller.motion.rest_pose import pose_angles, stand
 from controller.motion.source import MotionFormatError, SourceMotion, chain_globals, source_fk
 
 __all__ = ["CMU_UNIT", "HEIGHT_RANGE_M", "LEG_TO_STATURE", "REQUIRED_JOINTS", "UNIT_CANDIDATES", "BvhData",
@@ -347,7 +348,7 @@ def bvh_to_source(data: BvhData, *, scale: float | None = None,
     motion = replace(motion, joint_names=names, parents=parents,
                      rest_positions=motion.rest_positions[:n_joints].copy(),
                      global_rotations=np.ascontiguousarray(motion.global_rotations[:, :n_joints]))
-    jump = reference_frame_jump(source_fk(motion))
+    jump = reference_frame_jump(source_fk(motion), at_rest=_starts_at_rest(motion))
     warns = motion.warnings
     if jump is not None:
         if keep_reference_frame:
@@ -359,19 +360,44 @@ def bvh_to_source(data: BvhData, *, scale: float | None = None,
     return motion
 
 
-def reference_frame_jump(positions: np.ndarray) -> float | None:
+def reference_frame_jump(positions: np.ndarray, *, at_rest: bool = False) -> float | None:
     """The largest joint displacement from frame 0 to frame 1 (metres) when frame 0 alone is not
     part of the motion, else None. cgspeed-style CMU BVHs start with a T-pose
     "characterisation" frame (root rotation 0, round limb angles) at frame 1's root position:
     joints then move further in that one step than in ordinary frames (> 4x the 99th
     percentile and > 5 cm) while the next step is ordinary (a blend-in over several frames,
-    as the salsa files start with, is motion and stays)."""
+    as the salsa files start with, is motion and stays). ``at_rest``: frame 0 is the rig's
+    T-pose rest itself (``_starts_at_rest``: the bind frame that exports put first); then the
+    jump alone marks it, however fast the take's own first steps are."""
     if positions.shape[0] < 3:
         return None
     step = np.linalg.norm(np.diff(positions, axis=0), axis=2).max(axis=1)  # (T-1,) metres
     typical = float(np.percentile(step[1:], 99))
-    isolated = step[1] <= 2.0 * typical
+    isolated = at_rest or step[1] <= 2.0 * typical
     return float(step[0]) if isolated and step[0] > max(4.0 * typical, 0.05) else None
+
+
+AT_REST_DEG = 0.5
+"""Frame 0 is the rest when every joint's rotation relative to the pelvis is within this of
+the rest's (a bind frame holds it exactly; a take's own frame is never that still)."""
+
+
+def _starts_at_rest(motion: SourceMotion) -> bool:
+    """Whether frame 0 of the (standing, End Sites cut) ``motion`` is its rest pose, up to the
+    pelvis's heading, and that rest is a T-pose: the zero pose (world-aligned rest frames) or
+    the T-pose frame 0 that ``stand`` took the rest from. A bind frame, which the take's own
+    motion never repeats to the half degree (``AT_REST_DEG``)."""
+    record = motion.rest_pose or {}
+    if not (record.get("source") == "zero pose"
+            or (record.get("source") == "t-pose frame" and record.get("frame") == 0)):
+        return False
+    index = {n: k for k, n in enumerate(motion.joint_names)}
+    joints = {smpl: index[src] for smpl, src in motion.joint_map.items() if src in index}
+    if not pose_angles(motion.rest_positions[None], joints).t_pose()[0]:
+        return False
+    glob = Rotation.from_quat(motion.global_rotations[0])
+    relative = glob[0].inv() * glob  # pelvis (column 0) to each joint, from the rest's
+    return bool(np.degrees(relative.magnitude()).max() < AT_REST_DEG)
 
 
 def _check_sides(motion: SourceMotion, jidx: dict[str, int], end_of: dict[str, int],
