@@ -28,7 +28,7 @@ from controller.motion.scene import scene_meta
 from controller.motion.self_contact import CleaningReport, clean_self_contact
 from controller.motion.source import MotionFormatError, NotMotionFile, SourceMotion, read_npz
 
-IMPORTER_VERSION = 21
+IMPORTER_VERSION = 22
 """Bumped whenever an importer changes, so cached clips are re-imported."""
 
 MAX_CLIP_SECONDS = 3600.0

@@ -7,8 +7,10 @@ skeleton is given meaning:
     (``controller.motion.formats.rigs``: Mixamo, HumanIK/MotionBuilder/Rokoko, Character
     Creator/iClone, Unreal, Blender Rigify, Daz, 3ds Max, CMU) only adds a prefix to drop or
     a name to read otherwise; twist, roll and share bones, fingers and toes are never mapped
-    and fold into their segments. A rig lacking a leg or the hips fails naming the SMPL
-    segments it could not find;
+    and fold into their segments: a helper bone inside the chain (Daz's ``lThighBend >
+    lThighTwist > lShin``) gives the segment its rotation where it carries the segment's twist
+    (``fold_chain_helpers``). A rig lacking a leg or the hips fails naming the SMPL segments
+    it could not find;
   * the world rotation of joint j is the product of the locals down the chain
     (``chain_globals``) and the zero-rotation pose is the file's rest;
   * when that zero pose is not a standing human (rest frames turned onto the bones, as Maya,
@@ -39,7 +41,7 @@ from controller.motion.rest_pose import pose_angles, stand
 from controller.motion.source import MotionFormatError, SourceMotion, chain_globals, source_fk
 
 __all__ = ["CMU_UNIT", "HEIGHT_RANGE_M", "LEG_TO_STATURE", "REQUIRED_JOINTS", "UNIT_CANDIDATES", "BvhData",
-           "bvh_to_source", "find_joint_map", "leg_length", "parse_bvh", "read_bvh",
+           "bvh_to_source", "chain_helpers", "find_joint_map", "fold_chain_helpers", "leg_length", "parse_bvh", "read_bvh",
            "reference_frame_jump", "rest_height", "write_bvh"]
 
 CMU_UNIT = 0.056444
@@ -304,7 +306,7 @@ def bvh_to_source(data: BvhData, *, scale: float | None = None,
 
     # Everything is computed on the whole tree, then cut to the pelvis's subtree (a file may
     # carry a "Reference" joint above the hips; its motion is folded into the pelvis).
-    glob = chain_globals(data.local_rotations(), data.parents)
+    glob = fold_chain_helpers(chain_globals(data.local_rotations(), data.parents), data, jidx)
     trans = data.local_translations()
     pelvis = jidx["Pelvis"]
     tree = JointTree(data.parents)
@@ -358,6 +360,71 @@ def bvh_to_source(data: BvhData, *, scale: float | None = None,
             motion.global_rotations = motion.global_rotations[1:].copy()
             motion.root_positions = motion.root_positions[1:].copy()
     return motion
+
+
+def chain_helpers(data: BvhData, jidx: dict[str, int]) -> dict[int, tuple[list[int], int]]:
+    """Mapped joint -> (the helper bones inside its segment, top first, the next mapped joint)
+    (Daz's ``lThighBend > lThighTwist > lShin``: the hip's ``([lThighTwist], lShin)``): from the
+    mapped joint down, while the only child leading to a mapped joint (its subtree holds one)
+    is an unmapped helper bone (``HELPER_WORDS``). Helper bones hung off a limb beside the next
+    joint (CC_Base's, Unreal's twist leaves) lead to none and are not listed; neither is a
+    segment that branches."""
+    tree = JointTree(data.parents)
+    rig = identify_rig(data.joint_names)
+    mapped = set(jidx.values())
+    leads = [j in mapped or any(d in mapped for d in tree.descendants(j)) for j in range(len(data.parents))]
+    out: dict[int, tuple[list[int], int]] = {}
+    for m in sorted(mapped):
+        c, chain = m, []
+        while True:
+            branches = [k for k in tree.children[c] if leads[k]]
+            if len(branches) != 1:
+                break
+            if branches[0] in mapped:
+                if chain:
+                    out[m] = (chain, branches[0])
+                break
+            if not _is_twist(_side_and_base(data.joint_names[branches[0]], rig)[1]):
+                break
+            c = branches[0]
+            chain.append(c)
+    return out
+
+
+def _twist_deg(rel: Rotation, axis: np.ndarray) -> np.ndarray:
+    """(T,) |angle| of each rotation's twist about ``axis`` (swing-twist split), degrees."""
+    q = rel.as_quat()
+    along = q[:, :3] @ (axis / np.linalg.norm(axis))
+    return np.degrees(np.abs(2.0 * np.arctan2(np.abs(along), np.abs(q[:, 3]))))
+
+
+def fold_chain_helpers(glob: np.ndarray, data: BvhData, jidx: dict[str, int]) -> np.ndarray:
+    """(T, J, 4) world rotations with each mapped joint's taken from the bone of its segment
+    that carries the segment's twist (``chain_helpers``): a helper bone inside the chain either
+    carries it (Daz: the bend bone's twist is locked, the twist bone below turns the segment
+    about its bone) or is a skinning aid whose extra twist the next joint undoes. Which one
+    shows in the next joint: the segment's rotation is the candidate (the mapped bone, or a
+    helper, i.e. the product of the locals down to it) relative to which the next joint's
+    rotation twists least about the segment's bone, mean over the clip (knees and elbows are
+    hinges, the wrist twists little). Else the twist would land on the next joint, whose
+    limits clip it. The next joint's world rotation is unchanged, and its position still
+    follows from the OFFSETs of the joint and its helpers added up, turned by the segment's
+    rotation (exact for a twist about the bone, as helper bones turn)."""
+    folds = chain_helpers(data, jidx)
+    if not folds:
+        return glob
+    rest = data.rest_positions()
+    out = glob.copy()
+    for m, (chain, k) in folds.items():
+        axis = rest[k] - rest[m]
+        if np.linalg.norm(axis) < 1e-12:
+            continue
+        child = Rotation.from_quat(glob[:, k])
+        cost = [float(_twist_deg(Rotation.from_quat(glob[:, c]).inv() * child, axis).mean())
+                for c in [m] + chain]
+        best = ([m] + chain)[int(np.argmin(cost))]
+        out[:, m] = glob[:, best]
+    return out
 
 
 def reference_frame_jump(positions: np.ndarray, *, at_rest: bool = False) -> float | None:

@@ -43,7 +43,9 @@ __all__ = ["HELPER_WORDS", "RIG_FAMILIES", "RigFamily", "identify_rig"]
 HELPER_WORDS = ("twist", "roll", "share", "corrective", "helper")
 """Words that mark a helper bone (twist, roll, share, corrective): it carries part of its
 segment's twist or a skinning correction, never a joint of its own, so it is never mapped and
-folds into the segment it sits on (its rotation is in its children's world rotations)."""
+folds into the segment it sits on (its rotation is in its children's world rotations; one
+inside the chain, between a joint and the next, gives the segment its rotation where it
+carries the segment's twist: ``bvh.fold_chain_helpers``)."""
 
 
 @dataclass(frozen=True)

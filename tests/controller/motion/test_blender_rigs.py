@@ -85,11 +85,12 @@ def test_each_re_export_imports_as_the_original(rigs, trial, name):
     within ``SAME_TAKE_MM``. Measured (mean / worst joint's mean, mm; walk 02_01, salsa 60_01):
     the Blender round trip, Mixamo's and Unreal's names and trees, HumanIK's and CC_Base's
     rolled rest frames with their bind frame, 0.0 and 1.7 / R_Toe 18.2 (the salsa has no toes);
-    Daz's bend/twist pairs 8.8 / R_Wrist 41.7 and 25.5 / R_Hand 108.5 (the twist bone inside the
-    chain is not folded into its segment: with it folded, 0.0 and 1.7); CC_Base without its bind
-    frame 7.4 / Head 16.5 and 6.2 / R_Toe 64.1; the salsa's first 5 s behind a bind frame 8.7 /
-    R_Toe 24.3 with the bind frame played (151 frames for 150: ``bvh.reference_frame_jump``
-    keeps a frame 0 when the take's own first steps are fast, 0.22 and 0.21 m). On main
+    Daz's bend/twist pairs 0.0 / L_Hand 0.0 and 1.7 / R_Toe 18.2 (``bvh.fold_chain_helpers``;
+    8.8 / R_Wrist 41.7 and 25.5 / R_Hand 108.5 while the twist bone inside the chain was not
+    folded into its segment); CC_Base without its bind frame 7.4 / Head 16.5 and 6.2 / R_Toe
+    64.1; the salsa's first 5 s behind a bind frame 1.8 / R_Toe 18.6 (8.7 / R_Toe 24.3 with the
+    bind frame played, 151 frames for 150, while ``bvh.reference_frame_jump`` kept a frame 0
+    followed by the take's own fast first steps, 0.22 and 0.21 m, even when it was the rest). On main
     (b5f0893) every 60 fps walk came out at double speed (43 frames for 86: the CMU table's 120
     fps by the file's name), 104.8-108.2 / R_Toe 329-330, and the salsa without its bind frame
     20.3 / R_Toe 76.4."""

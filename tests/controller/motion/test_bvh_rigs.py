@@ -4,12 +4,13 @@ Creator/iClone, Unreal, Blender Rigify and Daz files, written here from the buil
 up axis, take a standing rest from the data when their rest frames are turned onto the bones,
 and import to the same clip."""
 import functools
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from controller.motion.formats.bvh import parse_bvh, read_bvh
+from controller.motion.formats.bvh import chain_helpers, find_joint_map, parse_bvh, read_bvh, write_bvh
 from controller.motion.formats.rigs import identify_rig
 from controller.motion.importing import import_clip
 from controller.motion.kinematics import joint_positions
@@ -117,6 +118,47 @@ def test_each_family_imports_to_the_same_walk(tmp_path, key, reference):
     m = read_bvh(path)
     assert m.rest_pose["source"] == ("offsets" if _rig(key).turned_frames else "zero pose"), m.rest_pose
     print(key, m.rest_pose, f"{mean:.2f} / {worst:.2f} mm")
+
+
+def test_helper_bones_inside_the_chain_are_listed_and_side_ones_are_not(tmp_path):
+    """Daz's twist bones sit between the bend bone and the next joint; CC_Base's neck twist
+    between its neck and head; every other family's helper bones hang off the limb."""
+    expected = {"daz": {f"{s}{b}Bend": ([f"{s}{b}Twist"], f"{s}{n}") for s in "lr"
+                        for b, n in (("Thigh", "Shin"), ("Shldr", "ForearmBend"), ("Forearm", "Hand"))},
+                "cc": {"CC_Base_NeckTwist01": (["CC_Base_NeckTwist02"], "CC_Base_Head")}}
+    for key in RIGS:
+        data = parse_bvh(_write(tmp_path, key))
+        found = chain_helpers(data, find_joint_map(data.joint_names, data.parents))
+        names = data.joint_names
+        assert {names[m]: ([names[h] for h in chain], names[k]) for m, (chain, k) in found.items()} \
+            == expected.get(key, {}), key
+
+
+def test_a_twist_bone_inside_the_chain_is_folded_into_its_segment(tmp_path, reference):
+    """The same walk through Daz's rig written both ways a twist bone inside the chain is used:
+    as a skinning aid whose extra twist the next joint undoes (``rig_bvh_files``), and as the
+    bone that carries its segment's twist (the bend bone's twist locked, as Daz's are: the bend
+    bone's local rotation without the twist, the next joint's relative to the twist bone).
+    Both import to the world-aligned walk: the segment's rotation is read from the bone that
+    leaves the next joint least twisted (``bvh.fold_chain_helpers``)."""
+    path = _write(tmp_path, "daz")
+    data = parse_bvh(path)
+    local = data.local_rotations()
+    for m, (chain, k) in chain_helpers(data, find_joint_map(data.joint_names, data.parents)).items():
+        (h,) = chain
+        twist = Rotation.from_quat(local[:, h])
+        local[:, m] = (Rotation.from_quat(local[:, m]) * twist.inv()).as_quat()
+        local[:, k] = (twist * Rotation.from_quat(local[:, k])).as_quat()
+    values = data.values.copy()
+    for j in range(len(data.joint_names)):
+        rot = [(c[0], col) for c, col in zip(data.channels[j], data.columns(j)) if c.endswith("rotation")]
+        values[:, [col for _, col in rot]] = Rotation.from_quat(local[:, j]).as_euler(
+            "".join(a for a, _ in rot), degrees=True)
+    carried = write_bvh(tmp_path / "daz_twist_carried.bvh", replace(data, values=values))
+    for file in (path, carried):
+        mean, worst = _difference_mm(import_clip(file), reference)
+        assert mean < SAME_CLIP_MM and worst < SAME_CLIP_MM, (file.name, mean, worst)
+        print(file.name, f"{mean:.2f} / {worst:.2f} mm")
 
 
 def test_a_rotated_rest_rig_with_a_t_pose_frame_takes_it_as_rest(tmp_path, reference):
