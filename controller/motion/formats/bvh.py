@@ -7,8 +7,10 @@ skeleton is given meaning:
     (``controller.motion.formats.rigs``: Mixamo, HumanIK/MotionBuilder/Rokoko, Character
     Creator/iClone, Unreal, Blender Rigify, Daz, 3ds Max, CMU) only adds a prefix to drop or
     a name to read otherwise; twist, roll and share bones, fingers and toes are never mapped
-    and fold into their segments. A rig lacking a leg or the hips fails naming the SMPL
-    segments it could not find;
+    and fold into their segments: a helper bone inside the chain (Daz's ``lThighBend >
+    lThighTwist > lShin``) gives the segment its rotation where it carries the segment's twist
+    (``fold_chain_helpers``). A rig lacking a leg or the hips fails naming the SMPL segments
+    it could not find;
   * the world rotation of joint j is the product of the locals down the chain
     (``chain_globals``) and the zero-rotation pose is the file's rest;
   * when that zero pose is not a standing human (rest frames turned onto the bones, as Maya,
@@ -17,7 +19,8 @@ skeleton is given meaning:
     rest (``controller.motion.rest_pose.stand``, which records how in ``rest_pose``);
   * the length unit (m, cm, mm, inches, CMU's) is inferred from the skeleton's size (a
     stature estimate from the leg's bone lengths, see ``LEG_TO_STATURE``), whatever the pose;
-  * a lone T-pose frame 0 that some CMU conversions carry is dropped (``reference_frame_jump``).
+  * a lone T-pose frame 0 that some CMU conversions carry, and the bind frame (the T-pose rest
+    itself) that exports put first, are dropped (``reference_frame_jump``).
 
 This module is the BVH reader's public API: ``BvhData``, ``parse_bvh`` and ``write_bvh`` are
 importable from here too.
@@ -34,11 +37,11 @@ from scipy.spatial.transform import Rotation
 from bodies.skeleton import JOINTS
 from controller.motion.formats.bvh_file import BvhData, JointTree, parse_bvh, write_bvh
 from controller.motion.formats.rigs import HELPER_WORDS, RigFamily, identify_rig
-from controller.motion.rest_pose import stand
+from controller.motion.rest_pose import pose_angles, stand
 from controller.motion.source import MotionFormatError, SourceMotion, chain_globals, source_fk
 
 __all__ = ["CMU_UNIT", "HEIGHT_RANGE_M", "LEG_TO_STATURE", "REQUIRED_JOINTS", "UNIT_CANDIDATES", "BvhData",
-           "bvh_to_source", "find_joint_map", "leg_length", "parse_bvh", "read_bvh",
+           "bvh_to_source", "chain_helpers", "find_joint_map", "fold_chain_helpers", "leg_length", "parse_bvh", "read_bvh",
            "reference_frame_jump", "rest_height", "write_bvh"]
 
 CMU_UNIT = 0.056444
@@ -303,7 +306,7 @@ def bvh_to_source(data: BvhData, *, scale: float | None = None,
 
     # Everything is computed on the whole tree, then cut to the pelvis's subtree (a file may
     # carry a "Reference" joint above the hips; its motion is folded into the pelvis).
-    glob = chain_globals(data.local_rotations(), data.parents)
+    glob = fold_chain_helpers(chain_globals(data.local_rotations(), data.parents), data, jidx)
     trans = data.local_translations()
     pelvis = jidx["Pelvis"]
     tree = JointTree(data.parents)
@@ -347,7 +350,7 @@ def bvh_to_source(data: BvhData, *, scale: float | None = None,
     motion = replace(motion, joint_names=names, parents=parents,
                      rest_positions=motion.rest_positions[:n_joints].copy(),
                      global_rotations=np.ascontiguousarray(motion.global_rotations[:, :n_joints]))
-    jump = reference_frame_jump(source_fk(motion))
+    jump = reference_frame_jump(source_fk(motion), at_rest=_starts_at_rest(motion))
     warns = motion.warnings
     if jump is not None:
         if keep_reference_frame:
@@ -359,19 +362,109 @@ def bvh_to_source(data: BvhData, *, scale: float | None = None,
     return motion
 
 
-def reference_frame_jump(positions: np.ndarray) -> float | None:
+def chain_helpers(data: BvhData, jidx: dict[str, int]) -> dict[int, tuple[list[int], int]]:
+    """Mapped joint -> (the helper bones inside its segment, top first, the next mapped joint)
+    (Daz's ``lThighBend > lThighTwist > lShin``: the hip's ``([lThighTwist], lShin)``): from the
+    mapped joint down, while the only child leading to a mapped joint (its subtree holds one)
+    is an unmapped helper bone (``HELPER_WORDS``). Helper bones hung off a limb beside the next
+    joint (CC_Base's, Unreal's twist leaves) lead to none and are not listed; neither is a
+    segment that branches."""
+    tree = JointTree(data.parents)
+    rig = identify_rig(data.joint_names)
+    mapped = set(jidx.values())
+    leads = [j in mapped or any(d in mapped for d in tree.descendants(j)) for j in range(len(data.parents))]
+    out: dict[int, tuple[list[int], int]] = {}
+    for m in sorted(mapped):
+        c, chain = m, []
+        while True:
+            branches = [k for k in tree.children[c] if leads[k]]
+            if len(branches) != 1:
+                break
+            if branches[0] in mapped:
+                if chain:
+                    out[m] = (chain, branches[0])
+                break
+            if not _is_twist(_side_and_base(data.joint_names[branches[0]], rig)[1]):
+                break
+            c = branches[0]
+            chain.append(c)
+    return out
+
+
+def _twist_deg(rel: Rotation, axis: np.ndarray) -> np.ndarray:
+    """(T,) |angle| of each rotation's twist about ``axis`` (swing-twist split), degrees."""
+    q = rel.as_quat()
+    along = q[:, :3] @ (axis / np.linalg.norm(axis))
+    return np.degrees(np.abs(2.0 * np.arctan2(np.abs(along), np.abs(q[:, 3]))))
+
+
+def fold_chain_helpers(glob: np.ndarray, data: BvhData, jidx: dict[str, int]) -> np.ndarray:
+    """(T, J, 4) world rotations with each mapped joint's taken from the bone of its segment
+    that carries the segment's twist (``chain_helpers``): a helper bone inside the chain either
+    carries it (Daz: the bend bone's twist is locked, the twist bone below turns the segment
+    about its bone) or is a skinning aid whose extra twist the next joint undoes. Which one
+    shows in the next joint: the segment's rotation is the candidate (the mapped bone, or a
+    helper, i.e. the product of the locals down to it) relative to which the next joint's
+    rotation twists least about the segment's bone, mean over the clip (knees and elbows are
+    hinges, the wrist twists little). Else the twist would land on the next joint, whose
+    limits clip it. The next joint's world rotation is unchanged, and its position still
+    follows from the OFFSETs of the joint and its helpers added up, turned by the segment's
+    rotation (exact for a twist about the bone, as helper bones turn)."""
+    folds = chain_helpers(data, jidx)
+    if not folds:
+        return glob
+    rest = data.rest_positions()
+    out = glob.copy()
+    for m, (chain, k) in folds.items():
+        axis = rest[k] - rest[m]
+        if np.linalg.norm(axis) < 1e-12:
+            continue
+        child = Rotation.from_quat(glob[:, k])
+        cost = [float(_twist_deg(Rotation.from_quat(glob[:, c]).inv() * child, axis).mean())
+                for c in [m] + chain]
+        best = ([m] + chain)[int(np.argmin(cost))]
+        out[:, m] = glob[:, best]
+    return out
+
+
+def reference_frame_jump(positions: np.ndarray, *, at_rest: bool = False) -> float | None:
     """The largest joint displacement from frame 0 to frame 1 (metres) when frame 0 alone is not
     part of the motion, else None. cgspeed-style CMU BVHs start with a T-pose
     "characterisation" frame (root rotation 0, round limb angles) at frame 1's root position:
     joints then move further in that one step than in ordinary frames (> 4x the 99th
     percentile and > 5 cm) while the next step is ordinary (a blend-in over several frames,
-    as the salsa files start with, is motion and stays)."""
+    as the salsa files start with, is motion and stays). ``at_rest``: frame 0 is the rig's
+    T-pose rest itself (``_starts_at_rest``: the bind frame that exports put first); then the
+    jump alone marks it, however fast the take's own first steps are."""
     if positions.shape[0] < 3:
         return None
     step = np.linalg.norm(np.diff(positions, axis=0), axis=2).max(axis=1)  # (T-1,) metres
     typical = float(np.percentile(step[1:], 99))
-    isolated = step[1] <= 2.0 * typical
+    isolated = at_rest or step[1] <= 2.0 * typical
     return float(step[0]) if isolated and step[0] > max(4.0 * typical, 0.05) else None
+
+
+AT_REST_DEG = 0.5
+"""Frame 0 is the rest when every joint's rotation relative to the pelvis is within this of
+the rest's (a bind frame holds it exactly; a take's own frame is never that still)."""
+
+
+def _starts_at_rest(motion: SourceMotion) -> bool:
+    """Whether frame 0 of the (standing, End Sites cut) ``motion`` is its rest pose, up to the
+    pelvis's heading, and that rest is a T-pose: the zero pose (world-aligned rest frames) or
+    the T-pose frame 0 that ``stand`` took the rest from. A bind frame, which the take's own
+    motion never repeats to the half degree (``AT_REST_DEG``)."""
+    record = motion.rest_pose or {}
+    if not (record.get("source") == "zero pose"
+            or (record.get("source") == "t-pose frame" and record.get("frame") == 0)):
+        return False
+    index = {n: k for k, n in enumerate(motion.joint_names)}
+    joints = {smpl: index[src] for smpl, src in motion.joint_map.items() if src in index}
+    if not pose_angles(motion.rest_positions[None], joints).t_pose()[0]:
+        return False
+    glob = Rotation.from_quat(motion.global_rotations[0])
+    relative = glob[0].inv() * glob  # pelvis (column 0) to each joint, from the rest's
+    return bool(np.degrees(relative.magnitude()).max() < AT_REST_DEG)
 
 
 def _check_sides(motion: SourceMotion, jidx: dict[str, int], end_of: dict[str, int],
