@@ -163,6 +163,14 @@ class _Rig:
         """A helper bone from t0 to t1 along a -> b."""
         return self.add(name, parent, kind, follow, self.point(a, b, t0), self.point(a, b, t1))
 
+    def bend_twist(self, bend_name, twist_name, parent, smpl, child):
+        """Daz's split segment: a bend bone at ``smpl`` to the middle of ``smpl`` -> ``child``,
+        then a twist bone inside the chain (same roll) on to ``child``; returns the twist."""
+        mid = self.point(smpl, child, 0.5)
+        bend = self.add(bend_name, parent, "bend", smpl, self.p[smpl], mid)
+        return self.add(twist_name, bend, "twist_chain", smpl, mid, self.p[child],
+                        same_roll_as=bend)
+
     def floor_point(self):
         z = min(v[2] for v in self.p.values())
         return np.array([self.p["Pelvis"][0], self.p["Pelvis"][1], z])
@@ -172,9 +180,7 @@ class _Rig:
         for s, *_ in _SIDES:
             hip, knee, ankle, toe = (f"{s}_{k}" for k in ("Hip", "Knee", "Ankle", "Toe"))
             if split:
-                bend = self.add(names(s, "Hip"), parent, "bend", hip, self.p[hip], self.point(hip, knee, 0.5))
-                top = self.add(names(s, "HipTwist"), bend, "twist_chain", hip, self.point(hip, knee, 0.5),
-                               self.p[knee], same_roll_as=bend)
+                top = self.bend_twist(names(s, "Hip"), names(s, "HipTwist"), parent, hip, knee)
             else:
                 top = self.chain(names(s, "Hip"), parent, hip, knee)
             k = self.chain(names(s, "Knee"), top, knee, ankle)
@@ -196,12 +202,8 @@ class _Rig:
             col, sh, el, wr, hand = (f"{s}_{k}" for k in ("Collar", "Shoulder", "Elbow", "Wrist", "Hand"))
             c = self.chain(names(s, "Collar"), chest, col, sh)
             if split:
-                bend = self.add(names(s, "Shoulder"), c, "bend", sh, self.p[sh], self.point(sh, el, 0.5))
-                upper = self.add(names(s, "ShoulderTwist"), bend, "twist_chain", sh, self.point(sh, el, 0.5),
-                                 self.p[el], same_roll_as=bend)
-                bend = self.add(names(s, "Elbow"), upper, "bend", el, self.p[el], self.point(el, wr, 0.5))
-                fore = self.add(names(s, "ElbowTwist"), bend, "twist_chain", el, self.point(el, wr, 0.5),
-                                self.p[wr], same_roll_as=bend)
+                upper = self.bend_twist(names(s, "Shoulder"), names(s, "ShoulderTwist"), c, sh, el)
+                fore = self.bend_twist(names(s, "Elbow"), names(s, "ElbowTwist"), upper, el, wr)
             else:
                 upper = self.chain(names(s, "Shoulder"), c, sh, el)
                 fore = self.chain(names(s, "Elbow"), upper, el, wr)
