@@ -207,13 +207,16 @@ def rest_guessed(clip: Clip) -> bool:
     return rest.get("source") == "motion frame" or bool(rest.get("guessed", False))
 
 
-def unique_names(sources: Sequence[str | Path]) -> list[str]:
-    """One clip name per source file, all different: the file's stem, and where files share a
-    stem, each qualified by as few of its folders as tell them apart (``indian/04.bvh``,
+def unique_names(sources: Sequence[str | Path], names: Sequence[str] | None = None) -> list[str]:
+    """One clip name per source file, all different: its name (``names``, default the file's
+    stem; a clip file's own name, which may differ from its file's), and where files share a
+    name, each qualified by as few of its folders as tell them apart (``indian/04.bvh``,
     ``martial/04.bvh`` -> ``indian_04``, ``martial_04``), a number added where even the whole
-    path does not (``_2``, ``_3``). A stem no other file has keeps its name."""
+    path does not (``_2``, ``_3``). A name no other file has is kept."""
     paths = [Path(s) for s in sources]
-    names = [p.stem for p in paths]
+    names = [p.stem for p in paths] if names is None else list(names)
+    if len(names) != len(paths):
+        raise ValueError(f"{len(names)} names for {len(paths)} files")
     for stem in sorted({n for n, k in Counter(names).items() if k > 1}):
         group = [i for i, n in enumerate(names) if n == stem]
         deepest = max(len(paths[i].parent.parts) for i in group)
@@ -278,8 +281,8 @@ def import_paths(paths: Iterable[str | Path], *, options: ImportOptions = Import
                 print(f"\r{k + 1}/{len(todo)} {f.name[:50]:50s}", end="", file=sys.stderr, flush=True)
         if progress and todo:
             print(file=sys.stderr)
-    ok = [f for f, (status, _) in zip(todo, results) if status == "ok"]
-    names = dict(zip(ok, unique_names(ok)))
+    ok = [(f, value.name) for f, (status, value) in zip(todo, results) if status == "ok"]
+    names = dict(zip((f for f, _ in ok), unique_names([f for f, _ in ok], [n for _, n in ok])))
     for f, (status, value) in zip(todo, results):
         if status == "ok":
             if names[f] != value.name:

@@ -163,7 +163,9 @@ def test_search_resume_under_another_judge_exits_2_naming_it_and_rescore_starts_
     assert f"set the old {out} aside as {aside}" in err
     assert (aside / "evaluations.jsonl").read_text() == before and (aside / "cma_state.pkl").exists()
     rows = _jsonl(out / "evaluations.jsonl")
-    assert len(rows) == 5 and {r["judge"]["positions"] for r in rows} == {"absolute"}
+    pass_designs = json.loads((out / "result.json").read_text())["parsimony"]["evaluations"]
+    assert len(rows) == 5 + pass_designs           # the search's 5 and the parsimony pass's
+    assert {r["judge"]["positions"] for r in rows} == {"absolute"}
     with open(state, "rb") as fh:
         assert pickle.load(fh)["judge"]["positions"] == "absolute"
     code, _, err = _cli(*common, "--checkpoint", str(tiny_controller), "--absolute-positions",
