@@ -163,6 +163,16 @@ class _Rig:
         """A helper bone from t0 to t1 along a -> b."""
         return self.add(name, parent, kind, follow, self.point(a, b, t0), self.point(a, b, t1))
 
+    def rooted(self, root_name, hips_name):
+        """A static root bone on the floor under the pelvis (HumanIK's ``Reference``, CC_Base's
+        ``BoneRoot``, Unreal's ``root``) and the moving hips bone below it: (root, hips)."""
+        floor = self.floor_point()
+        root = self.add(root_name, None, "static", None, floor,
+                        floor + (self.p["Pelvis"] - floor) * 0.3)
+        hips = self.add(hips_name, root, "joint", "Pelvis", self.p["Pelvis"], _spine_tail(self),
+                        moves=True)
+        return root, hips
+
     def bend_twist(self, bend_name, twist_name, parent, smpl, child):
         """Daz's split segment: a bend bone at ``smpl`` to the middle of ``smpl`` -> ``child``,
         then a twist bone inside the chain (same roll) on to ``child``; returns the twist."""
@@ -258,9 +268,7 @@ def humanik(take):
     n = {"L": "Left", "R": "Right"}
     word = {"Hip": "UpLeg", "Knee": "Leg", "Ankle": "Foot", "Toe": "ToeBase", "Collar": "Shoulder",
             "Shoulder": "Arm", "Elbow": "ForeArm", "Wrist": "Hand", "Hand": "HandMiddle1"}
-    floor = rig.floor_point()
-    ref = rig.add("Reference", None, "static", None, floor, floor + (rig.p["Pelvis"] - floor) * 0.3)
-    hips = rig.add("Hips", ref, "joint", "Pelvis", rig.p["Pelvis"], _spine_tail(rig), moves=True)
+    _, hips = rig.rooted("Reference", "Hips")
     chest = rig.spine({"Spine1": "Spine", "Spine2": "Spine1", "Spine3": "Spine2", "Neck": "Neck",
                        "Head": "Head"}, hips)
     roll = lambda s, k: f"{n[s]}{word[k]}Roll"
@@ -274,9 +282,7 @@ def character_creator(take):
     rig = _Rig(take)
     word = {"Hip": "Thigh", "Knee": "Calf", "Ankle": "Foot", "Toe": "ToeBase", "Collar": "Clavicle",
             "Shoulder": "Upperarm", "Elbow": "Forearm", "Wrist": "Hand", "Hand": "Mid1"}
-    floor = rig.floor_point()
-    root = rig.add("CC_Base_BoneRoot", None, "static", None, floor, floor + (rig.p["Pelvis"] - floor) * 0.3)
-    hip = rig.add("CC_Base_Hip", root, "joint", "Pelvis", rig.p["Pelvis"], _spine_tail(rig), moves=True)
+    _, hip = rig.rooted("CC_Base_BoneRoot", "CC_Base_Hip")
     pelvis = rig.add("CC_Base_Pelvis", hip, "joint", "Pelvis", rig.p["Pelvis"], _hips_tail(rig))
     chest = rig.spine({"Spine1": "CC_Base_Waist", "Spine2": "CC_Base_Spine01", "Spine3": "CC_Base_Spine02",
                        "Neck": "CC_Base_NeckTwist01", "Head": "CC_Base_Head"}, hip)
@@ -294,9 +300,8 @@ def unreal(take):
     word = {"Hip": "thigh", "Knee": "calf", "Ankle": "foot", "Toe": "ball", "Collar": "clavicle",
             "Shoulder": "upperarm", "Elbow": "lowerarm", "Wrist": "hand", "Hand": "middle_01"}
     side = {"L": "l", "R": "r"}
+    root, pelvis = rig.rooted("root", "pelvis")
     floor = rig.floor_point()
-    root = rig.add("root", None, "static", None, floor, floor + (rig.p["Pelvis"] - floor) * 0.3)
-    pelvis = rig.add("pelvis", root, "joint", "Pelvis", rig.p["Pelvis"], _spine_tail(rig), moves=True)
     chest = rig.spine({"Spine1": "spine_01", "Spine2": "spine_02", "Spine3": "spine_03", "Neck": "neck_01",
                        "Head": "head"}, pelvis)
     name = lambda s, k: f"{word[k]}_{side[s]}"
