@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import csv
 import functools
-import hashlib
 import math
 import os
 import pickle
@@ -38,7 +37,7 @@ from bodies.errors import InputError
 from controller.motion.clip import Clip
 from evo_design.errors import SettingError
 from evo_design.evaluator import Evaluator, PairResult, summarize_pairs
-from evo_design.judge import Judge, JudgeError, judge_mismatch, unjudged
+from evo_design.judge import Judge, JudgeError, file_digest, judge_mismatch, unjudged
 from evo_design.presets import DEFAULT_PRESET
 
 INFEASIBLE = "infeasible:"
@@ -404,8 +403,9 @@ def check_state_judge(path: Path, state: dict, judge: Judge) -> None:
 
 
 def checkpoint_digest(path: str | Path) -> str:
-    """sha256 of the controller file: what a search's saved state checks on resume."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    """sha256 of the controller file: what a search's saved state checks on resume (the
+    judge's own digest, ``evo_design.judge.file_digest``)."""
+    return file_digest(path)
 
 
 def check_frozen(checkpoint: str | Path, state: dict) -> None:
